@@ -1,0 +1,325 @@
+"""Autopilot: flight modes, missions flown leg by leg through the planner, land detection, failsafes.
+
+It flies on the *estimate*, never on truth (DESIGN.md §5). Every flight task is a queue of target
+points followed by an action: a mission is its waypoints then LAND (or RTL / HOLD), a takeoff the
+point above the vehicle then MISSION or HOLD, a return to launch the climb, the flight home, then LAND.
+A leg is one rest-to-rest motion primitive from the current *setpoint* state (so the reference stays
+continuous) to the next target; its duration respects PX4's default speed and acceleration limits and
+passes the planner's thrust, body-rate and floor-plane tests. Stopping (HOLD) uses a primitive with a
+free end position, fixed zero end velocity and acceleration.
+
+Mode logic runs at a lower rate than control (PX4's commander/navigator run at tens of Hz); the
+setpoint is sampled at the control rate by :func:`sample_setpoints`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from zuav.models import planner
+
+ON_GROUND, TAKEOFF, HOLD, MISSION, LAND, RTL = range(6)
+MODE_NAMES = ("on_ground", "takeoff", "hold", "mission", "land", "rtl")
+THEN_HOLD, THEN_LAND, THEN_MISSION, THEN_RTL = range(4)
+END_ACTIONS = {"land": THEN_LAND, "rtl": THEN_RTL, "hold": THEN_HOLD}
+
+
+@dataclass(frozen=True)
+class AutopilotParams:
+    cruise_speed: float = 5.0  # m/s, PX4 MPC_XY_CRUISE
+    horizontal_accel: float = 3.0  # m/s^2, PX4 MPC_ACC_HOR
+    climb_speed: float = 3.0  # m/s, PX4 MPC_Z_VEL_MAX_UP
+    descent_speed: float = 1.5  # m/s, PX4 MPC_Z_VEL_MAX_DN
+    vertical_accel: float = 3.0  # m/s^2, PX4 MPC_ACC_DOWN_MAX (MPC_ACC_UP_MAX is 4)
+    land_speed: float = 0.7  # m/s, PX4 MPC_LAND_SPEED
+    land_slow_alt: float = 2.0  # m, PX4 MPC_LAND_ALT2 default is 2 m (slow descent below it)
+    touchdown_speed: float = 0.3  # m/s [D] descent kept after the landing leg until the land detector fires
+    acceptance_radius: float = 2.0  # m, PX4 NAV_ACC_RAD
+    land_trigger_s: float = 1.0  # s, PX4 LNDMC_TRIG_TIME
+    land_max_vz: float = 0.5  # m/s, PX4 LNDMC_Z_VEL_MAX
+    land_thrust_ratio: float = 0.6  # [D] collective below this fraction of hover thrust means ground contact
+    failsafe_eph_m: float = 5.0  # m, PX4 COM_POS_FS_EPH: position estimate unusable above this
+    failsafe_hold_s: float = 5.0  # s, PX4 COM_FAIL_ACT_T: hold before the failsafe action (land)
+    rtl_altitude: float = 30.0  # m [D] (PX4's RTL_RETURN_ALT is 60 m, high for small scenarios)
+    thrust_min: float = 2.0  # m/s^2 mass-normalised, planner feasibility [D] (keeps attitude authority)
+    thrust_max: float = 16.0  # m/s^2, 80 % of the default vehicle's 20 N / 1 kg, leaving margin to control
+    body_rate_max: float = 10.0  # rad/s [D], well inside the gyro range
+    min_leg_s: float = 1.0  # s [D]
+
+
+@dataclass
+class Event:
+    t: float
+    vehicle: int  # index in the batch
+    kind: str
+    detail: str
+
+
+@numba.njit(cache=True)
+def sample_setpoints(t, t_start, duration, p0, v0, a0, alpha, beta, gamma, post_vel, p_ref, v_ref, a_ref):
+    """Sample every vehicle's current primitive at time t; past its end, hold (or keep post_vel)."""
+    for v in range(p0.shape[0]):
+        tau = t - t_start[v]
+        extra = 0.0
+        if tau > duration[v]:
+            extra = tau - duration[v]
+            tau = duration[v]
+        elif tau < 0.0:
+            tau = 0.0
+        for i in range(3):
+            al, be, ga = alpha[v, i], beta[v, i], gamma[v, i]
+            p_ref[v, i] = (al / 120.0 * tau ** 5 + be / 24.0 * tau ** 4 + ga / 6.0 * tau ** 3
+                           + a0[v, i] / 2.0 * tau ** 2 + v0[v, i] * tau + p0[v, i]) + post_vel[v, i] * extra
+            v_ref[v, i] = (al / 24.0 * tau ** 4 + be / 6.0 * tau ** 3 + ga / 2.0 * tau ** 2 + a0[v, i] * tau
+                           + v0[v, i])
+            a_ref[v, i] = al / 6.0 * tau ** 3 + be / 2.0 * tau ** 2 + ga * tau + a0[v, i]
+            if extra > 0.0:
+                v_ref[v, i] += post_vel[v, i]
+
+
+class Autopilot:
+    """Mode logic of N vehicles. Per-vehicle work happens only for vehicles whose state changes."""
+
+    def __init__(self, params: AutopilotParams, home: np.ndarray, yaw: np.ndarray, hover_thrust: float) -> None:
+        n = home.shape[0]
+        self.params = params
+        self.n = n
+        self.hover_thrust = hover_thrust
+        self.home = home.copy()
+        self.mode = np.full(n, ON_GROUND, dtype=np.int64)
+        self.armed = np.zeros(n, dtype=bool)
+        self.yaw_ref = yaw.copy()
+        self.t_start = np.zeros(n)
+        self.duration = np.ones(n)
+        self.p0 = home.copy()
+        self.v0 = np.zeros((n, 3))
+        self.a0 = np.zeros((n, 3))
+        self.alpha = np.zeros((n, 3))
+        self.beta = np.zeros((n, 3))
+        self.gamma = np.zeros((n, 3))
+        self.post_vel = np.zeros((n, 3))
+        self.p_ref = home.copy()
+        self.v_ref = np.zeros((n, 3))
+        self.a_ref = np.zeros((n, 3))
+        self.queue: list[list[np.ndarray]] = [[] for _ in range(n)]
+        self.then = np.full(n, THEN_HOLD, dtype=np.int64)
+        self.target = home.copy()
+        self.leg_active = np.zeros(n, dtype=bool)
+        self.touchdown = np.zeros(n, dtype=bool)
+        self.land_timer = np.zeros(n)
+        self.failsafe = np.zeros(n, dtype=bool)
+        self.failsafe_since = np.zeros(n)
+        self.takeoff_time = np.full(n, np.inf)
+        self.takeoff_alt = np.full(n, 10.0)
+        self.missions: list[np.ndarray] = [np.zeros((0, 3)) for _ in range(n)]
+        self.mission_end = np.full(n, THEN_LAND, dtype=np.int64)
+        self.mission_progress = np.zeros(n, dtype=np.int64)  # waypoints reached
+        self.mission_active = np.zeros(n, dtype=bool)
+        self.events: list[Event] = []
+
+    # -- configuration and commands ----------------------------------------------------------
+    def set_mission(self, i: int, waypoints: np.ndarray, takeoff_time: float, takeoff_alt: float,
+                    end: str = "land") -> None:
+        self.missions[i] = np.asarray(waypoints, float).reshape(-1, 3)
+        self.takeoff_time[i] = takeoff_time
+        self.takeoff_alt[i] = takeoff_alt
+        self.mission_end[i] = END_ACTIONS[end]
+
+    def _set_mode(self, i: int, mode: int, t: float, detail: str = "") -> None:
+        if self.mode[i] != mode:
+            self.events.append(Event(t, i, "mode", f"{MODE_NAMES[self.mode[i]]}->{MODE_NAMES[mode]}"
+                                     + (f" ({detail})" if detail else "")))
+            self.mode[i] = mode
+
+    def command(self, i: int, t: float, kind: str, target=None, altitude: float | None = None,
+                waypoints=None) -> None:
+        """High-level commands (what the bus 'cmd' key and ground stations send)."""
+        p = self.params
+        if kind == "takeoff":
+            if not self.armed[i]:
+                self.takeoff_alt[i] = altitude if altitude is not None else self.takeoff_alt[i]
+                self.takeoff_time[i] = t
+                self.mission_active[i] = False
+            return
+        if not self.armed[i] and kind != "mission":
+            self.events.append(Event(t, i, "command_rejected", f"{kind}: vehicle is on the ground"))
+            return
+        if kind == "goto":
+            self._start_task(i, t, [np.asarray(target, float)], THEN_HOLD, HOLD, "goto")
+        elif kind == "hold":
+            self._stop(i, t)
+            self._set_mode(i, HOLD, t, "command")
+        elif kind == "land":
+            self._land(i, t)
+        elif kind == "rtl":
+            self._rtl(i, t)
+        elif kind == "mission":
+            if waypoints is not None:
+                self.missions[i] = np.asarray(waypoints, float).reshape(-1, 3)
+            if self.armed[i]:
+                self._start_mission(i, t)
+            else:
+                self.takeoff_time[i] = min(self.takeoff_time[i], t)
+        else:
+            raise ValueError(f"unknown command {kind!r}; expected takeoff, goto, mission, hold, land or rtl")
+
+    # -- tasks ----------------------------------------------------------------------------------
+    def _start_task(self, i, t, points, then, mode, detail=""):
+        self.queue[i] = [np.asarray(q, float) for q in points]
+        self.then[i] = then
+        self.touchdown[i] = False
+        self.post_vel[i] = 0.0
+        self._set_mode(i, mode, t, detail)
+        self._plan_next(i, t)
+
+    def _start_mission(self, i, t):
+        wps = self.missions[i]
+        self.mission_active[i] = len(wps) > 0
+        self.mission_progress[i] = 0
+        self._start_task(i, t, list(wps), self.mission_end[i], MISSION)
+
+    def _land(self, i, t):
+        """Descend fast to the slow-down height, then at the landing speed to the ground (PX4's land
+        mode slows to MPC_LAND_SPEED below MPC_LAND_ALT2)."""
+        sp = self.p_ref[i]
+        pts = [np.array([sp[0], sp[1], 0.0])]
+        if sp[2] > self.params.land_slow_alt + 0.5:
+            pts.insert(0, np.array([sp[0], sp[1], self.params.land_slow_alt]))
+        self._start_task(i, t, pts, THEN_HOLD, LAND)
+
+    def _rtl(self, i, t):
+        alt = max(self.p_ref[i, 2], self.params.rtl_altitude)
+        pts = [np.array([self.p_ref[i, 0], self.p_ref[i, 1], alt]), np.array([self.home[i, 0], self.home[i, 1], alt])]
+        self._start_task(i, t, pts, THEN_LAND, RTL)
+
+    def _stop(self, i, t):
+        """Brake to rest along the current setpoint (free end position, zero end velocity/acceleration)."""
+        p = self.params
+        self.queue[i] = []
+        speed = float(np.linalg.norm(self.v_ref[i]))
+        duration = max(p.min_leg_s, 2.0 * speed / p.horizontal_accel)
+        prim = planner.generate(self.p_ref[i], self.v_ref[i], self.a_ref[i], self.p_ref[i], 0.0, 0.0, duration,
+                                fix_pos=False)
+        self._install(i, t, prim, 0)
+        self.target[i] = prim.position(prim.duration)[0]
+
+    # -- planning -------------------------------------------------------------------------------
+    def _leg_duration(self, start: np.ndarray, goal: np.ndarray, vz_limit: float) -> float:
+        p = self.params
+        d = goal - start
+        th = planner.rest_to_rest_duration(np.hypot(d[0], d[1]), p.cruise_speed, p.horizontal_accel, p.min_leg_s)
+        tv = planner.rest_to_rest_duration(abs(d[2]), vz_limit, p.vertical_accel, p.min_leg_s)
+        return float(max(th, tv))
+
+    def _plan_next(self, i: int, t: float) -> None:
+        p = self.params
+        if not self.queue[i]:
+            self.leg_active[i] = False
+            return
+        goal = self.queue[i][0]
+        start = self.p_ref[i].copy()
+        if self.mode[i] == LAND:
+            vz = p.land_speed if goal[2] <= 0.0 else p.descent_speed
+        else:
+            vz = p.climb_speed if goal[2] >= start[2] else p.descent_speed
+        duration = self._leg_duration(start, goal, vz)
+        for _ in range(10):
+            prim = planner.generate(start, self.v_ref[i], self.a_ref[i], goal, 0.0, 0.0, duration)
+            verdict = planner.input_feasibility(prim, p.thrust_min, p.thrust_max, p.body_rate_max)[0]
+            above_ground = planner.plane_feasibility(prim, (0.0, 0.0, -1e-6), (0.0, 0.0, 1.0))[0]
+            if verdict == planner.FEASIBLE and above_ground:
+                break
+            duration *= 1.3
+        self._install(i, t, prim, 0)
+        self.target[i] = goal
+        self.leg_active[i] = True
+
+    def _install(self, i: int, t: float, prim: planner.Primitives, row: int) -> None:
+        self.t_start[i] = t
+        self.duration[i] = prim.duration[row]
+        self.p0[i] = prim.p0[row]
+        self.v0[i] = prim.v0[row]
+        self.a0[i] = prim.a0[row]
+        self.alpha[i] = prim.alpha[row]
+        self.beta[i] = prim.beta[row]
+        self.gamma[i] = prim.gamma[row]
+
+    # -- the periodic tick -----------------------------------------------------------------------
+    def update(self, t: float, est_pos: np.ndarray, est_vel: np.ndarray, est_eph: np.ndarray,
+               est_ok: np.ndarray, collective_cmd: np.ndarray, dt: float) -> None:
+        """Run the mode logic at time t (called at the autopilot rate, every dt seconds)."""
+        p = self.params
+        leg_done = self.t_start + self.duration <= t
+        # takeoff when due and the estimator is ready
+        due = (~self.armed) & (t >= self.takeoff_time) & est_ok
+        for i in np.flatnonzero(due):
+            self.armed[i] = True
+            self.failsafe[i] = False
+            self.p_ref[i] = est_pos[i]
+            self.p_ref[i, 2] = max(est_pos[i, 2], 0.0)
+            self.v_ref[i] = 0.0
+            self.a_ref[i] = 0.0
+            self.events.append(Event(t, i, "armed", ""))
+            self.takeoff_time[i] = np.inf
+            then = THEN_MISSION if len(self.missions[i]) else THEN_HOLD
+            goal = np.array([self.p_ref[i, 0], self.p_ref[i, 1], self.takeoff_alt[i]])
+            self._start_task(i, t, [goal], then, TAKEOFF)
+        # failsafe: estimate unusable -> hold, then land (PX4 COM_POS_FS_EPH / COM_FAIL_ACT_T)
+        bad = self.armed & ((est_eph > p.failsafe_eph_m) | ~est_ok)
+        for i in np.flatnonzero(bad & ~self.failsafe):
+            self.failsafe[i] = True
+            self.failsafe_since[i] = t
+            self.events.append(Event(t, i, "failsafe", f"position estimate unusable (eph {est_eph[i]:.1f} m)"))
+            self._stop(i, t)
+            self._set_mode(i, HOLD, t, "failsafe")
+        for i in np.flatnonzero(self.failsafe & self.armed & (self.mode == HOLD)):
+            if t - self.failsafe_since[i] >= p.failsafe_hold_s:
+                self.events.append(Event(t, i, "failsafe_action", "land"))
+                self._land(i, t)
+        # legs that are over: next target, or the task's follow-up action
+        near = np.linalg.norm(est_pos - self.target, axis=1) <= p.acceptance_radius
+        for i in np.flatnonzero(self.armed & self.leg_active & leg_done & near):
+            self.queue[i].pop(0)
+            if self.mode[i] == MISSION:
+                self.mission_progress[i] += 1
+                self.events.append(Event(t, i, "waypoint_reached", str(int(self.mission_progress[i]))))
+            if self.queue[i]:
+                self._plan_next(i, t)
+                continue
+            self.leg_active[i] = False
+            then = self.then[i]
+            if self.mode[i] == LAND:
+                self.touchdown[i] = True
+                self.post_vel[i] = (0.0, 0.0, -p.touchdown_speed)
+            elif then == THEN_MISSION:
+                self._start_mission(i, t)
+            elif then == THEN_LAND:
+                self._land(i, t)
+            elif then == THEN_RTL:
+                self._rtl(i, t)
+            else:
+                self._set_mode(i, HOLD, t)
+        # land detector: touching down, slow vertically, collective well below hover, for a while
+        contact = self.armed & self.touchdown & (np.abs(est_vel[:, 2]) < p.land_max_vz) \
+            & (collective_cmd < p.land_thrust_ratio * self.hover_thrust)
+        self.land_timer = np.where(contact, self.land_timer + dt, 0.0)
+        for i in np.flatnonzero(self.land_timer >= p.land_trigger_s):
+            self.armed[i] = False
+            self.touchdown[i] = False
+            self.post_vel[i] = 0.0
+            self.land_timer[i] = 0.0
+            self.events.append(Event(t, i, "landed", ""))
+            self._set_mode(i, ON_GROUND, t)
+
+    def setpoints(self, t: float) -> None:
+        """Sample the current setpoints into p_ref, v_ref, a_ref."""
+        sample_setpoints(t, self.t_start, self.duration, self.p0, self.v0, self.a0, self.alpha, self.beta,
+                         self.gamma, self.post_vel, self.p_ref, self.v_ref, self.a_ref)
+
+    @property
+    def tracking(self) -> np.ndarray:
+        """Vehicles whose true position is meant to follow the plan now (airborne, not touching down)."""
+        return self.armed & ~self.touchdown

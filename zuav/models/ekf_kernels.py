@@ -1,0 +1,252 @@
+"""Compiled kernels of the error-state EKF (see zuav.models.estimator for the model and its sources).
+
+Error state (15): 0..2 position, 3..5 velocity (world ENU), 6..8 attitude error as a world-frame small
+angle (R_true = Exp(dtheta) R_est), 9..11 gyro bias, 12..14 accelerometer bias (body FLU).
+Every kernel loops over vehicles; one vehicle's arithmetic never depends on another's, so a batch of
+N gives bit-for-bit the numbers of N single-vehicle runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+NX = 15
+IP, IV, IA, IBG, IBA = 0, 3, 6, 9, 12
+
+
+@numba.njit(cache=True)
+def _so3_exp(wx, wy, wz, out):
+    """Rodrigues' formula: out = Exp([w]x)."""
+    th2 = wx * wx + wy * wy + wz * wz
+    th = math.sqrt(th2)
+    if th < 1e-9:
+        a = 1.0 - th2 / 6.0
+        b = 0.5 - th2 / 24.0
+    else:
+        a = math.sin(th) / th
+        b = (1.0 - math.cos(th)) / th2
+    out[0, 0] = 1.0 - b * (wy * wy + wz * wz)
+    out[0, 1] = -a * wz + b * wx * wy
+    out[0, 2] = a * wy + b * wx * wz
+    out[1, 0] = a * wz + b * wx * wy
+    out[1, 1] = 1.0 - b * (wx * wx + wz * wz)
+    out[1, 2] = -a * wx + b * wy * wz
+    out[2, 0] = -a * wy + b * wx * wz
+    out[2, 1] = a * wx + b * wy * wz
+    out[2, 2] = 1.0 - b * (wx * wx + wy * wy)
+
+
+@numba.njit(cache=True)
+def _orthonormalise(r):
+    """Gram-Schmidt on the columns of r, in place (keeps R a rotation against rounding drift)."""
+    n0 = math.sqrt(r[0, 0] ** 2 + r[1, 0] ** 2 + r[2, 0] ** 2)
+    for i in range(3):
+        r[i, 0] /= n0
+    d = r[0, 0] * r[0, 1] + r[1, 0] * r[1, 1] + r[2, 0] * r[2, 1]
+    for i in range(3):
+        r[i, 1] -= d * r[i, 0]
+    n1 = math.sqrt(r[0, 1] ** 2 + r[1, 1] ** 2 + r[2, 1] ** 2)
+    for i in range(3):
+        r[i, 1] /= n1
+    r[0, 2] = r[1, 0] * r[2, 1] - r[2, 0] * r[1, 1]
+    r[1, 2] = r[2, 0] * r[0, 1] - r[0, 0] * r[2, 1]
+    r[2, 2] = r[0, 0] * r[1, 1] - r[1, 0] * r[0, 1]
+
+
+@numba.njit(cache=True)
+def predict(pos, vel, rot, bg, ba, cov, gyro, accel, dt, gravity, q_gyro, q_accel, q_gyro_bias, q_accel_bias,
+            active):
+    """Strapdown propagation and covariance prediction over dt for vehicles with active[v]."""
+    n = pos.shape[0]
+    dr = np.empty((3, 3))
+    rn = np.empty((3, 3))
+    m = np.empty((NX, NX))
+    s = np.empty((3, 3))
+    for v in range(n):
+        if not active[v]:
+            continue
+        r = rot[v]
+        p = cov[v]
+        wx = gyro[v, 0] - bg[v, 0]
+        wy = gyro[v, 1] - bg[v, 1]
+        wz = gyro[v, 2] - bg[v, 2]
+        fx = accel[v, 0] - ba[v, 0]
+        fy = accel[v, 1] - ba[v, 1]
+        fz = accel[v, 2] - ba[v, 2]
+        # specific force in world frame
+        fw0 = r[0, 0] * fx + r[0, 1] * fy + r[0, 2] * fz
+        fw1 = r[1, 0] * fx + r[1, 1] * fy + r[1, 2] * fz
+        fw2 = r[2, 0] * fx + r[2, 1] * fy + r[2, 2] * fz
+        a0, a1, a2 = fw0, fw1, fw2 - gravity
+        pos[v, 0] += vel[v, 0] * dt + 0.5 * a0 * dt * dt
+        pos[v, 1] += vel[v, 1] * dt + 0.5 * a1 * dt * dt
+        pos[v, 2] += vel[v, 2] * dt + 0.5 * a2 * dt * dt
+        vel[v, 0] += a0 * dt
+        vel[v, 1] += a1 * dt
+        vel[v, 2] += a2 * dt
+        # skew matrix S = [R f]x
+        s[0, 0] = 0.0
+        s[0, 1] = -fw2
+        s[0, 2] = fw1
+        s[1, 0] = fw2
+        s[1, 1] = 0.0
+        s[1, 2] = -fw0
+        s[2, 0] = -fw1
+        s[2, 1] = fw0
+        s[2, 2] = 0.0
+        # M = F P with F = I + A dt; A: dp' = dv, dv' = -S dth - R dba, dth' = -R dbg
+        for j in range(NX):
+            for i in range(NX):
+                m[i, j] = p[i, j]
+            for i in range(3):
+                m[IP + i, j] += dt * p[IV + i, j]
+                acc_v = 0.0
+                acc_a = 0.0
+                for k in range(3):
+                    acc_v -= s[i, k] * p[IA + k, j] + r[i, k] * p[IBA + k, j]
+                    acc_a -= r[i, k] * p[IBG + k, j]
+                m[IV + i, j] += dt * acc_v
+                m[IA + i, j] += dt * acc_a
+        # P = M F^T = M + dt M A^T
+        for i in range(NX):
+            for j in range(NX):
+                p[i, j] = m[i, j]
+            for j in range(3):
+                p[i, IP + j] += dt * m[i, IV + j]
+                acc_v = 0.0
+                acc_a = 0.0
+                for k in range(3):
+                    acc_v -= m[i, IA + k] * s[j, k] + m[i, IBA + k] * r[j, k]
+                    acc_a -= m[i, IBG + k] * r[j, k]
+                p[i, IV + j] += dt * acc_v
+                p[i, IA + j] += dt * acc_a
+        # process noise (PX4 EKF2 style: per-step standard deviations of delta angle / delta velocity)
+        qv = (q_accel * dt) ** 2
+        qa = (q_gyro * dt) ** 2
+        qbg = (q_gyro_bias * dt) ** 2
+        qba = (q_accel_bias * dt) ** 2
+        for i in range(3):
+            p[IV + i, IV + i] += qv
+            p[IA + i, IA + i] += qa
+            p[IBG + i, IBG + i] += qbg
+            p[IBA + i, IBA + i] += qba
+        for i in range(NX):
+            for j in range(i + 1, NX):
+                x = 0.5 * (p[i, j] + p[j, i])
+                p[i, j] = x
+                p[j, i] = x
+        # attitude: R <- R Exp(w dt)
+        _so3_exp(wx * dt, wy * dt, wz * dt, dr)
+        for i in range(3):
+            for j in range(3):
+                rn[i, j] = r[i, 0] * dr[0, j] + r[i, 1] * dr[1, j] + r[i, 2] * dr[2, j]
+        _orthonormalise(rn)
+        for i in range(3):
+            for j in range(3):
+                r[i, j] = rn[i, j]
+
+
+@numba.njit(cache=True)
+def _fuse_scalar(p, dx, h, innov, var_r, ph):
+    """Sequential scalar Kalman update of error dx and covariance p; returns the innovation variance."""
+    for i in range(NX):
+        acc = 0.0
+        for j in range(NX):
+            if h[j] != 0.0:
+                acc += p[i, j] * h[j]
+        ph[i] = acc
+    s = var_r
+    resid = innov
+    for j in range(NX):
+        if h[j] != 0.0:
+            s += h[j] * ph[j]
+            resid -= h[j] * dx[j]
+    for i in range(NX):
+        k = ph[i] / s
+        dx[i] += k * resid
+        for j in range(NX):
+            p[i, j] -= k * ph[j]
+    return s
+
+
+@numba.njit(cache=True)
+def _innovation_variance(p, h, var_r):
+    s = var_r
+    for i in range(NX):
+        if h[i] != 0.0:
+            for j in range(NX):
+                if h[j] != 0.0:
+                    s += h[i] * p[i, j] * h[j]
+    return s
+
+
+@numba.njit(cache=True)
+def _inject(v, dx, pos, vel, rot, bg, ba):
+    dr = np.empty((3, 3))
+    rn = np.empty((3, 3))
+    for i in range(3):
+        pos[v, i] += dx[IP + i]
+        vel[v, i] += dx[IV + i]
+        bg[v, i] += dx[IBG + i]
+        ba[v, i] += dx[IBA + i]
+    _so3_exp(dx[IA], dx[IA + 1], dx[IA + 2], dr)
+    r = rot[v]
+    for i in range(3):
+        for j in range(3):
+            rn[i, j] = dr[i, 0] * r[0, j] + dr[i, 1] * r[1, j] + dr[i, 2] * r[2, j]
+    _orthonormalise(rn)
+    for i in range(3):
+        for j in range(3):
+            r[i, j] = rn[i, j]
+
+
+@numba.njit(cache=True)
+def fuse_group(pos, vel, rot, bg, ba, cov, h_rows, innov, var_r, gate, has_data,
+               out_innov, out_var, out_ratio, out_accepted, col0, groups):
+    """Gate and fuse a set of scalar measurements per vehicle.
+
+    h_rows (N, M, 15), innov (N, M) innovations at the current estimate, var_r (N, M) measurement
+    variances, gate (M,) gates in standard deviations, groups (M,) group ids: all measurements of a
+    group are accepted or rejected together, on the largest test ratio innov^2 / (gate^2 var) (PX4
+    EKF2). Writes innovations, variances, ratios and acceptance into columns col0.. of the outputs.
+    """
+    n = pos.shape[0]
+    nm = innov.shape[1]
+    dx = np.zeros(NX)
+    ph = np.zeros(NX)
+    ratio = np.zeros(nm)
+    for v in range(n):
+        if not has_data[v]:
+            continue
+        p = cov[v]
+        for k in range(nm):
+            s = _innovation_variance(p, h_rows[v, k], var_r[v, k])
+            ratio[k] = innov[v, k] ** 2 / (gate[k] ** 2 * s)
+            out_innov[v, col0 + k] = innov[v, k]
+            out_var[v, col0 + k] = s
+            out_ratio[v, col0 + k] = ratio[k]
+        for i in range(NX):
+            dx[i] = 0.0
+        fused = False
+        for k in range(nm):
+            worst = 0.0
+            for k2 in range(nm):
+                if groups[k2] == groups[k] and ratio[k2] > worst:
+                    worst = ratio[k2]
+            ok = worst <= 1.0
+            out_accepted[v, col0 + k] = ok
+            if ok:
+                _fuse_scalar(p, dx, h_rows[v, k], innov[v, k], var_r[v, k], ph)
+                fused = True
+        if fused:
+            for i in range(NX):
+                for j in range(i + 1, NX):
+                    x = 0.5 * (p[i, j] + p[j, i])
+                    p[i, j] = x
+                    p[j, i] = x
+                if p[i, i] < 1e-12:
+                    p[i, i] = 1e-12
+            _inject(v, dx, pos, vel, rot, bg, ba)

@@ -1,0 +1,272 @@
+"""Onboard state estimator: an error-state EKF fusing IMU, GNSS, barometer, magnetometer, flow, range.
+
+The nominal state (position, velocity in ENU, attitude, gyro and accelerometer biases) is propagated
+with the IMU; a 15-state error covariance is predicted with the linearised strapdown equations and
+corrected by sequential scalar fusions. Each fusion has PX4 EKF2's innovation test: the test ratio is
+innov^2 / (gate^2 * innov_var) and a measurement is rejected when it exceeds 1; the gates and noise
+floors are PX4's defaults (PX4-Autopilot src/modules/ekf2/params_*.yaml, ../shared/reference/
+attacks-remoteid.md §1.3). When GNSS position (velocity) has been rejected for 7 s, the filter resets
+to the GNSS measurement as EKF2 does (reset_timeout_max = 7e6 us), which is what lets an overt spoofer
+capture the vehicle after a jump.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from zuav.models import ekf_kernels as k
+from zuav.models.frames import euler_to_rotation, rotation_to_euler, wrap_pi
+
+# Columns of the innovation arrays
+INNOVATION_NAMES = (
+    "gnss_pos_e", "gnss_pos_n", "gnss_pos_u", "gnss_vel_e", "gnss_vel_n", "gnss_vel_u",
+    "baro_hgt", "mag_heading", "range_hgt", "flow_x", "flow_y",
+)
+C_GNSS_POS, C_GNSS_VEL, C_BARO, C_HEADING, C_RANGE, C_FLOW = 0, 3, 6, 7, 8, 9
+N_INNOV = len(INNOVATION_NAMES)
+
+
+@dataclass(frozen=True)
+class EkfParams:
+    gyro_noise: float = 0.015  # rad/s, EKF2_GYR_NOISE
+    accel_noise: float = 0.35  # m/s^2, EKF2_ACC_NOISE
+    gyro_bias_noise: float = 0.001  # rad/s^2, EKF2_GYR_B_NOISE
+    accel_bias_noise: float = 0.003  # m/s^3, EKF2_ACC_B_NOISE
+    gps_pos_noise: float = 0.5  # m, EKF2_GPS_P_NOISE (floor on the receiver's eph)
+    gps_vel_noise: float = 0.3  # m/s, EKF2_GPS_V_NOISE (floor on sacc)
+    gps_pos_gate: float = 5.0  # SD, EKF2_GPS_P_GATE
+    gps_vel_gate: float = 5.0  # SD, EKF2_GPS_V_GATE
+    baro_noise: float = 3.5  # m, EKF2_BARO_NOISE
+    baro_gate: float = 5.0  # SD, EKF2_BARO_GATE
+    heading_noise: float = 0.3  # rad, EKF2_HEAD_NOISE
+    heading_gate: float = 2.6  # SD, EKF2_HDG_GATE
+    range_noise: float = 0.1  # m, EKF2_RNG_NOISE
+    range_gate: float = 5.0  # SD, EKF2_RNG_GATE
+    range_max_height: float = 5.0  # m, EKF2_RNG_A_HMAX: range aiding only below this height
+    flow_noise: float = 0.15  # rad/s, EKF2_OF_N_MIN
+    flow_gate: float = 3.0  # SD, EKF2_OF_GATE
+    reset_timeout_s: float = 7.0  # s, EKF2 reset_timeout_max (hard-coded 7e6 us)
+    init_tilt_sigma: float = 0.1  # rad, EKF2_ANGERR_INIT
+    init_gyro_bias_sigma: float = 0.1  # rad/s, EKF2_GBIAS_INIT
+    init_accel_bias_sigma: float = 0.2  # m/s^2, EKF2_ABIAS_INIT
+    init_vel_sigma: float = 0.5  # m/s [D]
+    gravity: float = 9.80665
+
+
+@numba.njit(cache=True)
+def _euler_all(rot, out):
+    for v in range(rot.shape[0]):
+        r, p, y = rotation_to_euler(rot[v])
+        out[v, 0] = r
+        out[v, 1] = p
+        out[v, 2] = y
+
+
+@numba.njit(cache=True)
+def _heading_innovation(rot, mag, declination, out):
+    """Innovation of the magnetic heading (tilt-compensated with the estimated roll and pitch)."""
+    for v in range(rot.shape[0]):
+        roll, pitch, yaw = rotation_to_euler(rot[v])
+        cr, sr = math.cos(roll), math.sin(roll)
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        mx, my, mz = mag[v, 0], mag[v, 1], mag[v, 2]
+        # m_level = Ry(pitch) Rx(roll) m_body
+        y1 = cr * my - sr * mz
+        z1 = sr * my + cr * mz
+        lx = cp * mx + sp * z1
+        ly = y1
+        yaw_meas = 0.5 * math.pi - declination - math.atan2(ly, lx)
+        out[v] = wrap_pi(yaw_meas - yaw)
+
+
+@numba.njit(cache=True)
+def _align(accel, mag, declination, rot_out):
+    """Initial attitude from a resting accelerometer (tilt) and the magnetometer (heading)."""
+    for v in range(accel.shape[0]):
+        fx, fy, fz = accel[v, 0], accel[v, 1], accel[v, 2]
+        roll = math.atan2(fy, fz)
+        pitch = math.atan2(-fx, math.sqrt(fy * fy + fz * fz))
+        cr, sr = math.cos(roll), math.sin(roll)
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        y1 = cr * mag[v, 1] - sr * mag[v, 2]
+        z1 = sr * mag[v, 1] + cr * mag[v, 2]
+        lx = cp * mag[v, 0] + sp * z1
+        yaw = wrap_pi(0.5 * math.pi - declination - math.atan2(y1, lx))
+        euler_to_rotation(roll, pitch, yaw, rot_out[v])
+
+
+class Ekf:
+    """EKF of N vehicles. Arrays are public so runtimes and tests can read them without copies."""
+
+    def __init__(self, params: EkfParams, n: int, declination_rad: float) -> None:
+        self.params = params
+        self.n = n
+        self.declination = declination_rad
+        self.pos = np.zeros((n, 3))
+        self.vel = np.zeros((n, 3))
+        self.rot = np.tile(np.eye(3), (n, 1, 1))
+        self.gyro_bias = np.zeros((n, 3))
+        self.accel_bias = np.zeros((n, 3))
+        self.cov = np.tile(np.eye(k.NX), (n, 1, 1))
+        self.initialised = np.zeros(n, dtype=bool)
+        self.baro_offset = np.zeros(n)
+        self.innov = np.zeros((n, N_INNOV))
+        self.innov_var = np.zeros((n, N_INNOV))
+        self.test_ratio = np.zeros((n, N_INNOV))
+        self.accepted = np.zeros((n, N_INNOV), dtype=bool)
+        self.last_gnss_pos_fused_t = np.zeros(n)
+        self.last_gnss_vel_fused_t = np.zeros(n)
+        self.gnss_pos_resets = np.zeros(n, dtype=np.int64)
+        self.gnss_vel_resets = np.zeros(n, dtype=np.int64)
+        self.rates = np.zeros((n, 3))
+        self._euler = np.zeros((n, 3))
+        self._euler_stale = True
+        self._h_cache: dict[tuple[int, int], np.ndarray] = {}
+
+    # -- initialisation ----------------------------------------------------------------------
+    def initialise(self, mask: np.ndarray, pos_enu: np.ndarray, accel: np.ndarray, mag: np.ndarray,
+                   baro_alt: np.ndarray, eph: np.ndarray, epv: np.ndarray, t: float) -> None:
+        """Align vehicles in ``mask`` at rest: tilt from gravity, heading from the magnetometer."""
+        idx = np.flatnonzero(mask & ~self.initialised)
+        if idx.size == 0:
+            return
+        p = self.params
+        rot = np.empty((idx.size, 3, 3))
+        _align(np.ascontiguousarray(accel[idx]), np.ascontiguousarray(mag[idx]), self.declination, rot)
+        self.rot[idx] = rot
+        self.pos[idx] = pos_enu[idx]
+        self.vel[idx] = 0.0
+        self.baro_offset[idx] = baro_alt[idx] - pos_enu[idx, 2]
+        sig = np.concatenate([
+            np.stack([np.maximum(eph[idx], p.gps_pos_noise)] * 2 + [np.maximum(epv[idx], p.gps_pos_noise)], 1),
+            np.full((idx.size, 3), p.init_vel_sigma),
+            np.full((idx.size, 3), p.init_tilt_sigma),
+            np.full((idx.size, 3), p.init_gyro_bias_sigma),
+            np.full((idx.size, 3), p.init_accel_bias_sigma),
+        ], axis=1)
+        self.cov[idx] = np.einsum("ni,ij->nij", sig ** 2, np.eye(k.NX))
+        self.last_gnss_pos_fused_t[idx] = t
+        self.last_gnss_vel_fused_t[idx] = t
+        self.initialised[idx] = True
+        self._euler_stale = True
+
+    # -- prediction ---------------------------------------------------------------------------
+    def predict(self, gyro: np.ndarray, accel: np.ndarray, dt: float) -> None:
+        p = self.params
+        k.predict(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov, gyro, accel, dt,
+                  p.gravity, p.gyro_noise, p.accel_noise, p.gyro_bias_noise, p.accel_bias_noise, self.initialised)
+        np.subtract(gyro, self.gyro_bias, out=self.rates)
+        self._euler_stale = True
+
+    # -- fusions ------------------------------------------------------------------------------
+    def _h(self, m: int, entries: tuple) -> np.ndarray:
+        """(N, m, 15) observation rows with constant entries [(row, state, value), ...]."""
+        key = (m, hash(entries))
+        h = self._h_cache.get(key)
+        if h is None:
+            h = np.zeros((self.n, m, k.NX))
+            for row, col, val in entries:
+                h[:, row, col] = val
+            self._h_cache[key] = h
+        return h
+
+    def _fuse(self, h, innov, var, gates, groups, has_data, col0):
+        k.fuse_group(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov, h,
+                     np.ascontiguousarray(innov), np.ascontiguousarray(var), np.asarray(gates, float),
+                     has_data & self.initialised, self.innov, self.innov_var, self.test_ratio, self.accepted,
+                     col0, np.asarray(groups, np.int64))
+        self._euler_stale = True
+
+    def fuse_gnss(self, pos_enu: np.ndarray, vel_enu: np.ndarray, eph: np.ndarray, epv: np.ndarray,
+                  sacc: np.ndarray, has_fix: np.ndarray, t: float) -> None:
+        """GNSS position and velocity (ENU), with the 7-s reset to GNSS after continuous rejection."""
+        p = self.params
+        var_h = np.maximum(eph, p.gps_pos_noise) ** 2
+        var_v = np.maximum(1.5 * epv, p.gps_pos_noise) ** 2
+        var_pos = np.stack([var_h, var_h, var_v], axis=1)
+        h = self._h(3, ((0, 0, 1.0), (1, 1, 1.0), (2, 2, 1.0)))
+        self._fuse(h, pos_enu - self.pos, var_pos, (p.gps_pos_gate,) * 3, (0, 0, 1), has_fix, C_GNSS_POS)
+        var_sh = np.maximum(sacc, p.gps_vel_noise) ** 2
+        var_vel = np.stack([var_sh, var_sh, var_sh * 1.5 ** 2], axis=1)
+        h = self._h(3, ((0, 3, 1.0), (1, 4, 1.0), (2, 5, 1.0)))
+        self._fuse(h, vel_enu - self.vel, var_vel, (p.gps_vel_gate,) * 3, (0, 0, 1), has_fix, C_GNSS_VEL)
+        live = has_fix & self.initialised
+        pos_ok = live & self.accepted[:, C_GNSS_POS]
+        vel_ok = live & self.accepted[:, C_GNSS_VEL]
+        self.last_gnss_pos_fused_t[pos_ok] = t
+        self.last_gnss_vel_fused_t[vel_ok] = t
+        reset_pos = live & (t - self.last_gnss_pos_fused_t > p.reset_timeout_s)
+        reset_vel = live & (t - self.last_gnss_vel_fused_t > p.reset_timeout_s)
+        if reset_pos.any():
+            self._reset_block(reset_pos, 0, pos_enu, var_pos, self.pos)
+            self.gnss_pos_resets[reset_pos] += 1
+            self.last_gnss_pos_fused_t[reset_pos] = t
+        if reset_vel.any():
+            self._reset_block(reset_vel, 3, vel_enu, var_vel, self.vel)
+            self.gnss_vel_resets[reset_vel] += 1
+            self.last_gnss_vel_fused_t[reset_vel] = t
+
+    def _reset_block(self, mask, i0, value, var, target) -> None:
+        idx = np.flatnonzero(mask)
+        target[idx] = value[idx]
+        self.cov[idx, i0:i0 + 3, :] = 0.0
+        self.cov[idx, :, i0:i0 + 3] = 0.0
+        for j in range(3):
+            self.cov[idx, i0 + j, i0 + j] = var[idx, j]
+
+    def fuse_baro(self, baro_alt: np.ndarray, has_data: np.ndarray) -> None:
+        p = self.params
+        innov = (baro_alt - self.baro_offset - self.pos[:, 2])[:, None]
+        var = np.full((self.n, 1), p.baro_noise ** 2)
+        self._fuse(self._h(1, ((0, 2, 1.0),)), innov, var, (p.baro_gate,), (0,), has_data, C_BARO)
+
+    def fuse_heading(self, mag_body: np.ndarray, has_data: np.ndarray) -> None:
+        p = self.params
+        innov = np.empty(self.n)
+        _heading_innovation(self.rot, np.ascontiguousarray(mag_body), self.declination, innov)
+        var = np.full((self.n, 1), p.heading_noise ** 2)
+        self._fuse(self._h(1, ((0, 8, 1.0),)), innov[:, None], var, (p.heading_gate,), (0,), has_data,
+                   C_HEADING)
+
+    def fuse_range(self, distance: np.ndarray, valid: np.ndarray) -> None:
+        p = self.params
+        height = distance * self.rot[:, 2, 2]
+        use = valid & (height < p.range_max_height)
+        innov = (height - self.pos[:, 2])[:, None]
+        var = np.full((self.n, 1), p.range_noise ** 2)
+        self._fuse(self._h(1, ((0, 2, 1.0),)), innov, var, (p.range_gate,), (0,), use, C_RANGE)
+
+    def fuse_flow(self, flow: np.ndarray, quality: np.ndarray, distance: np.ndarray, range_valid: np.ndarray):
+        """Translational flow = (R^T v)_xy / distance; fused with the rangefinder's distance."""
+        p = self.params
+        use = (quality > 0) & range_valid & (distance < p.range_max_height) & (distance > 0.3)
+        d = np.where(use, distance, 1.0)
+        v_body = np.einsum("nji,nj->ni", self.rot, self.vel)
+        innov = flow - v_body[:, 0:2] / d[:, None]
+        h = np.zeros((self.n, 2, k.NX))
+        h[:, 0, 3:6] = self.rot[:, :, 0] / d[:, None]
+        h[:, 1, 3:6] = self.rot[:, :, 1] / d[:, None]
+        var = np.full((self.n, 2), p.flow_noise ** 2)
+        self._fuse(h, innov, var, (p.flow_gate,) * 2, (0, 0), use, C_FLOW)
+
+    # -- outputs ------------------------------------------------------------------------------
+    @property
+    def euler(self) -> np.ndarray:
+        """(N, 3) estimated roll, pitch, yaw."""
+        if self._euler_stale:
+            _euler_all(self.rot, self._euler)
+            self._euler_stale = False
+        return self._euler
+
+    @property
+    def pos_sigma_h(self) -> np.ndarray:
+        """1-sigma horizontal position uncertainty (the larger axis) [m], PX4's eph."""
+        return np.sqrt(np.maximum(self.cov[:, 0, 0], self.cov[:, 1, 1]))
+
+    @property
+    def pos_sigma_v(self) -> np.ndarray:
+        return np.sqrt(self.cov[:, 2, 2])

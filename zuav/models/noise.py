@@ -1,0 +1,53 @@
+"""Per-vehicle random streams.
+
+DESIGN.md §3: each vehicle's randomness comes from its own generator, seeded from the scenario's seed
+and the vehicle's id, so a vehicle draws the same numbers whether it is stepped alone in its own
+process or among thousands in the batch runtime. Every noise source of a vehicle has its own stream
+(``stream`` below), and draws are buffered in fixed-size chunks so that a vectorised step costs one
+generator call per vehicle per chunk, not per step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# One stream id per noise source; never reorder (it would change every recorded run).
+STREAM_IMU = 1
+STREAM_GNSS = 2
+STREAM_BARO = 3
+STREAM_MAG = 4
+STREAM_RANGE = 5
+STREAM_FLOW = 6
+STREAM_IMU_TURN_ON = 7
+STREAM_BARO_TURN_ON = 8
+
+
+def vehicle_generator(seed: int, vehicle_id: int, stream: int) -> np.random.Generator:
+    """The generator of one noise stream of one vehicle."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), int(vehicle_id), int(stream)])))
+
+
+class NoiseBank:
+    """Standard-normal draws of shape (N, dim) per call, each row from its own vehicle's stream."""
+
+    def __init__(self, seed: int, vehicle_ids, stream: int, dim: int, chunk: int = 256) -> None:
+        self._gens = [vehicle_generator(seed, vid, stream) for vid in vehicle_ids]
+        self.dim = dim
+        self.chunk = chunk
+        self._buf = np.empty((len(self._gens), chunk, dim))
+        self._next = chunk
+
+    def draw(self) -> np.ndarray:
+        """Next (N, dim) block of independent standard normals."""
+        if self._next == self.chunk:
+            for i, g in enumerate(self._gens):
+                self._buf[i] = g.standard_normal((self.chunk, self.dim))
+            self._next = 0
+        out = self._buf[:, self._next, :]
+        self._next += 1
+        return out
+
+
+def turn_on_draw(seed: int, vehicle_ids, stream: int, dim: int) -> np.ndarray:
+    """One (N, dim) standard-normal draw per vehicle from a stream used only once (turn-on biases)."""
+    return np.stack([vehicle_generator(seed, vid, stream).standard_normal(dim) for vid in vehicle_ids])

@@ -1,0 +1,144 @@
+"""GNSS receiver: WGS84 position, NED velocity, fix quality from a simple constellation.
+
+Each visible satellite has a carrier-to-noise density C/N0 that falls with elevation; an RF jammer
+(attacks, later) lowers the effective C/N0 through (C/N0)_eff = [(C/N0)^-1 + (J/S)/(Q R_c)]^-1
+(Kaplan & Hegarty, *Understanding GPS*). A satellite is tracked while its C/N0 stays above the PLL
+threshold and re-acquired only above the higher acquisition threshold (hysteresis). The tracked set
+gives the DOPs; the DOPs and the code-tracking noise at the mean C/N0 scale the position noise.
+The constellation is frozen for the run (minutes of flight), the same sky for every vehicle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from zuav.models.frames import GeodeticOrigin, enu_to_ned
+from zuav.models.noise import NoiseBank
+
+CHIP_RATE = 1.023e6  # GPS L1 C/A chips per second (IS-GPS-200)
+CHIP_LENGTH_M = 299_792_458.0 / CHIP_RATE  # 293.05 m
+
+# (azimuth, elevation) in degrees of the satellites in view: a typical open-sky geometry of 12
+# satellites spread in azimuth, 3 of them below 20 deg elevation. [D]
+DEFAULT_SKY = (
+    (0.0, 78.0), (40.0, 35.0), (95.0, 58.0), (140.0, 22.0), (185.0, 47.0), (230.0, 14.0),
+    (275.0, 62.0), (320.0, 28.0), (15.0, 18.0), (165.0, 71.0), (255.0, 36.0), (110.0, 12.0),
+)
+
+
+@dataclass(frozen=True)
+class GnssParams:
+    rate_hz: float = 10.0  # u-blox M9N/F9P navigation rate setting (up to 25 Hz per datasheets)
+    sigma_h_m: float = 0.3  # [D] per-axis horizontal noise with all satellites, a u-blox F9-class receiver with SBAS
+    sigma_v_m: float = 0.5  # [D] vertical noise, ~1.7x horizontal as VDOP/HDOP in open sky
+    sigma_vel_m_s: float = 0.05  # u-blox ZED-F9P datasheet velocity accuracy 0.05 m/s
+    cn0_zenith_dbhz: float = 48.0  # open-sky L1 C/A C/N0 40-50 dB-Hz (Kaplan & Hegarty)
+    cn0_horizon_dbhz: float = 35.0  # low-elevation C/N0 (~35 dB-Hz, ibid.)
+    track_threshold_dbhz: float = 28.0  # PLL tracking threshold 25-28 dB-Hz (ibid.)
+    acquire_threshold_dbhz: float = 33.0  # (re)acquisition threshold 30-35 dB-Hz (ibid.)
+    jammer_q: float = 2.0  # spectral separation coefficient, broadband noise jammer (ibid.)
+
+    @staticmethod
+    def ideal() -> "GnssParams":
+        return GnssParams(sigma_h_m=0.0, sigma_v_m=0.0, sigma_vel_m_s=0.0)
+
+
+def code_noise_m(cn0_dbhz: np.ndarray) -> np.ndarray:
+    """DLL thermal pseudorange noise [m] (Kaplan eq. 5.23 with B_n = 1 Hz, d = 0.5, T = 20 ms)."""
+    cn0 = 10.0 ** (np.asarray(cn0_dbhz) / 10.0)
+    bn, d, t = 1.0, 0.5, 0.02
+    chips = np.sqrt(bn * d / (2.0 * cn0) * (1.0 + 2.0 / (t * cn0 * (2.0 - d))))
+    return chips * CHIP_LENGTH_M
+
+
+def effective_cn0_dbhz(cn0_dbhz: np.ndarray, jam_to_signal_db: np.ndarray, q: float) -> np.ndarray:
+    """C/N0 under a jammer of the given J/S [dB] (broadcast over satellites)."""
+    cn0 = 10.0 ** (cn0_dbhz / 10.0)
+    js = 10.0 ** (jam_to_signal_db / 10.0)
+    return 10.0 * np.log10(1.0 / (1.0 / cn0 + js / (q * CHIP_RATE)))
+
+
+def dops(los_enu: np.ndarray, tracked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """HDOP and VDOP (N,) from line-of-sight unit vectors (S, 3) and tracked masks (N, S)."""
+    g = np.concatenate([-los_enu, np.ones((los_enu.shape[0], 1))], axis=1)  # (S, 4)
+    w = tracked.astype(float)
+    gtg = np.einsum("ns,si,sj->nij", w, g, g)
+    ok = tracked.sum(axis=1) >= 4
+    gtg[~ok] = np.eye(4)
+    q = np.linalg.inv(gtg)
+    hdop = np.where(ok, np.sqrt(q[:, 0, 0] + q[:, 1, 1]), np.inf)
+    vdop = np.where(ok, np.sqrt(q[:, 2, 2]), np.inf)
+    return hdop, vdop
+
+
+@dataclass
+class GnssFix:
+    """One epoch of N receivers, as a driver reports it (WGS84, NED velocity)."""
+
+    lat_deg: np.ndarray
+    lon_deg: np.ndarray
+    alt_m: np.ndarray
+    vel_ned: np.ndarray  # (N, 3) m/s
+    fix_type: np.ndarray  # 0 none, 2 2D, 3 3D (MAVLink GPS_FIX_TYPE)
+    satellites_used: np.ndarray
+    eph_m: np.ndarray  # 1-sigma horizontal position accuracy, per axis
+    epv_m: np.ndarray
+    sacc_m_s: np.ndarray
+    hdop: np.ndarray
+    vdop: np.ndarray
+    cn0_dbhz: np.ndarray  # (N, S) effective C/N0 per satellite in view
+
+
+class GnssReceiver:
+    def __init__(self, params: GnssParams, noise: NoiseBank, origin: GeodeticOrigin, n: int,
+                 sky: tuple = DEFAULT_SKY) -> None:
+        self.params = params
+        self.noise = noise  # dim 6: position ENU, velocity ENU
+        self.origin = origin
+        az = np.radians([s[0] for s in sky])
+        el = np.radians([s[1] for s in sky])
+        self.los_enu = np.stack([np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)], axis=1)
+        sin_min = math.sin(math.radians(5.0))
+        frac = (np.sin(el) - sin_min) / (1.0 - sin_min)
+        self.cn0_nominal = params.cn0_horizon_dbhz + (params.cn0_zenith_dbhz - params.cn0_horizon_dbhz) * frac
+        self.tracked = np.ones((n, len(sky)), dtype=bool)
+        all_tracked = np.ones((1, len(sky)), dtype=bool)
+        self.hdop_nominal, self.vdop_nominal = (float(x[0]) for x in dops(self.los_enu, all_tracked))
+        self.code_noise_nominal = float(code_noise_m(np.mean(self.cn0_nominal)))
+
+    def measure(self, pos_enu: np.ndarray, vel_enu: np.ndarray,
+                jam_to_signal_db: np.ndarray | None = None) -> GnssFix:
+        p = self.params
+        n = pos_enu.shape[0]
+        cn0 = np.broadcast_to(self.cn0_nominal, (n, self.cn0_nominal.size)).copy()
+        if jam_to_signal_db is not None:
+            cn0 = effective_cn0_dbhz(cn0, np.asarray(jam_to_signal_db, float)[:, None], p.jammer_q)
+        self.tracked = (cn0 >= p.track_threshold_dbhz) & (self.tracked | (cn0 >= p.acquire_threshold_dbhz))
+        used = self.tracked.sum(axis=1)
+        hdop, vdop = dops(self.los_enu, self.tracked)
+        mean_cn0 = np.where(used > 0, (cn0 * self.tracked).sum(axis=1) / np.maximum(used, 1), 0.0)
+        code_factor = code_noise_m(mean_cn0) / self.code_noise_nominal
+        sigma_h = p.sigma_h_m * hdop / self.hdop_nominal * code_factor
+        sigma_v = p.sigma_v_m * vdop / self.vdop_nominal * code_factor
+        sigma_vel = p.sigma_vel_m_s * code_factor
+        fix_type = np.where(used >= 4, 3, np.where(used == 3, 2, 0))
+        has_fix = fix_type == 3
+        w = self.noise.draw()
+        noisy = pos_enu.copy()
+        safe_h = np.where(has_fix, sigma_h, 0.0)
+        safe_v = np.where(has_fix, sigma_v, 0.0)
+        noisy[:, 0] += w[:, 0] * safe_h
+        noisy[:, 1] += w[:, 1] * safe_h
+        noisy[:, 2] += w[:, 2] * safe_v
+        vel = vel_enu + w[:, 3:6] * np.where(has_fix, sigma_vel, 0.0)[:, None]
+        lat, lon, alt = self.origin.enu_to_geodetic(noisy)
+        big = 9999.0  # what receivers report as accuracy without a fix
+        return GnssFix(
+            lat_deg=np.atleast_1d(lat), lon_deg=np.atleast_1d(lon), alt_m=np.atleast_1d(alt),
+            vel_ned=enu_to_ned(vel), fix_type=fix_type, satellites_used=used,
+            eph_m=np.where(has_fix, sigma_h, big), epv_m=np.where(has_fix, sigma_v, big),
+            sacc_m_s=np.where(has_fix, sigma_vel, big), hdop=hdop, vdop=vdop, cn0_dbhz=cn0,
+        )
