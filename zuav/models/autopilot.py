@@ -119,6 +119,7 @@ class Autopilot:
         self.mission_progress = np.zeros(n, dtype=np.int64)  # waypoints reached
         self.mission_active = np.zeros(n, dtype=bool)
         self.events: list[Event] = []
+        self._pending: list[int] = []
 
     # -- configuration and commands ----------------------------------------------------------
     def set_mission(self, i: int, waypoints: np.ndarray, takeoff_time: float, takeoff_alt: float,
@@ -165,6 +166,7 @@ class Autopilot:
                 self.takeoff_time[i] = min(self.takeoff_time[i], t)
         else:
             raise ValueError(f"unknown command {kind!r}; expected takeoff, goto, mission, hold, land or rtl")
+        self._plan_pending(t)
 
     # -- tasks ----------------------------------------------------------------------------------
     def _start_task(self, i, t, points, then, mode, detail=""):
@@ -173,7 +175,7 @@ class Autopilot:
         self.touchdown[i] = False
         self.post_vel[i] = 0.0
         self._set_mode(i, mode, t, detail)
-        self._plan_next(i, t)
+        self._pending.append(i)
 
     def _start_mission(self, i, t):
         wps = self.missions[i]
@@ -199,6 +201,7 @@ class Autopilot:
         """Brake to rest along the current setpoint (free end position, zero end velocity/acceleration)."""
         p = self.params
         self.queue[i] = []
+        self.leg_active[i] = False
         speed = float(np.linalg.norm(self.v_ref[i]))
         duration = max(p.min_leg_s, 2.0 * speed / p.horizontal_accel)
         prim = planner.generate(self.p_ref[i], self.v_ref[i], self.a_ref[i], self.p_ref[i], 0.0, 0.0, duration,
@@ -207,35 +210,47 @@ class Autopilot:
         self.target[i] = prim.position(prim.duration)[0]
 
     # -- planning -------------------------------------------------------------------------------
-    def _leg_duration(self, start: np.ndarray, goal: np.ndarray, vz_limit: float) -> float:
-        p = self.params
-        d = goal - start
-        th = planner.rest_to_rest_duration(np.hypot(d[0], d[1]), p.cruise_speed, p.horizontal_accel, p.min_leg_s)
-        tv = planner.rest_to_rest_duration(abs(d[2]), vz_limit, p.vertical_accel, p.min_leg_s)
-        return float(max(th, tv))
-
-    def _plan_next(self, i: int, t: float) -> None:
-        p = self.params
-        if not self.queue[i]:
-            self.leg_active[i] = False
+    def _plan_pending(self, t: float) -> None:
+        """Plan the next leg of every vehicle whose task changed, all in one vectorised batch."""
+        if not self._pending:
             return
-        goal = self.queue[i][0]
-        start = self.p_ref[i].copy()
-        if self.mode[i] == LAND:
-            vz = p.land_speed if goal[2] <= 0.0 else p.descent_speed
-        else:
-            vz = p.climb_speed if goal[2] >= start[2] else p.descent_speed
-        duration = self._leg_duration(start, goal, vz)
-        for _ in range(10):
-            prim = planner.generate(start, self.v_ref[i], self.a_ref[i], goal, 0.0, 0.0, duration)
-            verdict = planner.input_feasibility(prim, p.thrust_min, p.thrust_max, p.body_rate_max)[0]
-            above_ground = planner.plane_feasibility(prim, (0.0, 0.0, -1e-6), (0.0, 0.0, 1.0))[0]
-            if verdict == planner.FEASIBLE and above_ground:
+        idx = np.array(sorted(set(self._pending)), dtype=np.int64)
+        self._pending.clear()
+        has_goal = np.array([bool(self.queue[i]) for i in idx])
+        self.leg_active[idx[~has_goal]] = False
+        idx = idx[has_goal]
+        if idx.size == 0:
+            return
+        p = self.params
+        goal = np.array([self.queue[i][0] for i in idx])
+        start = self.p_ref[idx]
+        up = goal[:, 2] >= start[:, 2]
+        vz = np.where(up, p.climb_speed, p.descent_speed)
+        vz = np.where((self.mode[idx] == LAND) & (goal[:, 2] <= 0.0), p.land_speed, vz)
+        d = goal - start
+        duration = np.maximum(
+            planner.rest_to_rest_duration(np.hypot(d[:, 0], d[:, 1]), p.cruise_speed, p.horizontal_accel, p.min_leg_s),
+            np.maximum.reduce([1.875 * np.abs(d[:, 2]) / vz,
+                               np.sqrt(10.0 / np.sqrt(3.0) * np.abs(d[:, 2]) / p.vertical_accel),
+                               np.full(idx.size, p.min_leg_s)]))
+        todo = np.arange(idx.size)
+        for attempt in range(10):
+            sel = idx[todo]
+            prim = planner.generate(start[todo], self.v_ref[sel], self.a_ref[sel], goal[todo], 0.0, 0.0,
+                                    duration[todo])
+            verdict = planner.input_feasibility(prim, p.thrust_min, p.thrust_max, p.body_rate_max)
+            above = planner.plane_feasibility(prim, (0.0, 0.0, -1e-6), (0.0, 0.0, 1.0))
+            ok = (verdict == planner.FEASIBLE) & above
+            if attempt == 9:
+                ok[:] = True  # give up lengthening: fly the slowest candidate
+            for row in np.flatnonzero(ok):
+                self._install(int(sel[row]), t, prim, row)
+            todo = todo[~ok]
+            if todo.size == 0:
                 break
-            duration *= 1.3
-        self._install(i, t, prim, 0)
-        self.target[i] = goal
-        self.leg_active[i] = True
+            duration[todo] *= 1.3
+        self.target[idx] = goal
+        self.leg_active[idx] = True
 
     def _install(self, i: int, t: float, prim: planner.Primitives, row: int) -> None:
         self.t_start[i] = t
@@ -287,7 +302,7 @@ class Autopilot:
                 self.mission_progress[i] += 1
                 self.events.append(Event(t, i, "waypoint_reached", str(int(self.mission_progress[i]))))
             if self.queue[i]:
-                self._plan_next(i, t)
+                self._pending.append(i)
                 continue
             self.leg_active[i] = False
             then = self.then[i]
@@ -313,6 +328,7 @@ class Autopilot:
             self.land_timer[i] = 0.0
             self.events.append(Event(t, i, "landed", ""))
             self._set_mode(i, ON_GROUND, t)
+        self._plan_pending(t)
 
     def setpoints(self, t: float) -> None:
         """Sample the current setpoints into p_ref, v_ref, a_ref."""

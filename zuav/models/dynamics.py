@@ -150,12 +150,13 @@ def _derivative(s, m, tcmd, wind, p, rot, ds, dm):
 
 
 @numba.njit(cache=True)
-def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_force):
+def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_force, rotation):
     """Advance every vehicle by one RK4 step of ``dt`` seconds, in place.
 
     state (N, 12), motors (N, 4) rotor thrusts [N], thrust_cmd (N, 4) commanded rotor thrusts [N]
     (clipped here to [0, T_MAX]), wind (N, 3) ENU [m/s]. Writes landed (N,) bool and the specific
-    force an accelerometer would feel over the step, body FLU [m/s^2], into specific_force (N, 3).
+    force an accelerometer would feel over the step, body FLU [m/s^2], into specific_force (N, 3),
+    and the body-to-world rotation after the step into rotation (N, 3, 3).
     """
     n = state.shape[0]
     rot = np.empty((3, 3))
@@ -232,6 +233,8 @@ def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_
         a2 = (s[8] - v_start2) / dt + g
         for i in range(3):
             specific_force[v, i] = rot[0, i] * a0 + rot[1, i] * a1 + rot[2, i] * a2
+            for j in range(3):
+                rotation[v, i, j] = rot[i, j]
 
 
 @numba.njit(cache=True)

@@ -52,12 +52,17 @@ def wrap_pi(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def rotation_matrices(euler: np.ndarray) -> np.ndarray:
-    """(N, 3) roll, pitch, yaw -> (N, 3, 3) body-to-world rotations."""
-    euler = np.atleast_2d(euler)
-    out = np.empty((euler.shape[0], 3, 3))
+@numba.njit(cache=True)
+def _rotations(euler, out):
     for i in range(euler.shape[0]):
         euler_to_rotation(euler[i, 0], euler[i, 1], euler[i, 2], out[i])
+
+
+def rotation_matrices(euler: np.ndarray) -> np.ndarray:
+    """(N, 3) roll, pitch, yaw -> (N, 3, 3) body-to-world rotations."""
+    euler = np.ascontiguousarray(np.atleast_2d(euler), dtype=float)
+    out = np.empty((euler.shape[0], 3, 3))
+    _rotations(euler, out)
     return out
 
 

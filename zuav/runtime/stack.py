@@ -22,7 +22,7 @@ from zuav.models.autopilot import Autopilot, AutopilotParams
 from zuav.models.controller import lqr_gain, track
 from zuav.models.dynamics import QuadrotorParams, hover_state, mix, step_dynamics
 from zuav.models.estimator import Ekf, EkfParams
-from zuav.models.frames import GeodeticOrigin, euler_to_rotation, ned_to_enu
+from zuav.models.frames import GeodeticOrigin, ned_to_enu, rotation_matrices
 from zuav.models.sensors.baro import Barometer, BaroParams
 from zuav.models.sensors.gnss import GnssFix, GnssParams, GnssReceiver
 from zuav.models.sensors.imu import Imu, ImuParams
@@ -78,8 +78,7 @@ class VehicleStack:
         self.landed = self.state[:, 2] <= 0.0
         self.specific_force = np.zeros((n, 3))
         self.specific_force[:, 2] = self.params.gravity
-        self.rot = np.empty((n, 3, 3))
-        self._update_rot()
+        self.rot = rotation_matrices(self.state[:, 3:6])
         # sensors
         self.origin = GeodeticOrigin(scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.alt_m)
         s = scenario.sensors
@@ -119,10 +118,6 @@ class VehicleStack:
     @property
     def t(self) -> float:
         return self.k * self.dt
-
-    def _update_rot(self) -> None:
-        for i in range(self.n):
-            euler_to_rotation(self.state[i, 3], self.state[i, 4], self.state[i, 5], self.rot[i])
 
     # -- one step -------------------------------------------------------------------------------
     def sense_and_estimate(self) -> None:
@@ -183,8 +178,7 @@ class VehicleStack:
 
     def advance(self) -> None:
         step_dynamics(self.state, self.motors, self.thrust_cmd, self.wind, self._p, self.dt, self.landed,
-                      self.specific_force)
-        self._update_rot()
+                      self.specific_force, self.rot)
         self.k += 1
 
     def step(self) -> None:

@@ -1,0 +1,144 @@
+"""The batch runtime: every vehicle of a scenario stepped in one process, no bus (DESIGN.md §1 rule 4)."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from zuav.models.autopilot import MODE_NAMES
+from zuav.models.estimator import INNOVATION_NAMES
+from zuav.runtime.metrics import FlightMetrics, format_table, vehicle_summaries
+from zuav.runtime.stack import VehicleStack
+from zuav.scenario import Scenario
+
+
+class TimeSeries:
+    """Preallocated per-vehicle time series at the scenario's log rate, saved as a NumPy .npz."""
+
+    FIELDS = {
+        "truth_pos": 3, "truth_euler": 3, "truth_vel": 3, "truth_rates": 3, "est_pos": 3, "est_vel": 3,
+        "est_euler": 3, "plan_pos": 3, "plan_vel": 3, "rotor_thrust": 4, "test_ratio": len(INNOVATION_NAMES),
+    }
+
+    def __init__(self, n_samples: int, n: int) -> None:
+        self.t = np.zeros(n_samples)
+        self.data = {k: np.zeros((n_samples, n, d)) for k, d in self.FIELDS.items()}
+        self.mode = np.zeros((n_samples, n), dtype=np.int8)
+        self.landed = np.zeros((n_samples, n), dtype=bool)
+        self.est_eph = np.zeros((n_samples, n))
+        self.count = 0
+
+    def append(self, st: VehicleStack) -> None:
+        j = self.count
+        if j >= self.t.size:
+            return
+        s, e, ap = st.state, st.ekf, st.autopilot
+        self.t[j] = st.t
+        d = self.data
+        d["truth_pos"][j] = s[:, 0:3]
+        d["truth_euler"][j] = s[:, 3:6]
+        d["truth_vel"][j] = s[:, 6:9]
+        d["truth_rates"][j] = s[:, 9:12]
+        d["est_pos"][j] = e.pos
+        d["est_vel"][j] = e.vel
+        d["est_euler"][j] = e.euler
+        d["plan_pos"][j] = ap.p_ref
+        d["plan_vel"][j] = ap.v_ref
+        d["rotor_thrust"][j] = st.motors
+        d["test_ratio"][j] = e.test_ratio
+        self.mode[j] = ap.mode
+        self.landed[j] = st.landed
+        self.est_eph[j] = e.pos_sigma_h
+        self.count += 1
+
+    def save(self, path: Path, ids) -> None:
+        c = self.count
+        np.savez_compressed(
+            path, t=self.t[:c], vehicle_ids=np.asarray(ids), mode=self.mode[:c], landed=self.landed[:c],
+            est_eph=self.est_eph[:c], mode_names=np.array(MODE_NAMES), innovation_names=np.array(INNOVATION_NAMES),
+            **{k: v[:c] for k, v in self.data.items()},
+        )
+
+
+class Progress:
+    """One status line on a terminal: sim time of total and the real-time factor."""
+
+    def __init__(self, total_s: float, enabled: bool, label: str = "batch") -> None:
+        self.total = total_s
+        self.enabled = enabled
+        self.label = label
+        self.t0 = time.perf_counter()
+        self._next = 0.0
+
+    def update(self, sim_t: float, extra: str = "", force: bool = False) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if now < self._next and not force:
+            return
+        self._next = now + 0.25
+        wall = max(now - self.t0, 1e-9)
+        sys.stderr.write(f"\r[{self.label}] sim {sim_t:7.1f} / {self.total:.1f} s   {sim_t / wall:7.1f}x real time{extra}  ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def run_batch(scenario: Scenario, out_dir: str | Path | None = None, *, progress: bool | None = None,
+              record: bool = True, quiet: bool = False) -> dict:
+    """Run a scenario to its end in this process; write summary.json and timeseries.npz into out_dir."""
+    t_wall0 = time.perf_counter()
+    st = VehicleStack(scenario)
+    steps = int(round(scenario.duration_s * scenario.timing.physics_hz))
+    log_div = scenario.timing.physics_hz // scenario.timing.log_hz
+    series = TimeSeries(steps // log_div + 1, st.n) if record else None
+    metrics = FlightMetrics(st.n, st.state[:, 0:3])
+    bar = Progress(scenario.duration_s, sys.stderr.isatty() if progress is None else progress)
+    t_step0 = time.perf_counter()
+    for k in range(steps):
+        st.sense_and_estimate()
+        st.control()
+        metrics.update(st.state[:, 0:3], st.ekf.pos, st.autopilot.p_ref, st.autopilot.tracking, st.ekf.initialised)
+        if series is not None and k % log_div == 0:
+            series.append(st)
+        st.advance()
+        if k % 250 == 0:
+            bar.update(st.t)
+    bar.update(st.t, force=True)
+    bar.close()
+    step_wall = time.perf_counter() - t_step0
+    vehicles = vehicle_summaries(st.ids, metrics, st.autopilot, st.landed, st.ekf)
+    sim_time = steps * st.dt
+    summary = {
+        "scenario": scenario.name,
+        "source": scenario.source,
+        "runtime": "batch",
+        "seed": scenario.seed,
+        "ideal_sensors": scenario.sensors.ideal,
+        "vehicles": vehicles,
+        "sim_time_s": round(sim_time, 6),
+        "wall_time_s": round(time.perf_counter() - t_wall0, 3),
+        "realtime_factor": round(sim_time / step_wall, 2),
+        "events": len(st.autopilot.events),
+    }
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        if series is not None:
+            series.save(out / "timeseries.npz", st.ids)
+        with open(out / "events.jsonl", "w") as f:
+            for ev in st.autopilot.events:
+                f.write(json.dumps({"t": round(ev.t, 6), "vehicle": int(st.ids[ev.vehicle]), "kind": ev.kind,
+                                    "detail": ev.detail}) + "\n")
+        summary["wall_time_s"] = round(time.perf_counter() - t_wall0, 3)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if not quiet:
+        print(format_table(vehicles))
+        print(f"sim {sim_time:.1f} s in {summary['wall_time_s']:.2f} s wall, {summary['realtime_factor']:.1f}x real time")
+    return summary
