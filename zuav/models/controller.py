@@ -72,10 +72,38 @@ def lqr_gain(params: QuadrotorParams, weights: LqrWeights = LqrWeights()) -> np.
     return np.linalg.solve(r, b.T @ x)
 
 
+@dataclass(frozen=True)
+class TrackingLimits:
+    """Saturation of the tracking errors, so a far-away reference (a new goal, a reset estimate) is
+    approached at a bounded speed and tilt instead of with a full-authority step. [D], in the spirit of
+    PX4's MPC_XY_VEL_MAX (12 m/s) and MPC_TILTMAX_AIR (45 deg)."""
+
+    position_h_m: float = 3.0  # with this LQR's gains, ~5 m/s of approach speed
+    position_v_m: float = 2.0
+    tilt_ref_rad: float = math.radians(35.0)  # reference tilt from the planned acceleration
+    tilt_demand_rad: float = math.radians(30.0)  # extra tilt the position/velocity errors may ask for
+    vertical_force_n: float = 6.0  # collective thrust the altitude errors may add or remove
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.position_h_m, self.position_v_m, self.tilt_ref_rad, self.tilt_demand_rad,
+                         self.vertical_force_n])
+
+
 @numba.njit(cache=True)
-def track(gain, mass, gravity, drag_linear, pos, vel, euler, rates, p_ref, v_ref, a_ref, yaw_ref, armed,
+def _clip_norm2(e, i, limit):
+    n = math.sqrt(e[i] * e[i] + e[i + 1] * e[i + 1])
+    if n > limit:
+        e[i] *= limit / n
+        e[i + 1] *= limit / n
+
+
+@numba.njit(cache=True)
+def track(gain, mass, gravity, drag_linear, limits, pos, vel, euler, rates, p_ref, v_ref, a_ref, yaw_ref, armed,
           wrench):
-    """Wrench [F, tau_x, tau_y, tau_z] (N, 4) that tracks the references; zero for disarmed vehicles."""
+    """Wrench [F, tau_x, tau_y, tau_z] (N, 4) that tracks the references; zero for disarmed vehicles.
+
+    limits: TrackingLimits.as_array().
+    """
     e = np.empty(12)
     for v in range(pos.shape[0]):
         if not armed[v]:
@@ -93,8 +121,9 @@ def track(gain, mass, gravity, drag_linear, pos, vel, euler, rates, p_ref, v_ref
         fhx = c * fx + s * fy
         fhy = -s * fx + c * fy
         f_ff = math.sqrt(fx * fx + fy * fy + fz * fz)
-        pitch_ref = math.atan2(fhx, fz)
-        roll_ref = math.atan2(-fhy, math.sqrt(fhx * fhx + fz * fz))
+        tmax = limits[2]
+        pitch_ref = min(max(math.atan2(fhx, fz), -tmax), tmax)
+        roll_ref = min(max(math.atan2(-fhy, math.sqrt(fhx * fhx + fz * fz)), -tmax), tmax)
         dx = p_ref[v, 0] - pos[v, 0]
         dy = p_ref[v, 1] - pos[v, 1]
         dvx = v_ref[v, 0] - vel[v, 0]
@@ -111,6 +140,23 @@ def track(gain, mass, gravity, drag_linear, pos, vel, euler, rates, p_ref, v_ref
         e[9] = -rates[v, 0]
         e[10] = -rates[v, 1]
         e[11] = -rates[v, 2]
+        _clip_norm2(e, 0, limits[0])
+        e[2] = min(max(e[2], -limits[1]), limits[1])
+        # The steady tilt the translational errors ask for is (k_p e_p + k_v e_v) / k_tilt; bound it
+        # (and the vertical force they ask for) by scaling those errors together.
+        d_roll = (gain[1, 0] * e[0] + gain[1, 1] * e[1] + gain[1, 6] * e[6] + gain[1, 7] * e[7]) / gain[1, 3]
+        d_pitch = (gain[2, 0] * e[0] + gain[2, 1] * e[1] + gain[2, 6] * e[6] + gain[2, 7] * e[7]) / gain[2, 4]
+        demand = math.sqrt(d_roll * d_roll + d_pitch * d_pitch)
+        if demand > limits[3]:
+            k = limits[3] / demand
+            e[0] *= k
+            e[1] *= k
+            e[6] *= k
+            e[7] *= k
+        f_demand = abs(gain[0, 2] * e[2] + gain[0, 8] * e[8])
+        if f_demand > limits[4]:
+            e[2] *= limits[4] / f_demand
+            e[8] *= limits[4] / f_demand
         for i in range(4):
             acc = 0.0
             for j in range(12):

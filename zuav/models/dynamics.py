@@ -150,13 +150,14 @@ def _derivative(s, m, tcmd, wind, p, rot, ds, dm):
 
 
 @numba.njit(cache=True)
-def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_force, rotation):
+def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_force, rotation, mean_rates):
     """Advance every vehicle by one RK4 step of ``dt`` seconds, in place.
 
     state (N, 12), motors (N, 4) rotor thrusts [N], thrust_cmd (N, 4) commanded rotor thrusts [N]
     (clipped here to [0, T_MAX]), wind (N, 3) ENU [m/s]. Writes landed (N,) bool and the specific
     force an accelerometer would feel over the step, body FLU [m/s^2], into specific_force (N, 3),
-    and the body-to-world rotation after the step into rotation (N, 3, 3).
+    the body-to-world rotation after the step into rotation (N, 3, 3), and the body rates averaged
+    over the step (trapezoidal), what a delta-angle gyro reports, into mean_rates (N, 3).
     """
     n = state.shape[0]
     rot = np.empty((3, 3))
@@ -177,6 +178,7 @@ def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_
         m = motors[v]
         w = wind[v]
         v_start0, v_start1, v_start2 = s[6], s[7], s[8]
+        w_start0, w_start1, w_start2 = s[9], s[10], s[11]
         for i in range(4):
             c = thrust_cmd[v, i]
             tcmd[i] = 0.0 if c < 0.0 else (tmax if c > tmax else c)
@@ -200,6 +202,10 @@ def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_
             s[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         for i in range(4):
             m[i] += dt / 6.0 * (m1[i] + 2.0 * m2[i] + 2.0 * m3[i] + m4[i])
+        # body rates averaged over the step, taken before any ground contact changes them
+        mr0 = 0.5 * (w_start0 + s[9])
+        mr1 = 0.5 * (w_start1 + s[10])
+        mr2 = 0.5 * (w_start2 + s[11])
         # yaw kept in [-pi, pi)
         s[5] = (s[5] + math.pi) % (2.0 * math.pi) - math.pi
         # collective thrust and its vertical component after the step
@@ -212,12 +218,16 @@ def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_
         # Ground contact (flat ground at z = 0): the vehicle cannot sink; without enough thrust to
         # lift off it rests level on its legs, keeping only its heading.
         on_ground = False
+        snap_roll = 0.0
+        snap_pitch = 0.0
         if s[2] <= 0.0:
             s[2] = 0.0
             if s[8] < 0.0:
                 s[8] = 0.0
             if not lifting:
                 on_ground = True
+                snap_roll = -s[3]
+                snap_pitch = -s[4]
                 s[3] = 0.0
                 s[4] = 0.0
                 for i in range(6, 12):
@@ -235,6 +245,10 @@ def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_
             specific_force[v, i] = rot[0, i] * a0 + rot[1, i] * a1 + rot[2, i] * a2
             for j in range(3):
                 rotation[v, i, j] = rot[i, j]
+        # levelling on the legs is a rotation the gyro sees too (small-angle, body ~ world axes)
+        mean_rates[v, 0] = mr0 + snap_roll / dt
+        mean_rates[v, 1] = mr1 + snap_pitch / dt
+        mean_rates[v, 2] = mr2
 
 
 @numba.njit(cache=True)

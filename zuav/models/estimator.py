@@ -24,9 +24,9 @@ from zuav.models.frames import euler_to_rotation, rotation_to_euler, wrap_pi
 # Columns of the innovation arrays
 INNOVATION_NAMES = (
     "gnss_pos_e", "gnss_pos_n", "gnss_pos_u", "gnss_vel_e", "gnss_vel_n", "gnss_vel_u",
-    "baro_hgt", "mag_heading", "range_hgt", "flow_x", "flow_y",
+    "baro_hgt", "mag_x", "mag_y", "mag_z", "range_hgt", "flow_x", "flow_y",
 )
-C_GNSS_POS, C_GNSS_VEL, C_BARO, C_HEADING, C_RANGE, C_FLOW = 0, 3, 6, 7, 8, 9
+C_GNSS_POS, C_GNSS_VEL, C_BARO, C_MAG, C_RANGE, C_FLOW = 0, 3, 6, 7, 10, 11
 N_INNOV = len(INNOVATION_NAMES)
 
 
@@ -38,12 +38,13 @@ class EkfParams:
     accel_bias_noise: float = 0.003  # m/s^3, EKF2_ACC_B_NOISE
     gps_pos_noise: float = 0.5  # m, EKF2_GPS_P_NOISE (floor on the receiver's eph)
     gps_vel_noise: float = 0.3  # m/s, EKF2_GPS_V_NOISE (floor on sacc)
+    gps_vel_vert_scale: float = 1.5  # EKF2 inflates the vertical GNSS velocity sigma by 1.5
     gps_pos_gate: float = 5.0  # SD, EKF2_GPS_P_GATE
     gps_vel_gate: float = 5.0  # SD, EKF2_GPS_V_GATE
     baro_noise: float = 3.5  # m, EKF2_BARO_NOISE
     baro_gate: float = 5.0  # SD, EKF2_BARO_GATE
-    heading_noise: float = 0.3  # rad, EKF2_HEAD_NOISE
-    heading_gate: float = 2.6  # SD, EKF2_HDG_GATE
+    mag_noise: float = 5.0e-6  # T per axis, EKF2_MAG_NOISE (0.05 gauss)
+    mag_gate: float = 3.0  # SD, EKF2_MAG_GATE
     range_noise: float = 0.1  # m, EKF2_RNG_NOISE
     range_gate: float = 5.0  # SD, EKF2_RNG_GATE
     range_max_height: float = 5.0  # m, EKF2_RNG_A_HMAX: range aiding only below this height
@@ -64,23 +65,6 @@ def _euler_all(rot, out):
         out[v, 0] = r
         out[v, 1] = p
         out[v, 2] = y
-
-
-@numba.njit(cache=True)
-def _heading_innovation(rot, mag, declination, out):
-    """Innovation of the magnetic heading (tilt-compensated with the estimated roll and pitch)."""
-    for v in range(rot.shape[0]):
-        roll, pitch, yaw = rotation_to_euler(rot[v])
-        cr, sr = math.cos(roll), math.sin(roll)
-        cp, sp = math.cos(pitch), math.sin(pitch)
-        mx, my, mz = mag[v, 0], mag[v, 1], mag[v, 2]
-        # m_level = Ry(pitch) Rx(roll) m_body
-        y1 = cr * my - sr * mz
-        z1 = sr * my + cr * mz
-        lx = cp * mx + sp * z1
-        ly = y1
-        yaw_meas = 0.5 * math.pi - declination - math.atan2(ly, lx)
-        out[v] = wrap_pi(yaw_meas - yaw)
 
 
 @numba.njit(cache=True)
@@ -129,8 +113,13 @@ class Ekf:
 
     # -- initialisation ----------------------------------------------------------------------
     def initialise(self, mask: np.ndarray, pos_enu: np.ndarray, accel: np.ndarray, mag: np.ndarray,
-                   baro_alt: np.ndarray, eph: np.ndarray, epv: np.ndarray, t: float) -> None:
-        """Align vehicles in ``mask`` at rest: tilt from gravity, heading from the magnetometer."""
+                   baro_alt: np.ndarray, eph: np.ndarray, epv: np.ndarray, t: float,
+                   on_ground: np.ndarray | None = None, ground_sigma: float = 0.05) -> None:
+        """Align vehicles in ``mask`` at rest: tilt from gravity, heading from the magnetometer.
+
+        A vehicle that starts on the ground takes the ground (z = 0) as its height reference and
+        zeroes its barometer there, as PX4 references height to where the EKF initialised.
+        """
         idx = np.flatnonzero(mask & ~self.initialised)
         if idx.size == 0:
             return
@@ -139,20 +128,55 @@ class Ekf:
         _align(np.ascontiguousarray(accel[idx]), np.ascontiguousarray(mag[idx]), self.declination, rot)
         self.rot[idx] = rot
         self.pos[idx] = pos_enu[idx]
+        sig_z = np.maximum(epv[idx], p.gps_pos_noise)
+        if on_ground is not None:
+            grounded = on_ground[idx]
+            self.pos[idx[grounded], 2] = 0.0
+            sig_z = np.where(grounded, ground_sigma, sig_z)
         self.vel[idx] = 0.0
-        self.baro_offset[idx] = baro_alt[idx] - pos_enu[idx, 2]
+        self.baro_offset[idx] = baro_alt[idx] - self.pos[idx, 2]
         sig = np.concatenate([
-            np.stack([np.maximum(eph[idx], p.gps_pos_noise)] * 2 + [np.maximum(epv[idx], p.gps_pos_noise)], 1),
+            np.stack([np.maximum(eph[idx], p.gps_pos_noise)] * 2 + [sig_z], 1),
             np.full((idx.size, 3), p.init_vel_sigma),
             np.full((idx.size, 3), p.init_tilt_sigma),
             np.full((idx.size, 3), p.init_gyro_bias_sigma),
             np.full((idx.size, 3), p.init_accel_bias_sigma),
         ], axis=1)
         self.cov[idx] = np.einsum("ni,ij->nij", sig ** 2, np.eye(k.NX))
+        # The alignment maps the accelerometer's bias and noise and the magnetometer's noise into
+        # attitude errors (levelling on a biased accelerometer tilts the estimate, and the mag's
+        # heading inherits that tilt through the field's inclination). Linearise the alignment and
+        # carry those covariances and the tilt/bias correlation into P.
+        j_f, j_m = self._alignment_jacobians(np.ascontiguousarray(accel[idx]), np.ascontiguousarray(mag[idx]), rot)
+        sb2 = p.init_accel_bias_sigma ** 2
+        jt = lambda j: np.transpose(j, (0, 2, 1))  # noqa: E731
+        self.cov[idx, 6:9, 6:9] = (np.eye(3) * p.init_tilt_sigma ** 2 + (sb2 + p.accel_noise ** 2) * j_f @ jt(j_f)
+                                   + p.mag_noise ** 2 * j_m @ jt(j_m))
+        self.cov[idx, 6:9, 12:15] = -sb2 * j_f
+        self.cov[idx, 12:15, 6:9] = -sb2 * jt(j_f)
         self.last_gnss_pos_fused_t[idx] = t
         self.last_gnss_vel_fused_t[idx] = t
         self.initialised[idx] = True
         self._euler_stale = True
+
+    def _alignment_jacobians(self, accel: np.ndarray, mag: np.ndarray, rot: np.ndarray):
+        """d(attitude)/d(accel) and d(attitude)/d(mag) of the alignment, (m, 3, 3) each, by differences."""
+        out = []
+        for meas, eps in ((accel, 1e-4), (mag, 1e-9)):
+            jac = np.empty((meas.shape[0], 3, 3))
+            for i in range(3):
+                pert = meas.copy()
+                pert[:, i] += eps
+                r2 = np.empty_like(rot)
+                if meas is accel:
+                    _align(pert, mag, self.declination, r2)
+                else:
+                    _align(accel, pert, self.declination, r2)
+                d = r2 @ np.transpose(rot, (0, 2, 1))
+                jac[:, :, i] = 0.5 * np.stack([d[:, 2, 1] - d[:, 1, 2], d[:, 0, 2] - d[:, 2, 0],
+                                               d[:, 1, 0] - d[:, 0, 1]], axis=1) / eps
+            out.append(jac)
+        return out
 
     # -- prediction ---------------------------------------------------------------------------
     def predict(self, gyro: np.ndarray, accel: np.ndarray, dt: float) -> None:
@@ -186,12 +210,12 @@ class Ekf:
         """GNSS position and velocity (ENU), with the 7-s reset to GNSS after continuous rejection."""
         p = self.params
         var_h = np.maximum(eph, p.gps_pos_noise) ** 2
-        var_v = np.maximum(1.5 * epv, p.gps_pos_noise) ** 2
+        var_v = np.maximum(epv, p.gps_pos_noise) ** 2
         var_pos = np.stack([var_h, var_h, var_v], axis=1)
         h = self._h(3, ((0, 0, 1.0), (1, 1, 1.0), (2, 2, 1.0)))
         self._fuse(h, pos_enu - self.pos, var_pos, (p.gps_pos_gate,) * 3, (0, 0, 1), has_fix, C_GNSS_POS)
         var_sh = np.maximum(sacc, p.gps_vel_noise) ** 2
-        var_vel = np.stack([var_sh, var_sh, var_sh * 1.5 ** 2], axis=1)
+        var_vel = np.stack([var_sh, var_sh, var_sh * p.gps_vel_vert_scale ** 2], axis=1)
         h = self._h(3, ((0, 3, 1.0), (1, 4, 1.0), (2, 5, 1.0)))
         self._fuse(h, vel_enu - self.vel, var_vel, (p.gps_vel_gate,) * 3, (0, 0, 1), has_fix, C_GNSS_VEL)
         live = has_fix & self.initialised
@@ -224,13 +248,21 @@ class Ekf:
         var = np.full((self.n, 1), p.baro_noise ** 2)
         self._fuse(self._h(1, ((0, 2, 1.0),)), innov, var, (p.baro_gate,), (0,), has_data, C_BARO)
 
-    def fuse_heading(self, mag_body: np.ndarray, has_data: np.ndarray) -> None:
+    def fuse_mag(self, mag_body: np.ndarray, field_enu: np.ndarray, has_data: np.ndarray) -> None:
+        """Three-axis magnetometer against the known Earth field: h = R^T m, dh/dtheta = R^T [m]x.
+
+        Fusing the vector (not a heading computed with the estimated tilt) keeps tilt errors from
+        leaking into heading unmodelled, which at an inclination of ~64 deg doubles them.
+        """
         p = self.params
-        innov = np.empty(self.n)
-        _heading_innovation(self.rot, np.ascontiguousarray(mag_body), self.declination, innov)
-        var = np.full((self.n, 1), p.heading_noise ** 2)
-        self._fuse(self._h(1, ((0, 8, 1.0),)), innov[:, None], var, (p.heading_gate,), (0,), has_data,
-                   C_HEADING)
+        m = field_enu
+        skew = np.array([[0.0, -m[2], m[1]], [m[2], 0.0, -m[0]], [-m[1], m[0], 0.0]])
+        rt = np.transpose(self.rot, (0, 2, 1))
+        h = np.zeros((self.n, 3, k.NX))
+        h[:, :, 6:9] = rt @ skew
+        innov = mag_body - rt @ m
+        var = np.full((self.n, 3), p.mag_noise ** 2)
+        self._fuse(h, innov, var, (p.mag_gate,) * 3, (0, 0, 0), has_data, C_MAG)
 
     def fuse_range(self, distance: np.ndarray, valid: np.ndarray) -> None:
         p = self.params

@@ -19,7 +19,7 @@ import numpy as np
 
 from zuav.models import noise as nz
 from zuav.models.autopilot import Autopilot, AutopilotParams
-from zuav.models.controller import lqr_gain, track
+from zuav.models.controller import TrackingLimits, lqr_gain, track
 from zuav.models.dynamics import QuadrotorParams, hover_state, mix, step_dynamics
 from zuav.models.estimator import Ekf, EkfParams
 from zuav.models.frames import GeodeticOrigin, ned_to_enu, rotation_matrices
@@ -53,7 +53,8 @@ def _divider(physics_hz: int, rate_hz: float) -> int:
 class VehicleStack:
     """N vehicles of a scenario with the full model stack."""
 
-    def __init__(self, scenario: Scenario, vehicles: list[Vehicle] | None = None, *, full_loop: bool = True) -> None:
+    def __init__(self, scenario: Scenario, vehicles: list[Vehicle] | None = None, *, full_loop: bool = True,
+                 ekf_params: EkfParams | None = None) -> None:
         vehicles = list(scenario.vehicles if vehicles is None else vehicles)
         self.scenario = scenario
         self.vehicles = vehicles
@@ -66,6 +67,7 @@ class VehicleStack:
         self.params = QuadrotorParams()
         self._p = self.params.as_array()
         self.gain = lqr_gain(self.params)
+        self.limits = TrackingLimits().as_array()
         ideal = scenario.sensors.ideal
         seed = scenario.seed
         ids = self.ids
@@ -76,8 +78,10 @@ class VehicleStack:
         self.motors[:] = 0.0
         self.wind = np.tile(np.asarray(scenario.wind, float), (n, 1))
         self.landed = self.state[:, 2] <= 0.0
+        self.starts_on_ground = self.landed.copy()  # what the vehicle knows: it is parked on the ground
         self.specific_force = np.zeros((n, 3))
         self.specific_force[:, 2] = self.params.gravity
+        self.mean_rates = np.zeros((n, 3))  # body rates averaged over the last step (delta-angle gyro)
         self.rot = rotation_matrices(self.state[:, 3:6])
         # sensors
         self.origin = GeodeticOrigin(scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.alt_m)
@@ -104,7 +108,7 @@ class VehicleStack:
         self.div_autopilot = _divider(hz, scenario.timing.autopilot_hz)
         self.sensors = SensorFrame()
         # estimator, autopilot
-        self.ekf = Ekf(EkfParams(), n, math.radians(s.mag_declination_deg))
+        self.ekf = Ekf(ekf_params or EkfParams(), n, math.radians(s.mag_declination_deg))
         self.autopilot = Autopilot(AutopilotParams(), start, self.state[:, 5].copy(), self.params.hover_thrust)
         for i, v in enumerate(vehicles):
             wps = np.array(v.mission, float).reshape(-1, 3)
@@ -123,7 +127,7 @@ class VehicleStack:
     def sense_and_estimate(self) -> None:
         k, t, dt = self.k, self.t, self.dt
         st = self.state
-        self.imu.measure(st[:, 9:12], self.specific_force, dt)
+        self.imu.measure(self.mean_rates, self.specific_force, dt)
         frame = SensorFrame()
         ekf = self.ekf
         if k % self.div_gnss == 0:
@@ -146,12 +150,13 @@ class VehicleStack:
             pos = self.origin.geodetic_to_enu(g.lat_deg, g.lon_deg, g.alt_m)
             vel = ned_to_enu(g.vel_ned)
             if not ekf.initialised.all() and frame.mag is not None and frame.baro_alt is not None:
-                ekf.initialise(has_fix, pos, self.imu.accel, frame.mag, frame.baro_alt, g.eph_m, g.epv_m, t)
+                ekf.initialise(has_fix, pos, self.imu.accel, frame.mag, frame.baro_alt, g.eph_m, g.epv_m, t,
+                               on_ground=self.starts_on_ground)
             ekf.fuse_gnss(pos, vel, g.eph_m, g.epv_m, g.sacc_m_s, has_fix, t)
         if frame.baro_alt is not None:
             ekf.fuse_baro(frame.baro_alt, np.ones(self.n, dtype=bool))
         if frame.mag is not None:
-            ekf.fuse_heading(frame.mag, np.ones(self.n, dtype=bool))
+            ekf.fuse_mag(frame.mag, self.field_enu, np.ones(self.n, dtype=bool))
         if frame.range_m is not None:
             ekf.fuse_range(frame.range_m, frame.range_valid)
         if frame.flow is not None and frame.range_m is not None:
@@ -172,13 +177,13 @@ class VehicleStack:
             ap.update(self.t, pos, vel, eph, ok, self.wrench[:, 0], self.div_autopilot * self.dt)
         ap.setpoints(self.t)
         p = self.params
-        track(self.gain, p.mass, p.gravity, p.drag_linear, pos, vel, euler, rates, ap.p_ref, ap.v_ref, ap.a_ref,
+        track(self.gain, p.mass, p.gravity, p.drag_linear, self.limits, pos, vel, euler, rates, ap.p_ref, ap.v_ref, ap.a_ref,
               ap.yaw_ref, ap.armed, self.wrench)
         mix(self.wrench, self._p, self.thrust_cmd)
 
     def advance(self) -> None:
         step_dynamics(self.state, self.motors, self.thrust_cmd, self.wind, self._p, self.dt, self.landed,
-                      self.specific_force, self.rot)
+                      self.specific_force, self.rot, self.mean_rates)
         self.k += 1
 
     def step(self) -> None:

@@ -2,7 +2,7 @@
 
 Each visible satellite has a carrier-to-noise density C/N0 that falls with elevation; an RF jammer
 (attacks, later) lowers the effective C/N0 through (C/N0)_eff = [(C/N0)^-1 + (J/S)/(Q R_c)]^-1
-(Kaplan & Hegarty, *Understanding GPS*). A satellite is tracked while its C/N0 stays above the PLL
+(Kaplan & Hegarty, *Understanding GPS*), here written with the received jammer power. A satellite is tracked while its C/N0 stays above the PLL
 threshold and re-acquired only above the higher acquisition threshold (hysteresis). The tracked set
 gives the DOPs; the DOPs and the code-tracking noise at the mean C/N0 scale the position noise.
 The constellation is frozen for the run (minutes of flight), the same sky for every vehicle.
@@ -40,6 +40,7 @@ class GnssParams:
     track_threshold_dbhz: float = 28.0  # PLL tracking threshold 25-28 dB-Hz (ibid.)
     acquire_threshold_dbhz: float = 33.0  # (re)acquisition threshold 30-35 dB-Hz (ibid.)
     jammer_q: float = 2.0  # spectral separation coefficient, broadband noise jammer (ibid.)
+    noise_density_dbm_hz: float = -171.5  # thermal -174 dBm/Hz plus a 2.5 dB noise figure (ibid.)
 
     @staticmethod
     def ideal() -> "GnssParams":
@@ -54,11 +55,14 @@ def code_noise_m(cn0_dbhz: np.ndarray) -> np.ndarray:
     return chips * CHIP_LENGTH_M
 
 
-def effective_cn0_dbhz(cn0_dbhz: np.ndarray, jam_to_signal_db: np.ndarray, q: float) -> np.ndarray:
-    """C/N0 under a jammer of the given J/S [dB] (broadcast over satellites)."""
-    cn0 = 10.0 ** (cn0_dbhz / 10.0)
-    js = 10.0 ** (jam_to_signal_db / 10.0)
-    return 10.0 * np.log10(1.0 / (1.0 / cn0 + js / (q * CHIP_RATE)))
+def effective_cn0_dbhz(cn0_dbhz: np.ndarray, jam_to_noise_dbhz: np.ndarray, q: float) -> np.ndarray:
+    """C/N0 under a jammer: C / (N0 + J/(Q R_c)), i.e. C/N0 / (1 + (J/N0) / (Q R_c)).
+
+    jam_to_noise_dbhz is the jammer power over the receiver's noise density, J/N0 [dB-Hz]; it is the
+    same for every satellite, so the weakest (low-elevation) satellites are lost first.
+    """
+    jn0 = 10.0 ** (np.asarray(jam_to_noise_dbhz, float) / 10.0)
+    return cn0_dbhz - 10.0 * np.log10(1.0 + jn0 / (q * CHIP_RATE))
 
 
 def dops(los_enu: np.ndarray, tracked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -110,12 +114,14 @@ class GnssReceiver:
         self.code_noise_nominal = float(code_noise_m(np.mean(self.cn0_nominal)))
 
     def measure(self, pos_enu: np.ndarray, vel_enu: np.ndarray,
-                jam_to_signal_db: np.ndarray | None = None) -> GnssFix:
+                jammer_power_dbm: np.ndarray | None = None) -> GnssFix:
+        """One epoch. jammer_power_dbm (N,): in-band jammer power received at each antenna, if any."""
         p = self.params
         n = pos_enu.shape[0]
         cn0 = np.broadcast_to(self.cn0_nominal, (n, self.cn0_nominal.size)).copy()
-        if jam_to_signal_db is not None:
-            cn0 = effective_cn0_dbhz(cn0, np.asarray(jam_to_signal_db, float)[:, None], p.jammer_q)
+        if jammer_power_dbm is not None:
+            jn0 = np.asarray(jammer_power_dbm, float)[:, None] - p.noise_density_dbm_hz
+            cn0 = effective_cn0_dbhz(cn0, jn0, p.jammer_q)
         self.tracked = (cn0 >= p.track_threshold_dbhz) & (self.tracked | (cn0 >= p.acquire_threshold_dbhz))
         used = self.tracked.sum(axis=1)
         hdop, vdop = dops(self.los_enu, self.tracked)

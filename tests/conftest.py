@@ -1,0 +1,11 @@
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture
+def demo_path() -> Path:
+    return ROOT / "scenarios" / "demo.toml"

@@ -1,0 +1,56 @@
+"""Helpers: normalised estimation error squared of the EKF against the truth (used by tests)."""
+
+import math
+
+import numpy as np
+
+from zuav.models.estimator import EkfParams
+from zuav.models.sensors.gnss import GnssParams
+from zuav.models.sensors.imu import ImuParams
+from zuav.models.sensors.rangefinder import FlowParams, RangefinderParams
+from zuav.runtime.stack import VehicleStack
+from zuav.scenario import Scenario, Vehicle
+
+
+def matched_ekf_params(dt: float) -> EkfParams:
+    """EKF noise equal to the simulated sensors' (PX4's defaults are deliberately conservative)."""
+    imu, gnss = ImuParams(), GnssParams()
+    return EkfParams(
+        gyro_noise=imu.gyro_noise_density / math.sqrt(dt),
+        accel_noise=imu.accel_noise_density / math.sqrt(dt),
+        gyro_bias_noise=imu.gyro_random_walk / math.sqrt(dt),
+        accel_bias_noise=imu.accel_random_walk / math.sqrt(dt),
+        gps_pos_noise=0.0, gps_vel_noise=0.0, gps_vel_vert_scale=1.0,
+        # baro_noise stays PX4's 3.5 m: it absorbs the barometer's offset, which the filter does not model
+        mag_noise=3.2e-7, range_noise=RangefinderParams().noise_m, flow_noise=FlowParams().noise_rad_s,
+        init_gyro_bias_sigma=imu.gyro_turn_on_bias_sigma, init_accel_bias_sigma=imu.accel_turn_on_bias_sigma,
+        init_tilt_sigma=0.001, init_vel_sigma=0.1,
+    )
+
+
+def attitude_error(r_true: np.ndarray, r_est: np.ndarray) -> np.ndarray:
+    """World-frame small angle dtheta with R_true = Exp(dtheta) R_est, (N, 3)."""
+    m = np.einsum("nij,nkj->nik", r_true, r_est)
+    return 0.5 * np.stack([m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1]], axis=1)
+
+
+def nees_run(moving: bool, n: int = 20, seconds: float = 40.0, seed: int = 5, params=None):
+    vehicles = []
+    for i in range(n):
+        x, y = 10.0 * (i % 5), 10.0 * (i // 5)
+        mission = [[x + 15, y, 8.0], [x + 15, y + 15, 10.0], [x, y, 8.0]] if moving else []
+        vehicles.append(Vehicle(id=i + 1, start=[x, y, 0.0], takeoff_time_s=2.0 if moving else 1e9, mission=mission))
+    scn = Scenario(name="nees", duration_s=seconds, vehicles=vehicles, seed=seed)
+    st = VehicleStack(scn, ekf_params=params or matched_ekf_params(1.0 / scn.timing.physics_hz))
+    out = []
+    for k in range(int(seconds * scn.timing.physics_hz)):
+        st.sense_and_estimate()  # the estimate and the truth both at t_k
+        if k % 25 == 0 and st.t > 5.0:
+            e = st.ekf
+            err = np.concatenate([
+                st.state[:, 0:3] - e.pos, st.state[:, 6:9] - e.vel, attitude_error(st.rot, e.rot),
+                st.imu.gyro_bias - e.gyro_bias, st.imu.accel_bias - e.accel_bias], axis=1)
+            out.append(np.einsum("ni,nij,nj->n", err, np.linalg.inv(e.cov), err))
+        st.control()
+        st.advance()
+    return np.array(out)  # (samples, vehicles)
