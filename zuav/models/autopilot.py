@@ -25,6 +25,7 @@ ON_GROUND, TAKEOFF, HOLD, MISSION, LAND, RTL = range(6)
 MODE_NAMES = ("on_ground", "takeoff", "hold", "mission", "land", "rtl")
 THEN_HOLD, THEN_LAND, THEN_MISSION, THEN_RTL = range(4)
 END_ACTIONS = {"land": THEN_LAND, "rtl": THEN_RTL, "hold": THEN_HOLD}
+COMMANDS = ("takeoff", "goto", "mission", "hold", "land", "rtl")
 
 
 @dataclass(frozen=True)
@@ -138,7 +139,8 @@ class Autopilot:
     def command(self, i: int, t: float, kind: str, target=None, altitude: float | None = None,
                 waypoints=None) -> None:
         """High-level commands (what the bus 'cmd' key and ground stations send)."""
-        p = self.params
+        if kind not in COMMANDS:
+            raise ValueError(f"unknown command {kind!r}; expected one of {', '.join(COMMANDS)}")
         if kind == "takeoff":
             if not self.armed[i]:
                 self.takeoff_alt[i] = altitude if altitude is not None else self.takeoff_alt[i]
@@ -164,8 +166,6 @@ class Autopilot:
                 self._start_mission(i, t)
             else:
                 self.takeoff_time[i] = min(self.takeoff_time[i], t)
-        else:
-            raise ValueError(f"unknown command {kind!r}; expected takeoff, goto, mission, hold, land or rtl")
         self._plan_pending(t)
 
     # -- tasks ----------------------------------------------------------------------------------

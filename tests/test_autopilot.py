@@ -1,0 +1,90 @@
+"""Autopilot: commands a ground station sends, the land detector, failsafes on an unusable estimate."""
+
+import numpy as np
+import pytest
+
+from zuav.models.autopilot import HOLD, LAND, ON_GROUND, RTL
+from zuav.runtime.stack import VehicleStack
+from zuav.scenario import Scenario, Vehicle
+
+
+def stack(**vehicle):
+    v = dict(id=1, start=[0.0, 0.0, 0.0], takeoff_time_s=1.0, takeoff_alt_m=10.0) | vehicle
+    return VehicleStack(Scenario(name="ap", duration_s=300.0, seed=9, vehicles=[Vehicle(**v)]))
+
+
+def run_until(st, t):
+    while st.t < t:
+        st.step()
+
+
+def kinds(st):
+    return [(e.kind, e.detail) for e in st.autopilot.events]
+
+
+def test_takeoff_then_hold_then_goto_then_rtl_lands_at_home():
+    st = stack(start=[3.0, -2.0, 0.0])
+    run_until(st, 12.0)
+    assert st.autopilot.mode[0] == HOLD and st.state[0, 2] == pytest.approx(10.0, abs=0.5)
+    st.autopilot.command(0, st.t, "goto", target=[20.0, 10.0, 15.0])
+    run_until(st, 30.0)
+    assert np.linalg.norm(st.state[0, :3] - [20.0, 10.0, 15.0]) < 1.0
+    st.autopilot.command(0, st.t, "rtl")
+    assert st.autopilot.mode[0] == RTL
+    peak = 0.0
+    while st.t < 110.0 and st.autopilot.mode[0] != ON_GROUND:
+        st.step()
+        peak = max(peak, st.state[0, 2])
+    assert st.autopilot.mode[0] == ON_GROUND and st.landed[0]
+    assert peak == pytest.approx(st.autopilot.params.rtl_altitude, abs=1.0)
+    assert np.linalg.norm(st.state[0, :2] - [3.0, -2.0]) < 1.0
+    assert ("mode", "rtl->land") in kinds(st) and ("landed", "") in kinds(st)
+
+
+def test_hold_command_brakes_to_a_stop_mid_leg():
+    st = stack()
+    run_until(st, 12.0)
+    st.autopilot.command(0, st.t, "goto", target=[60.0, 0.0, 10.0])
+    run_until(st, 17.0)
+    assert np.linalg.norm(st.state[0, 6:8]) > 2.0
+    st.autopilot.command(0, st.t, "hold")
+    x_at_hold = st.state[0, 0]
+    run_until(st, 25.0)
+    assert np.linalg.norm(st.state[0, 6:9]) < 0.2
+    assert x_at_hold < st.state[0, 0] < x_at_hold + 10.0 < 60.0
+
+
+def test_land_command_touches_down_and_the_land_detector_disarms():
+    st = stack()
+    run_until(st, 12.0)
+    st.autopilot.command(0, st.t, "land")
+    assert st.autopilot.mode[0] == LAND
+    run_until(st, 40.0)
+    assert st.autopilot.mode[0] == ON_GROUND and not st.autopilot.armed[0] and st.landed[0]
+    assert np.all(st.motors < 0.5)
+
+
+def test_commands_on_the_ground_other_than_takeoff_or_mission_are_rejected():
+    st = stack(takeoff_time_s=1e9)
+    run_until(st, 1.0)
+    st.autopilot.command(0, st.t, "goto", target=[1.0, 1.0, 5.0])
+    assert kinds(st)[-1][0] == "command_rejected" and not st.autopilot.armed[0]
+    with pytest.raises(ValueError, match="unknown command"):
+        st.autopilot.command(0, st.t, "flip")
+
+
+def test_gnss_loss_makes_the_estimate_unusable_then_failsafe_holds_and_lands():
+    st = stack()
+    run_until(st, 12.0)
+    honest = st.gnss.measure
+    st.gnss.measure = lambda pos, vel, **kw: honest(pos, vel, jammer_power_dbm=np.full(len(pos), -70.0))
+    while st.t < 200.0 and not any(k == "failsafe" for k, _ in kinds(st)):
+        st.step()
+    t_fs = st.t
+    assert st.sensors.gnss is None or st.sensors.gnss.fix_type[0] == 0
+    assert st.ekf.pos_sigma_h[0] > st.autopilot.params.failsafe_eph_m
+    assert st.autopilot.mode[0] == HOLD
+    run_until(st, t_fs + st.autopilot.params.failsafe_hold_s + 0.1)
+    assert st.autopilot.mode[0] == LAND
+    run_until(st, t_fs + 60.0)
+    assert st.autopilot.mode[0] == ON_GROUND and st.landed[0]
