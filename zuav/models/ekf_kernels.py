@@ -150,36 +150,52 @@ def predict(pos, vel, rot, bg, ba, cov, gyro, accel, dt, gravity, q_gyro, q_acce
 
 
 @numba.njit(cache=True)
-def _fuse_scalar(p, dx, h, innov, var_r, ph):
+def _nonzeros(h, nz):
+    """Indices of the non-zero entries of an observation row (rows here touch at most a few states)."""
+    count = 0
+    for j in range(NX):
+        if h[j] != 0.0:
+            nz[count] = j
+            count += 1
+    return count
+
+
+@numba.njit(cache=True)
+def _fuse_scalar(p, dx, h, innov, var_r, ph, nz, count):
     """Sequential scalar Kalman update of error dx and covariance p; returns the innovation variance."""
     for i in range(NX):
         acc = 0.0
-        for j in range(NX):
-            if h[j] != 0.0:
-                acc += p[i, j] * h[j]
+        for c in range(count):
+            j = nz[c]
+            acc += p[i, j] * h[j]
         ph[i] = acc
     s = var_r
     resid = innov
-    for j in range(NX):
-        if h[j] != 0.0:
-            s += h[j] * ph[j]
-            resid -= h[j] * dx[j]
+    for c in range(count):
+        j = nz[c]
+        s += h[j] * ph[j]
+        resid -= h[j] * dx[j]
+    inv_s = 1.0 / s
     for i in range(NX):
-        k = ph[i] / s
-        dx[i] += k * resid
-        for j in range(NX):
-            p[i, j] -= k * ph[j]
+        dx[i] += ph[i] * inv_s * resid
+    # P <- P - ph ph^T / s, symmetric: compute the upper triangle and mirror it
+    for i in range(NX):
+        ki = ph[i] * inv_s
+        for j in range(i, NX):
+            x = p[i, j] - ki * ph[j]
+            p[i, j] = x
+            p[j, i] = x
     return s
 
 
 @numba.njit(cache=True)
-def _innovation_variance(p, h, var_r):
+def _innovation_variance(p, h, var_r, nz, count):
     s = var_r
-    for i in range(NX):
-        if h[i] != 0.0:
-            for j in range(NX):
-                if h[j] != 0.0:
-                    s += h[i] * p[i, j] * h[j]
+    for a in range(count):
+        i = nz[a]
+        for b in range(count):
+            j = nz[b]
+            s += h[i] * p[i, j] * h[j]
     return s
 
 
@@ -218,12 +234,15 @@ def fuse_group(pos, vel, rot, bg, ba, cov, h_rows, innov, var_r, gate, has_data,
     dx = np.zeros(NX)
     ph = np.zeros(NX)
     ratio = np.zeros(nm)
+    nz = np.zeros((nm, NX), dtype=np.int64)
+    counts = np.zeros(nm, dtype=np.int64)
     for v in range(n):
         if not has_data[v]:
             continue
         p = cov[v]
         for k in range(nm):
-            s = _innovation_variance(p, h_rows[v, k], var_r[v, k])
+            counts[k] = _nonzeros(h_rows[v, k], nz[k])
+            s = _innovation_variance(p, h_rows[v, k], var_r[v, k], nz[k], counts[k])
             ratio[k] = innov[v, k] ** 2 / (gate[k] ** 2 * s)
             out_innov[v, col0 + k] = innov[v, k]
             out_var[v, col0 + k] = s
@@ -239,14 +258,10 @@ def fuse_group(pos, vel, rot, bg, ba, cov, h_rows, innov, var_r, gate, has_data,
             ok = worst <= 1.0
             out_accepted[v, col0 + k] = ok
             if ok:
-                _fuse_scalar(p, dx, h_rows[v, k], innov[v, k], var_r[v, k], ph)
+                _fuse_scalar(p, dx, h_rows[v, k], innov[v, k], var_r[v, k], ph, nz[k], counts[k])
                 fused = True
         if fused:
             for i in range(NX):
-                for j in range(i + 1, NX):
-                    x = 0.5 * (p[i, j] + p[j, i])
-                    p[i, j] = x
-                    p[j, i] = x
                 if p[i, i] < 1e-12:
                     p[i, i] = 1e-12
             _inject(v, dx, pos, vel, rot, bg, ba)
