@@ -1,0 +1,1 @@
+"""Agent processes, one module per kind (installed as ``zuav.agents``)."""

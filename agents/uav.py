@@ -1,0 +1,159 @@
+"""The UAV agent: one vehicle's full model stack (zuav.runtime.stack) on the bus.
+
+Inputs: ``uav/<id>/cmd`` (commands, applied at the start of the next step). Outputs per lockstep step,
+stamped with the simulation time after the step: truth, estimate, setpoint, the latest sample of each
+sensor produced in the step, the plan when a new leg starts, events; a summary at the end of a run.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import threading
+
+import numpy as np
+
+from zuav.bus import keys
+from zuav.bus import messages as m
+from zuav.bus.agent import BusAgent
+from zuav.models.autopilot import MODE_NAMES
+from zuav.models.estimator import INNOVATION_NAMES
+from zuav.runtime.metrics import FlightMetrics, vehicle_summaries
+from zuav.runtime.stack import VehicleStack
+from zuav.scenario import Scenario, ScenarioError, Vehicle
+
+
+def default_scenario(world: str, vehicle_id: int) -> Scenario:
+    """A lone vehicle parked at the origin, waiting for commands (no --scenario given)."""
+    return Scenario(name=world, duration_s=1e9, vehicles=[Vehicle(id=vehicle_id, start=[0.0, 0.0, 0.0],
+                                                                  takeoff_time_s=1e12)])
+
+
+def _l(a) -> list[float]:
+    return [float(x) for x in a]
+
+
+def _finite(x: float, big: float = 99.99) -> float:
+    return float(x) if math.isfinite(x) else big
+
+
+class UavAgent(BusAgent):
+    def __init__(self, session, world: str, vehicle_id: int, scenario: Scenario | None = None, **kw) -> None:
+        scenario = scenario or default_scenario(world, vehicle_id)
+        mine = [v for v in scenario.vehicles if v.id == vehicle_id]
+        if not mine:
+            ids = ", ".join(str(v.id) for v in scenario.vehicles)
+            raise ScenarioError(f"{scenario.source or scenario.name}: vehicles: no vehicle with id {vehicle_id} "
+                                f"(ids: {ids})")
+        super().__init__(session, world, "uav", vehicle_id, **kw)
+        self.vid = vehicle_id
+        self.stack = VehicleStack(scenario, mine)
+        self.metrics = FlightMetrics(1, self.stack.state[:, 0:3])
+        self._commands: collections.deque = collections.deque()
+        self._events_sent = 0
+        self._plan_t_start = None
+        self.finished = threading.Event()
+        w, i = world, vehicle_id
+        self.k_truth, self.k_est, self.k_sp, self.k_plan = keys.truth(w, i), keys.estimate(w, i), keys.setpoint(w, i), keys.plan(w, i)
+        self.k_event = keys.event(w, self.name)
+        self.k_sensor = {s: keys.sensor(w, i, s) for s in keys.SENSOR_KINDS}
+        self.subscribe(keys.cmd(w, i), self._on_cmd)
+        self.start()
+
+    def _on_cmd(self, rx) -> None:
+        self._commands.append(rx.msg)
+
+    def _apply_commands(self) -> None:
+        ap, t = self.stack.autopilot, self.stack.t
+        while self._commands:
+            c = self._commands.popleft()
+            try:
+                ap.command(0, t, c.kind, target=c.target_enu, altitude=c.altitude, waypoints=c.waypoints)
+            except (ValueError, TypeError) as e:
+                self.rejections.reject(keys.cmd(self.world, self.vid), f"command {c.kind}: {e}")
+
+    # -- stepping --------------------------------------------------------------------------------
+    def on_step(self, req: m.StepRequest) -> None:
+        st = self.stack
+        if req.phase == "finish":
+            self.publish_summary()
+            return
+        if req.phase == "flush":
+            return
+        if abs(req.t - st.t) > 1e-9:
+            raise RuntimeError(f"out of step: asked to step from t={req.t:.6f} s but this vehicle is at {st.t:.6f} s")
+        self._apply_commands()
+        n = int(round(req.dt / st.dt))
+        latest: dict[str, object] = {}
+        for _ in range(n):
+            st.sense_and_estimate()
+            st.control()
+            self.metrics.update(st.state[:, 0:3], st.ekf.pos, st.autopilot.p_ref, st.autopilot.tracking,
+                                st.ekf.initialised)
+            self._collect_sensors(latest)
+            st.advance()
+        self.publish_state(latest)
+
+    def _collect_sensors(self, latest: dict) -> None:
+        st, f, t, i = self.stack, self.stack.sensors, self.stack.t, self.vid
+        latest["imu"] = m.ImuSample(t=t, id=i, gyro_flu=_l(st.imu.gyro[0]), accel_flu=_l(st.imu.accel[0]))
+        if f.gnss is not None:
+            g = f.gnss
+            latest["gnss"] = m.GnssSample(
+                t=t, id=i, lat_deg=float(g.lat_deg[0]), lon_deg=float(g.lon_deg[0]), alt_m=float(g.alt_m[0]),
+                vel_ned=_l(g.vel_ned[0]), fix_type=int(g.fix_type[0]), satellites_used=int(g.satellites_used[0]),
+                eph_m=_finite(g.eph_m[0]), epv_m=_finite(g.epv_m[0]), sacc_m_s=_finite(g.sacc_m_s[0]),
+                hdop=_finite(g.hdop[0]), vdop=_finite(g.vdop[0]), cn0_dbhz=_l(g.cn0_dbhz[0]))
+        if f.baro_alt is not None:
+            latest["baro"] = m.BaroSample(t=t, id=i, pressure_pa=float(f.baro_pressure[0]),
+                                          temperature_k=float(f.baro_temperature[0]),
+                                          pressure_alt_m=float(f.baro_alt[0]))
+        if f.mag is not None:
+            latest["mag"] = m.MagSample(t=t, id=i, field_flu=_l(f.mag[0]))
+        if f.range_m is not None:
+            latest["range"] = m.RangeSample(t=t, id=i, distance=float(f.range_m[0]), valid=bool(f.range_valid[0]))
+        if f.flow is not None:
+            latest["flow"] = m.FlowSample(t=t, id=i, flow_rad_s=_l(f.flow[0]), quality=int(f.flow_quality[0]))
+
+    def publish_state(self, latest: dict) -> None:
+        st, t, i = self.stack, self.stack.t, self.vid
+        s, e, ap = st.state[0], st.ekf, st.autopilot
+        lat, lon, alt = st.origin.enu_to_geodetic(s[0:3])
+        self.publish(self.k_truth, m.UavTruth(
+            t=t, id=i, pos_enu=_l(s[0:3]), vel_enu=_l(s[6:9]), roll_pitch_yaw=_l(s[3:6]), rates_flu=_l(s[9:12]),
+            lat_deg=float(lat[0]), lon_deg=float(lon[0]), alt_m=float(alt[0]), landed=bool(st.landed[0]),
+            rotor_thrust=_l(st.motors[0])), t)
+        innov = {name: m.Innovation(value=float(e.innov[0, j]), variance=float(e.innov_var[0, j]),
+                                    test_ratio=float(e.test_ratio[0, j]), accepted=bool(e.accepted[0, j]))
+                 for j, name in enumerate(INNOVATION_NAMES)}
+        self.publish(self.k_est, m.UavEstimate(
+            t=t, id=i, initialised=bool(e.initialised[0]), pos_enu=_l(e.pos[0]), vel_enu=_l(e.vel[0]),
+            roll_pitch_yaw=_l(e.euler[0]), gyro_bias=_l(e.gyro_bias[0]), accel_bias=_l(e.accel_bias[0]),
+            pos_sigma_h=float(e.pos_sigma_h[0]), pos_sigma_v=float(e.pos_sigma_v[0]),
+            gnss_pos_resets=int(e.gnss_pos_resets[0]), gnss_vel_resets=int(e.gnss_vel_resets[0]),
+            innovations=innov), t)
+        ap.setpoints(t)
+        self.publish(self.k_sp, m.UavSetpoint(
+            t=t, id=i, mode=MODE_NAMES[ap.mode[0]], armed=bool(ap.armed[0]), pos_enu=_l(ap.p_ref[0]),
+            vel_enu=_l(ap.v_ref[0]), acc_enu=_l(ap.a_ref[0]), yaw=float(ap.yaw_ref[0])), t)
+        for kind in keys.SENSOR_KINDS:
+            if kind in latest:
+                self.publish(self.k_sensor[kind], latest[kind], t)
+        if self._plan_t_start != ap.t_start[0]:
+            self._plan_t_start = ap.t_start[0]
+            self.publish(self.k_plan, m.UavPlan(
+                t=t, id=i, t_start=float(ap.t_start[0]), duration=float(ap.duration[0]), p0=_l(ap.p0[0]),
+                v0=_l(ap.v0[0]), a0=_l(ap.a0[0]), alpha=_l(ap.alpha[0]), beta=_l(ap.beta[0]),
+                gamma=_l(ap.gamma[0]), target_enu=_l(ap.target[0])), t)
+        for ev in ap.events[self._events_sent:]:
+            self.publish(self.k_event, m.Event(t=ev.t, source=self.name, kind=ev.kind, detail=ev.detail), t)
+        self._events_sent = len(ap.events)
+
+    def summary(self) -> m.UavSummary:
+        st = self.stack
+        d = vehicle_summaries(st.ids, self.metrics, st.autopilot, st.landed, st.ekf)[0]
+        return m.UavSummary(**d, rejected_messages=self.rejections.total)
+
+    def publish_summary(self) -> None:
+        self.publish(keys.summary(self.world, self.vid), self.summary(), self.stack.t)
+        self.finished.set()

@@ -1,0 +1,1 @@
+"""The Zenoh bus: key expressions, message types, codec, sessions and the lockstep agent shell."""

@@ -1,0 +1,137 @@
+"""Every key expression zuav uses (DESIGN.md §2), built here and nowhere else.
+
+``<w>`` is the world (scenario) name; agents are named ``<kind>/<id>`` (``uav/3``, ``recorder/0``).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+ROOT = "zuav"
+_CHUNK = re.compile(r"^[A-Za-z0-9_-]+$")
+SENSOR_KINDS = ("imu", "gnss", "baro", "mag", "range", "flow")
+UAV_LEAVES = ("truth", "estimate", "plan", "setpoint", "cmd", "summary")
+
+
+def _chunk(value: object, what: str) -> str:
+    s = str(value)
+    if not _CHUNK.match(s):
+        raise ValueError(f"{what} {s!r} must use only letters, digits, '_' and '-'")
+    return s
+
+
+def world(w: str) -> str:
+    return f"{ROOT}/{_chunk(w, 'world name')}"
+
+
+def everything(w: str) -> str:
+    return f"{world(w)}/**"
+
+
+def uav(w: str, vid: int | str, leaf: str) -> str:
+    return f"{world(w)}/uav/{_chunk(vid, 'uav id')}/{leaf}"
+
+
+def truth(w, vid) -> str:
+    return uav(w, vid, "truth")
+
+
+def estimate(w, vid) -> str:
+    return uav(w, vid, "estimate")
+
+
+def plan(w, vid) -> str:
+    return uav(w, vid, "plan")
+
+
+def setpoint(w, vid) -> str:
+    return uav(w, vid, "setpoint")
+
+
+def cmd(w, vid) -> str:
+    return uav(w, vid, "cmd")
+
+
+def summary(w, vid) -> str:
+    return uav(w, vid, "summary")
+
+
+def sensor(w, vid, kind: str) -> str:
+    if kind not in SENSOR_KINDS:
+        raise ValueError(f"unknown sensor kind {kind!r}; expected one of {', '.join(SENSOR_KINDS)}")
+    return uav(w, vid, f"sensor/{kind}")
+
+
+def mavlink(w, vid, direction: str) -> str:
+    if direction not in ("up", "down"):
+        raise ValueError("MAVLink direction is 'up' or 'down'")
+    return uav(w, vid, f"mavlink/{direction}")
+
+
+def event(w: str, agent: str) -> str:
+    """Events of an agent named 'kind/id' (or a plain source name)."""
+    return f"{world(w)}/event/{agent}"
+
+
+def step(w: str, kind: str, ident) -> str:
+    return f"{world(w)}/step/{_chunk(kind, 'agent kind')}/{_chunk(ident, 'agent id')}"
+
+
+def step_all(w: str) -> str:
+    return f"{world(w)}/step/**"
+
+
+def alive(w: str, kind: str, ident) -> str:
+    return f"{world(w)}/alive/{_chunk(kind, 'agent kind')}/{_chunk(ident, 'agent id')}"
+
+
+def alive_all(w: str) -> str:
+    return f"{world(w)}/alive/**"
+
+
+def clock_tick(w: str) -> str:
+    """Real-time mode: the clock publishes step requests here at wall-clock rate."""
+    return f"{world(w)}/clock/tick"
+
+
+def clock_status(w: str) -> str:
+    """Progress of the clock (wall-clock driven; not recorded)."""
+    return f"{world(w)}/clock/status"
+
+
+@dataclass(frozen=True)
+class KeyInfo:
+    world: str
+    section: str  # uav, event, step, alive, clock, air, net, world
+    rest: tuple[str, ...]
+
+
+def parse(key: str) -> KeyInfo | None:
+    parts = str(key).split("/")
+    if len(parts) < 3 or parts[0] != ROOT:
+        return None
+    return KeyInfo(parts[1], parts[2], tuple(parts[3:]))
+
+
+def agent_of_alive(key: str) -> str | None:
+    """'zuav/w/alive/uav/3' -> 'uav/3'."""
+    info = parse(key)
+    if info is None or info.section != "alive" or len(info.rest) != 2:
+        return None
+    return "/".join(info.rest)
+
+
+def agent_of_step(key: str) -> str | None:
+    info = parse(key)
+    if info is None or info.section != "step" or len(info.rest) != 2:
+        return None
+    return "/".join(info.rest)
+
+
+def with_world(key: str, new_world: str) -> str:
+    """The same key in another world (replay into a different world)."""
+    info = parse(key)
+    if info is None:
+        return key
+    return "/".join([ROOT, _chunk(new_world, "world name"), info.section, *info.rest])

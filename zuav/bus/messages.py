@@ -1,0 +1,265 @@
+"""The wire contract: one msgspec Struct per kind of payload, encoded as JSON with a JSON Schema each.
+
+Vectors are in the frames DESIGN.md §4 names in the field (``pos_enu``, ``rates_flu``); units are SI
+unless the name says otherwise (``lat_deg``, ``cn0_dbhz``). Times ``t`` are simulation seconds.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+
+Vec2 = Annotated[list[float], msgspec.Meta(min_length=2, max_length=2)]
+Vec3 = Annotated[list[float], msgspec.Meta(min_length=3, max_length=3)]
+Vec4 = Annotated[list[float], msgspec.Meta(min_length=4, max_length=4)]
+Seconds = Annotated[float, msgspec.Meta(ge=0.0)]
+VehicleId = Annotated[int, msgspec.Meta(ge=1, le=255)]
+
+
+class Message(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    """Base of every bus message."""
+
+
+class UavTruth(Message):
+    """True state of a vehicle (the referee's view), world ENU / body FLU, plus WGS84 position."""
+
+    t: Seconds
+    id: VehicleId
+    pos_enu: Vec3
+    vel_enu: Vec3
+    roll_pitch_yaw: Vec3
+    rates_flu: Vec3
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    landed: bool
+    rotor_thrust: Vec4
+
+
+class Innovation(Message):
+    value: float
+    variance: float
+    test_ratio: float
+    accepted: bool
+
+
+class UavEstimate(Message):
+    """The onboard EKF's estimate and its innovation tests (PX4 EKF2 test ratios)."""
+
+    t: Seconds
+    id: VehicleId
+    initialised: bool
+    pos_enu: Vec3
+    vel_enu: Vec3
+    roll_pitch_yaw: Vec3
+    gyro_bias: Vec3
+    accel_bias: Vec3
+    pos_sigma_h: float
+    pos_sigma_v: float
+    gnss_pos_resets: int
+    gnss_vel_resets: int
+    innovations: dict[str, Innovation]
+
+
+class UavSetpoint(Message):
+    t: Seconds
+    id: VehicleId
+    mode: str
+    armed: bool
+    pos_enu: Vec3
+    vel_enu: Vec3
+    acc_enu: Vec3
+    yaw: float
+
+
+class UavPlan(Message):
+    """The motion primitive being flown: p(tau) = p0 + v0 tau + a0 tau^2/2 + gamma tau^3/6 + beta tau^4/24
+    + alpha tau^5/120 for tau = t - t_start in [0, duration]."""
+
+    t: Seconds
+    id: VehicleId
+    t_start: float
+    duration: float
+    p0: Vec3
+    v0: Vec3
+    a0: Vec3
+    alpha: Vec3
+    beta: Vec3
+    gamma: Vec3
+    target_enu: Vec3
+
+
+class ImuSample(Message):
+    t: Seconds
+    id: VehicleId
+    gyro_flu: Vec3
+    accel_flu: Vec3
+
+
+class GnssSample(Message):
+    t: Seconds
+    id: VehicleId
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    vel_ned: Vec3
+    fix_type: int
+    satellites_used: int
+    eph_m: float
+    epv_m: float
+    sacc_m_s: float
+    hdop: float
+    vdop: float
+    cn0_dbhz: list[float]
+
+
+class BaroSample(Message):
+    t: Seconds
+    id: VehicleId
+    pressure_pa: float
+    temperature_k: float
+    pressure_alt_m: float
+
+
+class MagSample(Message):
+    t: Seconds
+    id: VehicleId
+    field_flu: Vec3  # tesla
+
+
+class RangeSample(Message):
+    t: Seconds
+    id: VehicleId
+    distance: float
+    valid: bool
+
+
+class FlowSample(Message):
+    t: Seconds
+    id: VehicleId
+    flow_rad_s: Vec2
+    quality: Annotated[int, msgspec.Meta(ge=0, le=255)]
+
+
+CommandKind = Literal["takeoff", "goto", "mission", "hold", "land", "rtl"]
+
+
+class Command(Message):
+    """A high-level command to a vehicle's autopilot."""
+
+    kind: CommandKind
+    target_enu: Vec3 | None = None
+    altitude: float | None = None
+    waypoints: list[Vec3] | None = None
+
+
+class Event(Message):
+    t: Seconds
+    source: str
+    kind: str
+    detail: str = ""
+
+
+class UavSummary(Message):
+    """What a vehicle reports at the end of a run (the per-vehicle entry of summary.json)."""
+
+    id: VehicleId
+    mission_complete: bool
+    max_tracking_error_m: float
+    max_estimation_error_m: float
+    path_length_m: float
+    landed: bool
+    waypoints_reached: int
+    waypoints: int
+    gnss_pos_resets: int
+    rejected_messages: int = 0
+
+
+class StepRequest(Message):
+    """Advance one lockstep step from t to t + dt. watermarks: for each key, the sequence number of the
+    last message published on it in earlier steps; an agent consumes those before it computes."""
+
+    k: Annotated[int, msgspec.Meta(ge=0)]
+    t: Seconds
+    dt: Annotated[float, msgspec.Meta(gt=0.0)]
+    phase: Literal["step", "finish", "flush"] = "step"
+    watermarks: dict[str, int] = {}
+
+
+class StepReply(Message):
+    agent: str
+    k: int
+    published: dict[str, int] = {}
+    error: str = ""
+
+
+class ClockStatus(Message):
+    t: float
+    k: int
+    duration: float
+    realtime_factor: float
+    alive: list[str]
+    state: str
+
+
+class Time(msgspec.Struct, kw_only=True):
+    sec: int
+    nsec: int
+
+
+class Vector3(msgspec.Struct, kw_only=True):
+    x: float
+    y: float
+    z: float
+
+
+class Quaternion(msgspec.Struct, kw_only=True):
+    x: float
+    y: float
+    z: float
+    w: float
+
+
+class Pose(msgspec.Struct, kw_only=True):
+    position: Vector3
+    orientation: Quaternion
+
+
+class PoseInFrame(msgspec.Struct, kw_only=True):
+    """foxglove.PoseInFrame (Foxglove well-known schema)."""
+
+    timestamp: Time
+    frame_id: str
+    pose: Pose
+
+
+class LocationFix(msgspec.Struct, kw_only=True):
+    """foxglove.LocationFix (Foxglove well-known schema)."""
+
+    timestamp: Time
+    frame_id: str
+    latitude: float
+    longitude: float
+    altitude: float
+    position_covariance: Annotated[list[float], msgspec.Meta(min_length=9, max_length=9)]
+    position_covariance_type: int
+
+
+BUS_TYPES: tuple[type, ...] = (
+    UavTruth, UavEstimate, UavSetpoint, UavPlan, ImuSample, GnssSample, BaroSample, MagSample, RangeSample,
+    FlowSample, Command, Event, UavSummary, StepRequest, StepReply, ClockStatus,
+)
+FOXGLOVE_TYPES: dict[str, type] = {"foxglove.PoseInFrame": PoseInFrame, "foxglove.LocationFix": LocationFix}
+SENSOR_TYPES = {"imu": ImuSample, "gnss": GnssSample, "baro": BaroSample, "mag": MagSample, "range": RangeSample,
+                "flow": FlowSample}
+
+
+def schema_name(cls: type) -> str:
+    for name, t in FOXGLOVE_TYPES.items():
+        if t is cls:
+            return name
+    return f"zuav.{cls.__name__}"
+
+
+TYPES_BY_NAME: dict[str, type] = {schema_name(t): t for t in BUS_TYPES} | FOXGLOVE_TYPES

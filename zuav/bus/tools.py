@@ -1,0 +1,69 @@
+"""Small bus tools behind the CLI: the embedded router, `zuav echo` and `zuav status`."""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+
+import zenoh
+
+from zuav.bus import codec, keys
+from zuav.bus.session import BusError, make_config
+
+
+def run_router(listen: list[str], connect: list[str] | None, config_file: str | None, stop: threading.Event) -> None:
+    conf = make_config("router", connect=connect, listen=listen, config_file=config_file)
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as e:
+        raise BusError(f"cannot start a router listening on {', '.join(listen)}: {e}") from None
+    print(f"zuav router {session.zid()} listening on {', '.join(listen)}"
+          + (f", connected to {', '.join(connect)}" if connect else ""), flush=True)
+    try:
+        stop.wait()
+    finally:
+        session.close()
+
+
+def format_sample(key: str, payload: bytes, encoding: str) -> str:
+    """One line: the key and the decoded message (validated against the key's type) or a raw summary."""
+    try:
+        msg = codec.decode_for_key(key, payload, encoding)
+    except codec.DecodeError as e:
+        return f"{key} INVALID ({e}): {payload[:80]!r}"
+    if msg is not None or encoding.startswith("application/json"):
+        try:
+            return f"{key} {json.dumps(json.loads(payload), separators=(',', ':'))}"
+        except ValueError:
+            pass
+    return f"{key} <{len(payload)} bytes {encoding}> {payload[:32].hex()}"
+
+
+def echo(session: zenoh.Session, expr: str, count: int | None, stop: threading.Event, out=sys.stdout) -> None:
+    n = [0]
+    lock = threading.Lock()
+
+    def on_sample(s: zenoh.Sample) -> None:
+        if s.kind != zenoh.SampleKind.PUT:
+            return
+        line = format_sample(str(s.key_expr), s.payload.to_bytes(), str(s.encoding))
+        with lock:
+            print(line, file=out, flush=True)
+            n[0] += 1
+            if count is not None and n[0] >= count:
+                stop.set()
+
+    sub = session.declare_subscriber(expr, on_sample)
+    stop.wait()
+    sub.undeclare()
+
+
+def status(session: zenoh.Session, world: str, timeout_s: float = 2.0) -> list[str]:
+    agents = []
+    for r in session.liveliness().get(keys.alive_all(world), timeout=timeout_s):
+        if r.ok is not None:
+            a = keys.agent_of_alive(str(r.ok.key_expr))
+            if a:
+                agents.append(a)
+    return sorted(set(agents), key=lambda a: (a.split("/")[0], int(a.split("/")[1]) if a.split("/")[1].isdigit() else 0, a))

@@ -1,0 +1,90 @@
+"""Replay an MCAP recording onto the bus with its original (simulation-time) rhythm, scaled by speed.
+
+Each message goes back on its original key (or the same key in another world) with its original
+payload, encoding and stamp (publisher, sequence number, sim time), so a live subscriber sees what it
+saw during the run. Derived Foxglove channels are not replayed. An unfinished file (a killed
+recorder) replays what its complete chunks hold.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import zenoh
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
+
+from zuav.bus import codec, keys
+
+
+class ReplayError(RuntimeError):
+    pass
+
+
+def load(path: str | Path) -> list[tuple[Channel, Message]]:
+    """(channel, message) pairs of a recording in log-time order (stable within a time)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ReplayError(f"{path}: no such recording")
+    out: list[tuple[Channel, Message]] = []
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            for _schema, channel, message in reader.iter_messages(log_time_order=False):
+                out.append((channel, message))
+    except (McapError, Exception):
+        out.clear()
+        channels: dict[int, Channel] = {}
+        with open(path, "rb") as f:
+            try:
+                for rec in StreamReader(f, skip_magic=False, emit_chunks=False).records:
+                    if isinstance(rec, Channel):
+                        channels[rec.id] = rec
+                    elif isinstance(rec, Message) and rec.channel_id in channels:
+                        out.append((channels[rec.channel_id], rec))
+            except Exception:
+                pass
+        if not out:
+            raise ReplayError(f"{path}: not an MCAP recording, or nothing in it can be recovered")
+    out.sort(key=lambda cm: cm[1].log_time)
+    return out
+
+
+def replay(session: zenoh.Session, path: str | Path, speed: float = 1.0, world: str | None = None,
+           stop: threading.Event | None = None) -> int:
+    """Publish a recording; returns how many messages were put on the bus."""
+    if speed <= 0:
+        raise ReplayError("--speed must be positive")
+    items = [(c, msg) for c, msg in load(path) if "zenoh_key" in c.metadata]
+    stop = stop or threading.Event()
+    pubs: dict[tuple[str, str], zenoh.Publisher] = {}
+    if not items:
+        return 0
+    t0_log = items[0][1].log_time
+    t0 = time.monotonic()
+    sent = 0
+    for channel, msg in items:
+        if stop.is_set():
+            break
+        key = channel.metadata["zenoh_key"]
+        if world:
+            key = keys.with_world(key, world)
+        enc = channel.metadata.get("zenoh_encoding", "")
+        pub = pubs.get((key, enc))
+        if pub is None:
+            pub = pubs[(key, enc)] = session.declare_publisher(
+                key, encoding=zenoh.Encoding(enc) if enc else None, congestion_control=zenoh.CongestionControl.BLOCK)
+        delay = t0 + (msg.log_time - t0_log) / 1e9 / speed - time.monotonic()
+        if delay > 0:
+            stop.wait(delay)
+        publisher = channel.metadata.get("publisher", "")
+        att = codec.pack_stamp(msg.sequence, msg.log_time / 1e9, publisher) if publisher else None
+        pub.put(msg.data, attachment=att)
+        sent += 1
+    for p in pubs.values():
+        p.undeclare()
+    return sent

@@ -1,0 +1,176 @@
+"""`zuav run` (distributed) and `zuav up`: router, clock, one process per UAV and a recorder.
+
+The run is stepped in lockstep to the scenario's end; then every process is stopped in order (clock,
+UAVs, recorder, router) so the recording is finalised, and summary.json is built from the vehicles'
+own end-of-run summaries in the recording. Any agent that crashes fails the run with its name; Ctrl-C
+stops everything cleanly and keeps the recording; no process is left behind.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+from pathlib import Path
+
+from mcap.reader import make_reader
+
+from zuav.bus import codec, keys
+from zuav.bus import messages as m
+from zuav.bus.session import free_tcp_port, open_session, wait_for_tcp
+from zuav.runtime.metrics import format_table
+from zuav.runtime.supervisor import Supervisor, describe_exit
+from zuav.scenario import Scenario
+
+
+class RunFailed(RuntimeError):
+    pass
+
+
+def warm_up_compiled_kernels(scn: Scenario) -> None:
+    """Compile (or load from cache) every kernel once, before several processes need them at once."""
+    from zuav.runtime.stack import VehicleStack
+
+    st = VehicleStack(scn, [scn.vehicles[0]])
+    st.step()
+
+
+def summaries_from_recording(path: Path, world: str) -> list[dict]:
+    out = {}
+    with open(path, "rb") as f:
+        for _s, channel, message in make_reader(f).iter_messages():
+            info = keys.parse(channel.topic)
+            if info and info.section == "uav" and len(info.rest) == 2 and info.rest[1] == "summary":
+                s = codec.decode(message.data, m.UavSummary)
+                d = {f: getattr(s, f) for f in s.__struct_fields__}
+                out[s.id] = d
+    return [out[k] for k in sorted(out)]
+
+
+def _agent_args(scn_path: str, world: str, ep: str, ideal: bool, seed: int | None) -> list[str]:
+    extra = ["--scenario", scn_path, "--world", world, "--connect", ep]
+    if ideal:
+        extra.append("--ideal")
+    if seed is not None:
+        extra += ["--seed", str(seed)]
+    return extra
+
+
+def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool = False, seed: int | None = None,
+                    policy: str = "abort", realtime: bool = False, listen: str | None = None,
+                    record: bool = True, step_timeout_s: float = 10.0, out=None) -> tuple[int, dict]:
+    """Run a scenario as separate processes. Returns (exit code, summary)."""
+    out = out or sys.stdout
+    t_wall0 = time.perf_counter()
+    world = scn.name
+    out_dir.mkdir(parents=True, exist_ok=True)
+    mcap_path = out_dir / "run.mcap"
+    clock_result: dict = {}
+
+    def on_line(name: str, line: str) -> bool:
+        if name == "clock" and line.startswith('{"clock": "done"'):
+            clock_result.update(json.loads(line))
+            return True
+        return False
+
+    sup = Supervisor(out, on_line)
+    warm_up_compiled_kernels(scn)
+    if listen:
+        ep = listen
+    else:
+        ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    host, port = ep.split("/", 1)[1].rsplit(":", 1)
+    failure = ""
+    interrupted = False
+    uavs = [f"uav/{v.id}" for v in scn.vehicles]
+    order = ["clock", *uavs, "recorder", "router"]
+    session = None
+    try:
+        sup.start("router", ["router", "--listen", ep])
+        if not wait_for_tcp(host.strip("[]"), int(port), 15.0):
+            raise RunFailed(f"router: not listening on {ep} after 15 s")
+        args = _agent_args(scn_path, world, ep, ideal, seed)
+        if record:
+            sup.start("recorder", ["record", "--out", str(mcap_path), *args])
+        for v in scn.vehicles:
+            sup.start(f"uav/{v.id}", ["uav", "--id", str(v.id), *args])
+        clock_args = ["clock", *args, "--policy", policy, "--step-timeout", str(step_timeout_s)]
+        if record:
+            clock_args += ["--expect", "recorder/0"]
+        if realtime:
+            clock_args += ["--realtime", "--forever"]
+        sup.start("clock", clock_args)
+        session = open_session([ep])
+        status = {}
+
+        def on_status(sample):
+            try:
+                status["s"] = codec.decode(sample.payload.to_bytes(), m.ClockStatus)
+            except codec.DecodeError:
+                pass
+
+        sub = session.declare_subscriber(keys.clock_status(world), on_status)
+        while True:
+            done = sup.exited()
+            if "clock" in done:
+                if done["clock"] != 0:
+                    failure = f"clock {describe_exit(done['clock'])}"
+                break
+            crashed = [n for n in done if n != "clock"]
+            if crashed:
+                failure = "; ".join(f"{n} {describe_exit(done[n])}" for n in crashed)
+                break
+            s = status.get("s")
+            if s is not None:
+                total = f" / {s.duration:.1f}" if s.duration else ""
+                sup.status(f"[zuav] sim {s.t:7.1f}{total} s   {s.realtime_factor:6.1f}x real time   "
+                           f"agents alive {len(s.alive)}   ")
+            time.sleep(0.1)
+        sub.undeclare()
+    except KeyboardInterrupt:
+        interrupted = True
+    except RunFailed as e:
+        failure = str(e)
+    finally:
+        sup.clear_status()
+        if session is not None:
+            session.close()
+        codes = sup.stop_all(order)
+    summary: dict = {"scenario": scn.name, "source": scn_path, "runtime": "distributed", "seed": seed if seed is not None else scn.seed,
+                     "ideal_sensors": ideal or scn.sensors.ideal, "vehicles": []}
+    if record and mcap_path.exists():
+        try:
+            summary["vehicles"] = summaries_from_recording(mcap_path, world)
+        except Exception as e:
+            sup.say(f"[zuav] the recording {mcap_path} has no readable summary ({type(e).__name__}: {e})")
+    sim = clock_result.get("sim_time_s", 0.0)
+    step_wall = clock_result.get("step_wall_s", 0.0)
+    summary.update({
+        "sim_time_s": sim, "wall_time_s": round(time.perf_counter() - t_wall0, 3),
+        "realtime_factor": round(sim / step_wall, 2) if step_wall else 0.0,
+        "processes": {n: c for n, c in codes.items()},
+    })
+    if failure:
+        summary["failure"] = failure
+    if interrupted:
+        summary["failure"] = "interrupted"
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if summary["vehicles"]:
+        sup.say(format_table(summary["vehicles"]))
+    if interrupted:
+        sup.say(f"[zuav] interrupted; recording kept at {mcap_path}")
+        return 130, summary
+    if failure:
+        sup.say(f"[zuav] run failed: {failure}")
+        return 3, summary
+    bad = [n for n, c in codes.items() if c not in (0, None)]
+    if bad:
+        summary["failure"] = "; ".join(f"{n} {describe_exit(codes[n])}" for n in bad)
+        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        sup.say(f"[zuav] run failed: {summary['failure']}")
+        return 3, summary
+    sup.say(f"[zuav] sim {sim:.1f} s, stepping {step_wall:.2f} s ({summary['realtime_factor']:.1f}x real time), "
+            f"{summary['wall_time_s']:.1f} s in all")
+    complete = all(v["mission_complete"] for v in summary["vehicles"] if v["waypoints"])
+    return (0 if complete and len(summary["vehicles"]) == len(scn.vehicles) else 1), summary

@@ -1,0 +1,117 @@
+"""Child processes of `zuav run` / `zuav up`: started in their own sessions, output prefixed, always reaped."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+
+class Supervisor:
+    def __init__(self, out=None, on_line=None) -> None:
+        self.out = out or sys.stdout
+        self.on_line = on_line  # (name, line) -> bool: True if the line was consumed
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._lock = threading.Lock()
+        self._status = ""
+        self.tty = hasattr(self.out, "isatty") and self.out.isatty()
+
+    def start(self, name: str, args: list[str]) -> subprocess.Popen:
+        env = os.environ | {"PYTHONUNBUFFERED": "1"}
+        p = subprocess.Popen([sys.executable, "-m", "zuav.cli", *args], stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
+                             text=True, bufsize=1, env=env)
+        self.procs[name] = p
+        threading.Thread(target=self._pump, args=(name, p), daemon=True).start()
+        return p
+
+    def _pump(self, name: str, p: subprocess.Popen) -> None:
+        for line in p.stdout:
+            line = line.rstrip("\n")
+            if self.on_line is not None and self.on_line(name, line):
+                continue
+            self.say(f"[{name}] {line}")
+
+    def say(self, text: str) -> None:
+        with self._lock:
+            if self.tty and self._status:
+                self.out.write("\r\033[K")
+            self.out.write(text + "\n")
+            if self.tty and self._status:
+                self.out.write(self._status)
+            self.out.flush()
+
+    def status(self, text: str) -> None:
+        """The live progress line (terminals only)."""
+        if not self.tty:
+            return
+        with self._lock:
+            self._status = text
+            self.out.write("\r\033[K" + text)
+            self.out.flush()
+
+    def clear_status(self) -> None:
+        if self.tty and self._status:
+            with self._lock:
+                self.out.write("\r\033[K")
+                self.out.flush()
+                self._status = ""
+
+    def exited(self) -> dict[str, int]:
+        return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
+
+    def stop(self, name: str, timeout_s: float = 10.0) -> int | None:
+        p = self.procs.get(name)
+        if p is None:
+            return None
+        if p.poll() is None:
+            try:
+                os.killpg(p.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            try:
+                p.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.say(f"[{name}] did not stop within {timeout_s:.0f} s; killing it")
+                self._kill(p)
+        return p.returncode
+
+    def _kill(self, p: subprocess.Popen) -> None:
+        try:
+            os.killpg(p.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        p.wait()
+
+    def stop_all(self, order: list[str] | None = None, timeout_s: float = 10.0) -> dict[str, int | None]:
+        names = list(order or []) + [n for n in self.procs if n not in (order or [])]
+        codes = {}
+        for n in names:
+            codes[n] = self.stop(n, timeout_s)
+        for p in self.procs.values():  # anything left over (its process group too)
+            if p.poll() is None:
+                self._kill(p)
+        return codes
+
+
+def describe_exit(code: int | None) -> str:
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exited with code {code}"
+
+
+def wait_until(pred, timeout_s: float, period_s: float = 0.05) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(period_s)
+    return pred()
