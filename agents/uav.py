@@ -16,7 +16,7 @@ import numpy as np
 from zuav.bus import keys
 from zuav.bus import messages as m
 from zuav.bus.agent import BusAgent
-from zuav.models.autopilot import MODE_NAMES
+from zuav.models.autopilot import MODE_NAMES, sample_setpoints
 from zuav.models.estimator import INNOVATION_NAMES
 from zuav.runtime.metrics import FlightMetrics, vehicle_summaries
 from zuav.runtime.stack import VehicleStack
@@ -52,6 +52,7 @@ class UavAgent(BusAgent):
         self._commands: collections.deque = collections.deque()
         self._events_sent = 0
         self._plan_t_start = None
+        self._sp_p, self._sp_v, self._sp_a = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3))
         self.finished = threading.Event()
         w, i = world, vehicle_id
         self.k_truth, self.k_est, self.k_sp, self.k_plan = keys.truth(w, i), keys.estimate(w, i), keys.setpoint(w, i), keys.plan(w, i)
@@ -132,10 +133,12 @@ class UavAgent(BusAgent):
             pos_sigma_h=float(e.pos_sigma_h[0]), pos_sigma_v=float(e.pos_sigma_v[0]),
             gnss_pos_resets=int(e.gnss_pos_resets[0]), gnss_vel_resets=int(e.gnss_vel_resets[0]),
             innovations=innov), t)
-        ap.setpoints(t)
+        # sample the setpoint at t into our own arrays: the autopilot's must stay as the model left them
+        sample_setpoints(t, ap.t_start, ap.duration, ap.p0, ap.v0, ap.a0, ap.alpha, ap.beta, ap.gamma, ap.post_vel,
+                         self._sp_p, self._sp_v, self._sp_a)
         self.publish(self.k_sp, m.UavSetpoint(
-            t=t, id=i, mode=MODE_NAMES[ap.mode[0]], armed=bool(ap.armed[0]), pos_enu=_l(ap.p_ref[0]),
-            vel_enu=_l(ap.v_ref[0]), acc_enu=_l(ap.a_ref[0]), yaw=float(ap.yaw_ref[0])), t)
+            t=t, id=i, mode=MODE_NAMES[ap.mode[0]], armed=bool(ap.armed[0]), pos_enu=_l(self._sp_p[0]),
+            vel_enu=_l(self._sp_v[0]), acc_enu=_l(self._sp_a[0]), yaw=float(ap.yaw_ref[0])), t)
         for kind in keys.SENSOR_KINDS:
             if kind in latest:
                 self.publish(self.k_sensor[kind], latest[kind], t)

@@ -1,0 +1,101 @@
+"""Real processes for tests: each in its own process group, all torn down even when a test fails."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+
+from zuav.bus.session import free_tcp_port, wait_for_tcp
+
+
+class Proc:
+    def __init__(self, name: str, args: list[str]) -> None:
+        self.name = name
+        self.lines: list[str] = []
+        self.p = subprocess.Popen([sys.executable, "-m", "zuav.cli", *args], stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
+                                  start_new_session=True, env=os.environ | {"PYTHONUNBUFFERED": "1"})
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+
+    def _read(self) -> None:
+        for line in self.p.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    @property
+    def output(self) -> str:
+        return "\n".join(self.lines)
+
+    def wait(self, timeout: float) -> int:
+        rc = self.p.wait(timeout)
+        self._t.join(5)
+        return rc
+
+    def signal(self, sig: int) -> None:
+        try:
+            os.killpg(self.p.pid, sig)
+        except ProcessLookupError:
+            pass
+
+    def stop(self, timeout: float = 20.0) -> int:
+        if self.p.poll() is None:
+            self.signal(signal.SIGTERM)
+        return self.wait(timeout)
+
+    def wait_for_line(self, text: str, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if any(text in line for line in self.lines):
+                return True
+            if self.p.poll() is not None:
+                break
+            time.sleep(0.05)
+        return any(text in line for line in self.lines)
+
+
+class Procs:
+    def __init__(self) -> None:
+        self.all: list[Proc] = []
+
+    def start(self, name: str, *args: str) -> Proc:
+        p = Proc(name, list(args))
+        self.all.append(p)
+        return p
+
+    def router(self, *extra: str) -> tuple[Proc, str]:
+        port = free_tcp_port()
+        ep = f"tcp/127.0.0.1:{port}"
+        p = self.start(f"router:{port}", "router", "--listen", ep, *extra)
+        assert wait_for_tcp("127.0.0.1", port, 15), f"router did not listen on {ep}: {p.output}"
+        return p, ep
+
+    def cleanup(self) -> None:
+        for p in self.all:
+            if p.p.poll() is None:
+                p.signal(signal.SIGTERM)
+        deadline = time.monotonic() + 10
+        for p in self.all:
+            try:
+                p.p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.signal(signal.SIGKILL)
+                p.p.wait()
+
+
+def unique_world(prefix: str) -> str:
+    return f"{prefix}-{uuid.uuid4().hex[:8]}"
+
+
+def small_scenario(path, world: str, vehicles: int = 2, duration: float = 12.0) -> str:
+    text = f'name = "{world}"\nduration_s = {duration}\nseed = 7\n'
+    for i in range(1, vehicles + 1):
+        x = 5.0 * i
+        text += (f"[[vehicles]]\nid = {i}\nstart = [{x}, 0.0, 0.0]\ntakeoff_time_s = 1.0\n"
+                 f"mission = [[{x}, 6.0, 5.0], [{x + 4}, 6.0, 5.0]]\nmission_end = \"hold\"\n")
+    path.write_text(text)
+    return str(path)

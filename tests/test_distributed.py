@@ -1,0 +1,157 @@
+"""`zuav run` as a user runs it: determinism, equality with the batch runtime, two routers, replay, faults."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import defaultdict
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from procs import small_scenario, unique_world
+from zuav.runtime.batch import run_batch
+from zuav.scenario import load_scenario
+
+
+def zuav_run(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "zuav.cli", "run", *args], capture_output=True, text=True,
+                          timeout=timeout, env=os.environ | {"PYTHONUNBUFFERED": "1"})
+
+
+def payloads_by_channel(path):
+    out = defaultdict(list)
+    with open(path, "rb") as f:
+        for _s, c, m in make_reader(f).iter_messages(log_time_order=False):
+            out[c.topic].append((m.log_time, m.data))
+    return out
+
+
+@pytest.fixture(scope="module")
+def demo_runs(tmp_path_factory):
+    runs = []
+    for i in range(2):
+        out = tmp_path_factory.mktemp(f"demo{i}")
+        res = zuav_run("scenarios/demo.toml", "--out", str(out))
+        runs.append((res, out))
+    return runs
+
+
+def test_zuav_run_completes_the_demo_with_the_batch_summary(demo_runs, tmp_path):
+    res, out = demo_runs[0]
+    assert res.returncode == 0, res.stdout + res.stderr
+    for name in ("router", "clock", "recorder", "uav/1", "uav/2", "uav/3", "uav/4"):
+        assert f"[{name}]" in res.stdout or name == "clock"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runtime"] == "distributed" and summary["sim_time_s"] == 100.0
+    assert summary["realtime_factor"] > 1.0 and summary["wall_time_s"] > 0
+    assert all(code == 0 for code in summary["processes"].values()), summary["processes"]
+    batch = run_batch(load_scenario("scenarios/demo.toml"), tmp_path / "batch", quiet=True)
+    for d, b in zip(summary["vehicles"], batch["vehicles"]):
+        for k in ("id", "mission_complete", "landed", "max_tracking_error_m", "max_estimation_error_m",
+                  "path_length_m", "waypoints_reached"):
+            assert d[k] == b[k], k
+
+
+def test_two_runs_record_identical_payloads_channel_by_channel(demo_runs):
+    (r1, o1), (r2, o2) = demo_runs
+    assert r1.returncode == 0 and r2.returncode == 0
+    a, b = payloads_by_channel(o1 / "run.mcap"), payloads_by_channel(o2 / "run.mcap")
+    assert sorted(a) == sorted(b)
+    assert len(a) >= 4 * 13
+    for topic in a:
+        assert a[topic] == b[topic], topic
+
+
+def test_distributed_trajectories_equal_the_batch_runtime(demo_runs, tmp_path):
+    _, out = demo_runs[0]
+    run_batch(load_scenario("scenarios/demo.toml"), tmp_path, quiet=True)
+    ts = np.load(tmp_path / "timeseries.npz")
+    series = payloads_by_channel(out / "run.mcap")
+    for i, vid in enumerate(ts["vehicle_ids"]):
+        truth = {t: json.loads(d) for t, d in series[f"zuav/demo/uav/{vid}/truth"]}
+        compared = 0
+        for j, t in enumerate(ts["t"]):
+            t_ns = int(round(t * 1e9))
+            if t_ns in truth:
+                assert truth[t_ns]["pos_enu"] == ts["truth_pos"][j, i].tolist()
+                assert truth[t_ns]["vel_enu"] == ts["truth_vel"][j, i].tolist()
+                compared += 1
+        assert compared >= 450
+
+
+def test_two_routers_with_agents_split_between_them_give_the_same_recording(procs, tmp_path, demo_runs):
+    _, ep_a = procs.router()
+    _, ep_b = procs.router("--connect", ep_a)
+    scn = "scenarios/demo.toml"
+    rec = procs.start("recorder", "record", "--scenario", scn, "--out", str(tmp_path / "r.mcap"), "--connect", ep_b)
+    uavs = [procs.start(f"uav/{i}", "uav", "--id", str(i), "--scenario", scn, "--connect", ep_a if i % 2 else ep_b)
+            for i in (1, 2, 3, 4)]
+    clock = procs.start("clock", "clock", "--scenario", scn, "--expect", "recorder/0", "--connect", ep_a)
+    assert clock.wait(300) == 0, clock.output
+    for p in [*uavs, rec]:
+        assert p.stop() == 0, p.output
+    single = payloads_by_channel(demo_runs[0][1] / "run.mcap")
+    split = payloads_by_channel(tmp_path / "r.mcap")
+    assert sorted(single) == sorted(split)
+    for topic in single:
+        assert single[topic] == split[topic], topic
+
+
+def test_a_uav_killed_during_zuav_run_is_named_and_nothing_is_left_behind(tmp_path):
+    world = unique_world("fault")
+    scn = small_scenario(tmp_path / "f.toml", world, vehicles=2, duration=900.0)
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "zuav.cli", "run", scn, "--out", str(out)], stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True, env=os.environ | {"PYTHONUNBUFFERED": "1"})
+    lines = []
+    threading.Thread(target=lambda: [lines.append(x) for x in p.stdout], daemon=True).start()
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not any("[uav/2] uav/2 joined" in x for x in lines):
+        time.sleep(0.1)
+    time.sleep(2.0)
+    pids = subprocess.run(["pgrep", "-f", f"zuav.cli uav --id 2 --scenario {scn}"], capture_output=True, text=True)
+    assert pids.stdout.strip(), "".join(lines)
+    os.kill(int(pids.stdout.split()[0]), signal.SIGKILL)
+    assert p.wait(60) == 3
+    text = "".join(lines)
+    assert "run failed" in text and "uav/2" in text
+    summary = json.loads((out / "summary.json").read_text())
+    assert "uav/2" in summary["failure"] and summary["processes"]["recorder"] == 0
+    with open(out / "run.mcap", "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count > 100
+    left = subprocess.run(["pgrep", "-f", scn], capture_output=True, text=True)
+    assert left.stdout.strip() == ""
+
+
+def test_replay_gives_a_subscriber_the_same_payloads_in_order_at_the_recorded_rhythm(procs, tmp_path, demo_runs):
+    import zenoh
+
+    from zuav.bus.session import open_session
+
+    rec = demo_runs[0][1] / "run.mcap"
+    original = payloads_by_channel(rec)
+    topic = "zuav/demo/uav/1/truth"
+    _, ep = procs.router()
+    session = open_session([ep])
+    got = []
+    sub = session.declare_subscriber("zuav/demo/uav/1/**", lambda s: got.append(
+        (str(s.key_expr), s.payload.to_bytes(), str(s.encoding), time.monotonic())))
+    speed = 25.0
+    p = procs.start("replay", "replay", str(rec), "--speed", str(speed), "--connect", ep)
+    assert p.wait(60) == 0, p.output
+    time.sleep(0.3)
+    sub.undeclare()
+    session.close()
+    mine = [(d, t) for k, d, e, t in got if k == topic]
+    assert [d for d, _ in mine] == [d for _, d in original[topic]]
+    assert all(e == "application/json;zuav.UavTruth" for k, d, e, t in got if k == topic)
+    # rhythm: arrival times follow the recorded sim times divided by the speed
+    sim = np.array([lt for lt, _ in original[topic]]) / 1e9 / speed
+    wall = np.array([t for _, t in mine])
+    err = (wall - wall[0]) - (sim - sim[0])
+    assert np.median(np.abs(err)) < 0.05 and abs(err[-1]) < 0.25
