@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
-from benchmarks import batch
+from benchmarks import batch, bus
 
 
 def emit(name: str, value: float, unit: str, baseline: float | None = None, **extra) -> None:
@@ -31,6 +31,17 @@ def main(argv: list[str]) -> int:
          baseline_name="same_closed_form_python_loop")
     emit("planner_primitives_with_feasibility", rates["generate_and_feasibility"], "primitives/s",
          rates["baseline_python_loop"], baseline_name="same_closed_form_python_loop_without_feasibility")
+    if "--batch-only" in argv:
+        return 0
+    step, raw = bus.clock_overhead()
+    emit("clock_step_overhead", step * 1e6, "us/step", raw * 1e6, baseline_name="raw_zenoh_get_round_trip",
+         note="one no-op lockstep agent through the embedded router; ratio target <= 2")
+    rate, raw_rate, sent, recorded = bus.recorder_throughput()
+    emit("recorder_throughput", rate, "msg/s", raw_rate, baseline_name="raw_publish_rate_no_subscriber",
+         published=sent, recorded=recorded, lost=sent - recorded)
+    dist, batch_rtf = bus.demo_lockstep()
+    emit("demo_lockstep_realtime_factor", dist, "x real time", batch_rtf, baseline_name="batch_runtime_same_scenario",
+         note="4 UAV processes, recorder, clock, router on this machine; target >= 5")
     return 0
 
 

@@ -136,7 +136,8 @@ def cmd_clock(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else (scn.duration_s if scn else None)
     stop = _stop_event()
     session = _session(args)
-    clock = Clock(session, world, dt, expected, policy=args.policy, step_timeout_s=args.step_timeout)
+    clock = Clock(session, world, dt, expected, policy=args.policy, step_timeout_s=args.step_timeout,
+                  start_timeout_s=args.start_timeout)
     try:
         if args.realtime:
             clock.wait_for_agents()
@@ -283,6 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--expect", action="append", metavar="KIND/ID", help="another agent to wait for (repeatable)")
     p.add_argument("--policy", choices=("abort", "drop"), default="abort")
     p.add_argument("--step-timeout", type=float, default=10.0, metavar="S")
+    p.add_argument("--start-timeout", type=float, default=60.0, metavar="S", help="how long to wait for the agents")
     p.add_argument("--dt", type=float, metavar="S", help="step length (default 1/autopilot_hz)")
     p.add_argument("--duration", type=float, metavar="S")
     p.add_argument("--realtime", action="store_true", help="publish ticks at wall-clock rate")

@@ -56,6 +56,7 @@ class Clock:
                                                 consolidation=zenoh.ConsolidationMode.NONE, timeout=step_timeout_s)
         self._tick_pub = session.declare_publisher(keys.clock_tick(world),
                                                    encoding=zenoh.Encoding(codec.encoding_of(m.StepRequest)))
+        self._token = session.liveliness().declare_token(keys.alive(world, "clock", "0"))
         self.t = 0.0
         self.k = 0
         self._rtf = 0.0
@@ -66,6 +67,8 @@ class Clock:
         if agent is None:
             return
         with self._cond:
+            if agent == "clock/0":
+                return
             if sample.kind == zenoh.SampleKind.PUT:
                 self.alive.add(agent)
                 self.gone.discard(agent)
@@ -177,7 +180,7 @@ class Clock:
                 stop.wait(delay)
 
     def close(self) -> None:
-        for d in (self._live_sub, self._status_pub, self._event_pub, self._querier, self._tick_pub):
+        for d in (self._token, self._live_sub, self._status_pub, self._event_pub, self._querier, self._tick_pub):
             try:
                 d.undeclare()
             except Exception:

@@ -68,10 +68,14 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
     mcap_path = out_dir / "run.mcap"
     clock_result: dict = {}
 
+    clock_errors: list[str] = []
+
     def on_line(name: str, line: str) -> bool:
         if name == "clock" and line.startswith('{"clock": "done"'):
             clock_result.update(json.loads(line))
             return True
+        if name == "clock" and line.startswith("zuav clock: "):
+            clock_errors.append(line[len("zuav clock: "):])
         return False
 
     sup = Supervisor(out, on_line)
@@ -115,7 +119,10 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
             done = sup.exited()
             if "clock" in done:
                 if done["clock"] != 0:
-                    failure = f"clock {describe_exit(done['clock'])}"
+                    time.sleep(0.5)  # let a crashed agent's exit and the clock's last words arrive
+                    crashed = [f"{n} {describe_exit(c)}" for n, c in sup.exited().items() if n != "clock"]
+                    reason = clock_errors[-1] if clock_errors else f"clock {describe_exit(done['clock'])}"
+                    failure = "; ".join([*crashed, reason])
                 break
             crashed = [n for n in done if n != "clock"]
             if crashed:
