@@ -20,6 +20,7 @@ from zuav.models.autopilot import MODE_NAMES, sample_setpoints
 from zuav.models.estimator import INNOVATION_NAMES
 from zuav.runtime.metrics import FlightMetrics, vehicle_summaries
 from zuav.runtime.stack import VehicleStack
+from zuav.runtime.warmup import warm_up
 from zuav.scenario import Scenario, ScenarioError, Vehicle
 
 
@@ -46,6 +47,7 @@ class UavAgent(BusAgent):
             raise ScenarioError(f"{scenario.source or scenario.name}: vehicles: no vehicle with id {vehicle_id} "
                                 f"(ids: {ids})")
         super().__init__(session, world, "uav", vehicle_id, **kw)
+        warm_up()  # before the clock can see this agent: no kernel compiles inside a step
         self.vid = vehicle_id
         self.stack = VehicleStack(scenario, mine)
         self.metrics = FlightMetrics(1, self.stack.state[:, 0:3])

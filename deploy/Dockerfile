@@ -7,6 +7,6 @@ COPY agents ./agents
 COPY scenarios ./scenarios
 RUN pip install --no-cache-dir . && python -c "import zuav.cli"
 # compile the numerical kernels once at build time (numba caches them next to the sources)
-RUN python -c "from zuav.scenario import load_scenario; from zuav.runtime.distributed import warm_up_compiled_kernels; warm_up_compiled_kernels(load_scenario('scenarios/demo.toml'))"
+RUN python -c "from zuav.runtime.warmup import warm_up; warm_up()"
 ENTRYPOINT ["zuav"]
 CMD ["--help"]

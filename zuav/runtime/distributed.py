@@ -28,12 +28,11 @@ class RunFailed(RuntimeError):
     pass
 
 
-def warm_up_compiled_kernels(scn: Scenario) -> None:
-    """Compile (or load from cache) every kernel once, before several processes need them at once."""
-    from zuav.runtime.stack import VehicleStack
+def warm_up_compiled_kernels(scn: Scenario | None = None) -> None:
+    """Compile every kernel once here, before several processes would need them at once."""
+    from zuav.runtime.warmup import warm_up
 
-    st = VehicleStack(scn, [scn.vehicles[0]])
-    st.step()
+    warm_up()
 
 
 def summaries_from_recording(path: Path, world: str) -> list[dict]:

@@ -2,7 +2,28 @@
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
+
+
+@numba.njit(cache=True)
+def _update(max_track, max_est, path, last, truth, est, plan, tracking, estimating):
+    for v in range(truth.shape[0]):
+        dt2 = 0.0
+        de2 = 0.0
+        dp2 = 0.0
+        for i in range(3):
+            dt2 += (truth[v, i] - plan[v, i]) ** 2
+            de2 += (truth[v, i] - est[v, i]) ** 2
+            dp2 += (truth[v, i] - last[v, i]) ** 2
+            last[v, i] = truth[v, i]
+        if tracking[v]:
+            max_track[v] = max(max_track[v], math.sqrt(dt2))
+        if estimating[v]:
+            max_est[v] = max(max_est[v], math.sqrt(de2))
+        path[v] += math.sqrt(dp2)
 
 
 class FlightMetrics:
@@ -16,12 +37,8 @@ class FlightMetrics:
 
     def update(self, truth_pos: np.ndarray, est_pos: np.ndarray, plan_pos: np.ndarray, tracking: np.ndarray,
                estimating: np.ndarray) -> None:
-        track = np.sqrt(((truth_pos - plan_pos) ** 2).sum(axis=1))
-        np.maximum(self.max_tracking_error_m, np.where(tracking, track, 0.0), out=self.max_tracking_error_m)
-        est = np.sqrt(((truth_pos - est_pos) ** 2).sum(axis=1))
-        np.maximum(self.max_estimation_error_m, np.where(estimating, est, 0.0), out=self.max_estimation_error_m)
-        self.path_length_m += np.sqrt(((truth_pos - self._last) ** 2).sum(axis=1))
-        self._last[:] = truth_pos
+        _update(self.max_tracking_error_m, self.max_estimation_error_m, self.path_length_m, self._last, truth_pos,
+                est_pos, plan_pos, tracking, estimating)
 
 
 def vehicle_summaries(ids, metrics: FlightMetrics, autopilot, landed: np.ndarray, ekf) -> list[dict]:

@@ -11,9 +11,23 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from zuav.models.noise import NoiseBank
+
+
+@numba.njit(cache=True)
+def _sample(rates, force, noise, gyro_bias, accel_bias, g_sigma, a_sigma, g_walk, a_walk, g_range, a_range,
+            gyro, accel):
+    for v in range(rates.shape[0]):
+        for i in range(3):
+            gyro_bias[v, i] += noise[v, 6 + i] * g_walk
+            accel_bias[v, i] += noise[v, 9 + i] * a_walk
+            g = rates[v, i] + gyro_bias[v, i] + noise[v, i] * g_sigma
+            a = force[v, i] + accel_bias[v, i] + noise[v, 3 + i] * a_sigma
+            gyro[v, i] = min(max(g, -g_range), g_range)
+            accel[v, i] = min(max(a, -a_range), a_range)
 
 
 @dataclass(frozen=True)
@@ -47,12 +61,8 @@ class Imu:
     def measure(self, body_rates: np.ndarray, specific_force: np.ndarray, dt: float) -> None:
         """Sample the IMU over a step of dt seconds; results in ``self.gyro`` and ``self.accel``."""
         p = self.params
-        n = self.noise.draw()
         rate_sqrt = math.sqrt(1.0 / dt)
         dt_sqrt = math.sqrt(dt)
-        self.gyro_bias += n[:, 6:9] * (p.gyro_random_walk * dt_sqrt)
-        self.accel_bias += n[:, 9:12] * (p.accel_random_walk * dt_sqrt)
-        np.clip(body_rates + self.gyro_bias + n[:, 0:3] * (p.gyro_noise_density * rate_sqrt),
-                -p.gyro_range, p.gyro_range, out=self.gyro)
-        np.clip(specific_force + self.accel_bias + n[:, 3:6] * (p.accel_noise_density * rate_sqrt),
-                -p.accel_range, p.accel_range, out=self.accel)
+        _sample(body_rates, specific_force, self.noise.draw(), self.gyro_bias, self.accel_bias,
+                p.gyro_noise_density * rate_sqrt, p.accel_noise_density * rate_sqrt, p.gyro_random_walk * dt_sqrt,
+                p.accel_random_walk * dt_sqrt, p.gyro_range, p.accel_range, self.gyro, self.accel)
