@@ -88,41 +88,49 @@ def cmd_router(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_uav(args: argparse.Namespace) -> int:
-    from zuav.agents.uav import UavAgent
-
+def _run_agent(args: argparse.Namespace, make_agent, on_close=None) -> int:
+    """Join the bus, start one agent, serve until SIGINT/SIGTERM, then leave cleanly."""
     scn = _load(args.scenario, args) if args.scenario else None
     world = _world(args, scn)
     stop = _stop_event()
     session = _session(args)
-    agent = UavAgent(session, world, args.id, scn)
-    print(f"{agent.name} joined world {world}", flush=True)
+    agent = make_agent(session, world, scn)
     try:
         stop.wait()
     finally:
         agent.close()
         session.close()
+        if on_close is not None:
+            on_close(agent)
     return 0
+
+
+def cmd_uav(args: argparse.Namespace) -> int:
+    from zuav.agents.uav import UavAgent
+
+    def make(session, world, scn):
+        agent = UavAgent(session, world, args.id, scn)
+        print(f"{agent.name} joined world {world}", flush=True)
+        return agent
+
+    return _run_agent(args, make)
 
 
 def cmd_record(args: argparse.Namespace) -> int:
     from zuav.agents.recorder import RecorderAgent
 
-    scn = _load(args.scenario, args) if args.scenario else None
-    world = _world(args, scn)
-    stop = _stop_event()
-    session = _session(args)
-    text = Path(args.scenario).read_text() if args.scenario else None
-    agent = RecorderAgent(session, world, args.out, scenario_text=text)
-    print(f"recording world {world} to {args.out}", flush=True)
-    try:
-        stop.wait()
-    finally:
-        agent.close()
-        session.close()
-        print(f"recorded {agent.writer.count} messages on {len(agent.writer.by_key)} keys to {args.out}"
+    def make(session, world, scn):
+        text = Path(args.scenario).read_text() if args.scenario else None
+        agent = RecorderAgent(session, world, args.out, scenario_text=text)
+        print(f"recording world {world} to {args.out}", flush=True)
+        return agent
+
+    def done(agent):
+        w = agent.writer
+        print(f"recorded {w.count} messages on {len(w.by_key)} keys to {args.out}"
               + (f"; dropped {agent.rejections.total} malformed" if agent.rejections.total else ""), flush=True)
-    return 0
+
+    return _run_agent(args, make, done)
 
 
 def cmd_clock(args: argparse.Namespace) -> int:
