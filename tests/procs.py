@@ -14,10 +14,10 @@ from zuav.bus.session import free_tcp_port, wait_for_tcp
 
 
 class Proc:
-    def __init__(self, name: str, args: list[str]) -> None:
+    def __init__(self, name: str, args: list[str], prefix: list[str] | None = None) -> None:
         self.name = name
         self.lines: list[str] = []
-        self.p = subprocess.Popen([sys.executable, "-m", "zuav.cli", *args], stdout=subprocess.PIPE,
+        self.p = subprocess.Popen([*(prefix or []), sys.executable, "-m", "zuav.cli", *args], stdout=subprocess.PIPE,
                                   stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
                                   start_new_session=True, env=os.environ | {"PYTHONUNBUFFERED": "1"})
         self._t = threading.Thread(target=self._read, daemon=True)
@@ -62,8 +62,8 @@ class Procs:
     def __init__(self) -> None:
         self.all: list[Proc] = []
 
-    def start(self, name: str, *args: str) -> Proc:
-        p = Proc(name, list(args))
+    def start(self, name: str, *args: str, netns: str | None = None) -> Proc:
+        p = Proc(name, list(args), ["ip", "netns", "exec", netns] if netns else None)
         self.all.append(p)
         return p
 

@@ -7,38 +7,15 @@ import subprocess
 import sys
 import threading
 import time
-from collections import defaultdict
 
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from conftest import payloads_by_channel
 from procs import small_scenario, unique_world
 from zuav.runtime.batch import run_batch
 from zuav.scenario import load_scenario
-
-
-def zuav_run(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "zuav.cli", "run", *args], capture_output=True, text=True,
-                          timeout=timeout, env=os.environ | {"PYTHONUNBUFFERED": "1"})
-
-
-def payloads_by_channel(path):
-    out = defaultdict(list)
-    with open(path, "rb") as f:
-        for _s, c, m in make_reader(f).iter_messages(log_time_order=False):
-            out[c.topic].append((m.log_time, m.data))
-    return out
-
-
-@pytest.fixture(scope="module")
-def demo_runs(tmp_path_factory):
-    runs = []
-    for i in range(2):
-        out = tmp_path_factory.mktemp(f"demo{i}")
-        res = zuav_run("scenarios/demo.toml", "--out", str(out))
-        runs.append((res, out))
-    return runs
 
 
 def test_zuav_run_completes_the_demo_with_the_batch_summary(demo_runs, tmp_path):
