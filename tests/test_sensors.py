@@ -132,3 +132,17 @@ def test_noise_streams_do_not_depend_on_the_other_vehicles_in_the_batch():
     crowd = NoiseBank(7, [1, 2, 3, 4], 1, 4, chunk=8)
     for _ in range(20):
         assert np.array_equal(alone.draw()[0], crowd.draw()[2])
+
+
+def test_geodetic_conversions_match_pymap3d():
+    pymap3d = pytest.importorskip("pymap3d")
+    rng = np.random.default_rng(4)
+    for lat0, lon0, h0 in [(47.397742, 8.545594, 489.4), (-33.9, 151.2, 20.0), (78.2, 15.6, 5.0), (0.0, -179.9, 0.0)]:
+        origin = GeodeticOrigin(lat0, lon0, h0)
+        enu = rng.normal(size=(500, 3)) * [2000.0, 2000.0, 300.0]
+        lat, lon, alt = origin.enu_to_geodetic(enu)
+        rl, rn, ra = pymap3d.enu2geodetic(enu[:, 0], enu[:, 1], enu[:, 2], lat0, lon0, h0)
+        assert np.abs(lat - rl).max() < 1e-9 and np.abs(((lon - rn + 180) % 360) - 180).max() < 1e-9
+        assert np.abs(alt - ra).max() < 1e-4
+        back = origin.geodetic_to_enu(lat, lon, alt)
+        assert np.abs(back - enu).max() < 1e-4

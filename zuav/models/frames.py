@@ -12,7 +12,6 @@ import math
 
 import numba
 import numpy as np
-import pymap3d
 
 
 @numba.njit(cache=True)
@@ -66,23 +65,98 @@ def rotation_matrices(euler: np.ndarray) -> np.ndarray:
     return out
 
 
+# WGS84 ellipsoid (NIMA TR8350.2)
+WGS84_A = 6378137.0
+WGS84_F = 1.0 / 298.257223563
+WGS84_B = WGS84_A * (1.0 - WGS84_F)
+WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
+
+
+@numba.njit(cache=True)
+def _geodetic_to_ecef(lat, lon, h):
+    sl, cl = math.sin(lat), math.cos(lat)
+    n = WGS84_A / math.sqrt(1.0 - WGS84_E2 * sl * sl)
+    return (n + h) * cl * math.cos(lon), (n + h) * cl * math.sin(lon), (n * (1.0 - WGS84_E2) + h) * sl
+
+
+@numba.njit(cache=True)
+def _ecef_to_geodetic(x, y, z):
+    """Heikkinen's closed form (1982), as in Zhu, IEEE T-AES 30(3), 1994: sub-millimetre everywhere."""
+    a, b, e2 = WGS84_A, WGS84_B, WGS84_E2
+    ep2 = (a * a - b * b) / (b * b)
+    p = math.sqrt(x * x + y * y)
+    f = 54.0 * b * b * z * z
+    g = p * p + (1.0 - e2) * z * z - e2 * (a * a - b * b)
+    c = e2 * e2 * f * p * p / (g * g * g)
+    s = (1.0 + c + math.sqrt(c * c + 2.0 * c)) ** (1.0 / 3.0)
+    pp = f / (3.0 * (s + 1.0 / s + 1.0) ** 2 * g * g)
+    q = math.sqrt(1.0 + 2.0 * e2 * e2 * pp)
+    r0 = (-pp * e2 * p / (1.0 + q)
+          + math.sqrt(max(0.5 * a * a * (1.0 + 1.0 / q) - pp * (1.0 - e2) * z * z / (q * (1.0 + q)) - 0.5 * pp * p * p, 0.0)))
+    u = math.sqrt((p - e2 * r0) ** 2 + z * z)
+    v = math.sqrt((p - e2 * r0) ** 2 + (1.0 - e2) * z * z)
+    z0 = b * b * z / (a * v)
+    h = u * (1.0 - b * b / (a * v))
+    return math.atan2(z + ep2 * z0, p), math.atan2(y, x), h
+
+
+@numba.njit(cache=True)
+def _enu_to_geodetic(enu, lat0, lon0, h0, lat_out, lon_out, alt_out):
+    x0, y0, z0 = _geodetic_to_ecef(lat0, lon0, h0)
+    sp, cp, sl, cl = math.sin(lat0), math.cos(lat0), math.sin(lon0), math.cos(lon0)
+    for i in range(enu.shape[0]):
+        e, n, u = enu[i, 0], enu[i, 1], enu[i, 2]
+        x = x0 - sl * e - sp * cl * n + cp * cl * u
+        y = y0 + cl * e - sp * sl * n + cp * sl * u
+        z = z0 + cp * n + sp * u
+        lat, lon, h = _ecef_to_geodetic(x, y, z)
+        lat_out[i] = math.degrees(lat)
+        lon_out[i] = math.degrees(lon)
+        alt_out[i] = h
+
+
+@numba.njit(cache=True)
+def _geodetic_to_enu(lat_deg, lon_deg, alt, lat0, lon0, h0, out):
+    x0, y0, z0 = _geodetic_to_ecef(lat0, lon0, h0)
+    sp, cp, sl, cl = math.sin(lat0), math.cos(lat0), math.sin(lon0), math.cos(lon0)
+    for i in range(lat_deg.shape[0]):
+        x, y, z = _geodetic_to_ecef(math.radians(lat_deg[i]), math.radians(lon_deg[i]), alt[i])
+        dx, dy, dz = x - x0, y - y0, z - z0
+        out[i, 0] = -sl * dx + cl * dy
+        out[i, 1] = -sp * cl * dx - sp * sl * dy + cp * dz
+        out[i, 2] = cp * cl * dx + cp * sl * dy + sp * dz
+
+
 class GeodeticOrigin:
-    """The scenario's WGS84 origin and the ENU tangent plane at it (pymap3d does the geodesy)."""
+    """The scenario's WGS84 origin and the ENU tangent plane at it.
+
+    The conversions are compiled (a vehicle converts its GNSS fix and its truth every step, where
+    pymap3d's per-call overhead dominated); tests check them against pymap3d to 1e-9 deg and 0.1 mm.
+    """
 
     def __init__(self, lat_deg: float, lon_deg: float, alt_m: float) -> None:
         self.lat_deg = float(lat_deg)
         self.lon_deg = float(lon_deg)
         self.alt_m = float(alt_m)
+        self._lat0 = math.radians(self.lat_deg)
+        self._lon0 = math.radians(self.lon_deg)
 
     def enu_to_geodetic(self, enu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(N, 3) ENU metres -> (lat_deg, lon_deg, alt_m) arrays of shape (N,), WGS84 ellipsoid height."""
-        enu = np.atleast_2d(enu)
-        return pymap3d.enu2geodetic(enu[:, 0], enu[:, 1], enu[:, 2], self.lat_deg, self.lon_deg, self.alt_m)
+        enu = np.ascontiguousarray(np.atleast_2d(enu), dtype=float)
+        n = enu.shape[0]
+        lat, lon, alt = np.empty(n), np.empty(n), np.empty(n)
+        _enu_to_geodetic(enu, self._lat0, self._lon0, self.alt_m, lat, lon, alt)
+        return lat, lon, alt
 
     def geodetic_to_enu(self, lat_deg, lon_deg, alt_m) -> np.ndarray:
         """WGS84 (lat_deg, lon_deg, alt_m) arrays -> (N, 3) ENU metres."""
-        e, n, u = pymap3d.geodetic2enu(lat_deg, lon_deg, alt_m, self.lat_deg, self.lon_deg, self.alt_m)
-        return np.stack([np.atleast_1d(e), np.atleast_1d(n), np.atleast_1d(u)], axis=-1)
+        lat = np.ascontiguousarray(np.atleast_1d(lat_deg), dtype=float)
+        lon = np.ascontiguousarray(np.atleast_1d(lon_deg), dtype=float)
+        alt = np.ascontiguousarray(np.atleast_1d(alt_m), dtype=float)
+        out = np.empty((lat.shape[0], 3))
+        _geodetic_to_enu(lat, lon, alt, self._lat0, self._lon0, self.alt_m, out)
+        return out
 
 
 def enu_to_ned(v: np.ndarray) -> np.ndarray:
