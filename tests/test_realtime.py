@@ -62,3 +62,22 @@ def test_status_and_echo_say_clearly_when_nothing_is_there(procs):
     assert res.returncode == 1 and "no live agents in world nobody-here" in res.stdout
     res = cli("status", "--world", "x", "--connect", f"tcp/127.0.0.1:{free_tcp_port()}")
     assert res.returncode == 2 and "cannot join the Zenoh bus at tcp/127.0.0.1:" in res.stderr
+
+
+def test_the_deployed_router_config_loads_and_agents_join_it(procs, tmp_path):
+    import re
+    from pathlib import Path
+
+    port = free_tcp_port()
+    conf = Path(__file__).resolve().parent.parent / "deploy" / "router.json5"
+    text = re.sub(r"tcp/0\.0\.0\.0:7447", f"tcp/127.0.0.1:{port}", conf.read_text())
+    (tmp_path / "r.json5").write_text(text)
+    procs.start("router", "router", "--config", str(tmp_path / "r.json5"))
+    assert wait_for_tcp("127.0.0.1", port, 15)
+    client = tmp_path / "client.json5"
+    client.write_text(f'{{ mode: "client", connect: {{ endpoints: ["tcp/127.0.0.1:{port}"] }}, '
+                      'scouting: { multicast: { enabled: false } } }')
+    uav = procs.start("uav", "uav", "--id", "9", "--world", "cfg", "--config", str(client))
+    assert uav.wait_for_line("uav/9 joined world cfg", 30), uav.output
+    res = cli("status", "--world", "cfg", "--config", str(client))
+    assert res.stdout.split() == ["uav/9"]

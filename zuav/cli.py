@@ -84,7 +84,8 @@ def cmd_up(args: argparse.Namespace) -> int:
 def cmd_router(args: argparse.Namespace) -> int:
     from zuav.bus.tools import run_router
 
-    run_router(args.listen or [DEFAULT_ENDPOINT], args.connect, args.config, _stop_event())
+    listen = args.listen or (None if args.config else [DEFAULT_ENDPOINT])  # a config file's own endpoints stand
+    run_router(listen, args.connect, args.config, _stop_event())
     return 0
 
 

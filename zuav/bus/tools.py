@@ -12,13 +12,15 @@ from zuav.bus import codec, keys
 from zuav.bus.session import BusError, make_config
 
 
-def run_router(listen: list[str], connect: list[str] | None, config_file: str | None, stop: threading.Event) -> None:
+def run_router(listen: list[str] | None, connect: list[str] | None, config_file: str | None,
+               stop: threading.Event) -> None:
     conf = make_config("router", connect=connect, listen=listen, config_file=config_file)
+    where = ", ".join(listen) if listen else f"the endpoints of {config_file}"
     try:
         session = zenoh.open(conf)
     except zenoh.ZError as e:
-        raise BusError(f"cannot start a router listening on {', '.join(listen)}: {e}") from None
-    print(f"zuav router {session.zid()} listening on {', '.join(listen)}"
+        raise BusError(f"cannot start a router listening on {where}: {e}") from None
+    print(f"zuav router {session.zid()} listening on {where}"
           + (f", connected to {', '.join(connect)}" if connect else ""), flush=True)
     try:
         stop.wait()
