@@ -142,3 +142,32 @@ def test_a_killed_recorder_leaves_a_recoverable_file(procs, tmp_path):
     assert clock.wait(30) == 4 and "recorder/0" in clock.output
     recovered = recover(tmp_path / "r.mcap")
     assert len(recovered) > 500
+
+
+def test_a_mission_command_on_the_bus_is_flown(procs, tmp_path):
+    import zenoh
+
+    from zuav.bus import codec, keys
+    from zuav.bus.messages import Command
+    from zuav.bus.session import open_session
+
+    world = unique_world("cmd")
+    scn = tmp_path / "c.toml"
+    scn.write_text(f'name = "{world}"\nduration_s = 40.0\n[[vehicles]]\nid = 1\nstart = [0.0, 0.0, 0.0]\n'
+                   "takeoff_time_s = 1e9\n")  # parked: it only flies if told to
+    _, ep = procs.router()
+    rec = procs.start("recorder", "record", "--scenario", str(scn), "--out", str(tmp_path / "r.mcap"), "--connect", ep)
+    uav = procs.start("uav/1", "uav", "--id", "1", "--scenario", str(scn), "--connect", ep)
+    assert uav.wait_for_line("joined world", 30)
+    session = open_session([ep])
+    cmd = Command(kind="mission", waypoints=[[6.0, 4.0, 6.0], [0.0, 0.0, 5.0]])
+    session.put(keys.cmd(world, 1), codec.encode(cmd), encoding=zenoh.Encoding(codec.encoding_of(Command)))
+    session.close()
+    clock = procs.start("clock", "clock", "--scenario", str(scn), "--expect", "recorder/0", "--connect", ep)
+    assert clock.wait(60) == 0, clock.output
+    assert uav.stop() == 0 and rec.stop() == 0
+    _, msgs = read_mcap(tmp_path / "r.mcap")
+    summary = [json.loads(m.data) for t, _, _, m in msgs if t.endswith("uav/1/summary")][0]
+    assert summary["waypoints"] == 2 and summary["mission_complete"] and summary["landed"]
+    pos = [json.loads(m.data)["pos_enu"] for t, _, _, m in msgs if t.endswith("uav/1/truth")]
+    assert min(sum((a - b) ** 2 for a, b in zip(p, [6.0, 4.0, 6.0])) for p in pos) < 1.0

@@ -69,6 +69,13 @@ def mavlink(w, vid, direction: str) -> str:
     return uav(w, vid, f"mavlink/{direction}")
 
 
+def foxglove(w, vid, leaf: str) -> str:
+    """Recording-only topics derived from a vehicle's truth (Foxglove well-known schemas)."""
+    if leaf not in ("pose", "location"):
+        raise ValueError("Foxglove topics are 'pose' and 'location'")
+    return uav(w, vid, f"foxglove/{leaf}")
+
+
 def event(w: str, agent: str) -> str:
     """Events of an agent named 'kind/id' (or a plain source name)."""
     return f"{world(w)}/event/{agent}"

@@ -24,7 +24,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 from zuav import __version__
-from zuav.bus import codec
+from zuav.bus import codec, keys
 from zuav.bus import messages as m
 
 _STOP = object()
@@ -106,7 +106,7 @@ class McapBusWriter:
             self._foxglove(key, msg, t_ns)
 
     def _foxglove(self, key: str, truth: m.UavTruth, t_ns: int) -> None:
-        base = key.rsplit("/", 1)[0]
+        info = keys.parse(key)
         pose = m.PoseInFrame(timestamp=_stamp(t_ns), frame_id="world", pose=m.Pose(
             position=m.Vector3(x=truth.pos_enu[0], y=truth.pos_enu[1], z=truth.pos_enu[2]),
             orientation=_quat(*truth.roll_pitch_yaw)))
@@ -115,7 +115,7 @@ class McapBusWriter:
                             position_covariance_type=0)
         for leaf, obj in (("pose", pose), ("location", fix)):
             enc = codec.encoding_of(type(obj))
-            cid = self._channel(f"{base}/foxglove/{leaf}", enc, {"derived_from": key})
+            cid = self._channel(keys.foxglove(info.world, truth.id, leaf), enc, {"derived_from": key})
             self._w.add_message(cid, log_time=t_ns, publish_time=t_ns, data=msgspec.json.encode(obj))
 
     def _run(self) -> None:
