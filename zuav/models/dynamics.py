@@ -110,10 +110,11 @@ def mixer_allocation(arm_x: float, arm_y: float, torque_per_thrust: float) -> np
 
 
 @numba.njit(cache=True)
-def _derivative(s, m, tcmd, wind, p, rot, ds, dm):
+def _derivative(s, m, tcmd, wind, p, ds, dm):
     """Time derivative of state s (12) and rotor thrusts m (4) for one vehicle."""
-    roll, pitch, yaw = s[3], s[4], s[5]
-    euler_to_rotation(roll, pitch, yaw, rot)
+    sr, cr = math.sin(s[3]), math.cos(s[3])
+    sp, cp = math.sin(s[4]), math.cos(s[4])
+    sy, cy = math.sin(s[5]), math.cos(s[5])
     # wrench from rotor thrusts through the allocation matrix
     f = 0.0
     tx = 0.0
@@ -130,14 +131,12 @@ def _derivative(s, m, tcmd, wind, p, rot, ds, dm):
     ds[0] = s[6]
     ds[1] = s[7]
     ds[2] = s[8]
-    ds[6] = a_thrust * rot[0, 2] - kdv * (s[6] - wind[0])
-    ds[7] = a_thrust * rot[1, 2] - kdv * (s[7] - wind[1])
-    ds[8] = a_thrust * rot[2, 2] - p[P_G] - kdv * (s[8] - wind[2])
+    # thrust along body z: the third column of R = Rz(yaw) Ry(pitch) Rx(roll) (zuav.models.frames)
+    ds[6] = a_thrust * (cy * sp * cr + sy * sr) - kdv * (s[6] - wind[0])
+    ds[7] = a_thrust * (sy * sp * cr - cy * sr) - kdv * (s[7] - wind[1])
+    ds[8] = a_thrust * (cp * cr) - p[P_G] - kdv * (s[8] - wind[2])
     pr, qr, rr = s[9], s[10], s[11]
-    sr, cr = math.sin(roll), math.cos(roll)
-    cp = math.cos(pitch)
-    tp = math.tan(pitch)
-    ds[3] = pr + (qr * sr + rr * cr) * tp
+    ds[3] = pr + (qr * sr + rr * cr) * sp / cp
     ds[4] = qr * cr - rr * sr
     ds[5] = (qr * sr + rr * cr) / cp
     ixx, iyy, izz, kdw = p[P_IXX], p[P_IYY], p[P_IZZ], p[P_KDW]
@@ -182,22 +181,22 @@ def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_
         for i in range(4):
             c = thrust_cmd[v, i]
             tcmd[i] = 0.0 if c < 0.0 else (tmax if c > tmax else c)
-        _derivative(s, m, tcmd, w, params, rot, k1, m1)
+        _derivative(s, m, tcmd, w, params, k1, m1)
         for i in range(12):
             st[i] = s[i] + 0.5 * dt * k1[i]
         for i in range(4):
             mt[i] = m[i] + 0.5 * dt * m1[i]
-        _derivative(st, mt, tcmd, w, params, rot, k2, m2)
+        _derivative(st, mt, tcmd, w, params, k2, m2)
         for i in range(12):
             st[i] = s[i] + 0.5 * dt * k2[i]
         for i in range(4):
             mt[i] = m[i] + 0.5 * dt * m2[i]
-        _derivative(st, mt, tcmd, w, params, rot, k3, m3)
+        _derivative(st, mt, tcmd, w, params, k3, m3)
         for i in range(12):
             st[i] = s[i] + dt * k3[i]
         for i in range(4):
             mt[i] = m[i] + dt * m3[i]
-        _derivative(st, mt, tcmd, w, params, rot, k4, m4)
+        _derivative(st, mt, tcmd, w, params, k4, m4)
         for i in range(12):
             s[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         for i in range(4):
