@@ -81,3 +81,10 @@ def test_the_deployed_router_config_loads_and_agents_join_it(procs, tmp_path):
     assert uav.wait_for_line("uav/9 joined world cfg", 30), uav.output
     res = cli("status", "--world", "cfg", "--config", str(client))
     assert res.stdout.split() == ["uav/9"]
+
+
+def test_a_uav_id_missing_from_the_scenario_is_a_clear_error(procs, tmp_path):
+    _, ep = procs.router()
+    res = cli("uav", "--id", "9", "--scenario", "scenarios/demo.toml", "--connect", ep)
+    assert res.returncode == 2
+    assert "scenarios/demo.toml: vehicles: no vehicle with id 9 (ids: 1, 2, 3, 4)" in res.stderr

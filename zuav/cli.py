@@ -59,7 +59,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from zuav.runtime.distributed import run_distributed
 
     code, _ = run_distributed(scn, args.scenario, out, ideal=args.ideal, seed=args.seed, policy=args.policy,
-                              step_timeout_s=args.step_timeout)
+                              step_timeout_s=args.step_timeout, progress=not args.no_progress)
     print(f"summary: {out / 'summary.json'}\nrecording: {out / 'run.mcap'}")
     return code
 
@@ -95,7 +95,11 @@ def _run_agent(args: argparse.Namespace, make_agent, on_close=None) -> int:
     world = _world(args, scn)
     stop = _stop_event()
     session = _session(args)
-    agent = make_agent(session, world, scn)
+    try:
+        agent = make_agent(session, world, scn)
+    except BaseException:
+        session.close()
+        raise
     try:
         stop.wait()
     finally:

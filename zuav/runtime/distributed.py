@@ -58,7 +58,8 @@ def _agent_args(scn_path: str, world: str, ep: str, ideal: bool, seed: int | Non
 
 def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool = False, seed: int | None = None,
                     policy: str = "abort", realtime: bool = False, listen: str | None = None,
-                    record: bool = True, step_timeout_s: float = 10.0, out=None) -> tuple[int, dict]:
+                    record: bool = True, step_timeout_s: float = 10.0, out=None,
+                    progress: bool = True) -> tuple[int, dict]:
     """Run a scenario as separate processes. Returns (exit code, summary)."""
     out = out or sys.stdout
     t_wall0 = time.perf_counter()
@@ -78,6 +79,7 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
         return False
 
     sup = Supervisor(out, on_line)
+    sup.tty = sup.tty and progress
     warm_up_compiled_kernels(scn)
     if listen:
         ep = listen
