@@ -161,7 +161,12 @@ class BusAgent:
                 return
             error = ""
             with self._step_lock:
-                if req.phase != "step" or req.k > self._last_k:
+                if req.phase == "step" and req.k == self._last_k:
+                    pass  # the same request again: already done, answer as before
+                elif req.phase == "step" and self._last_k >= 0 and req.k != self._last_k + 1:
+                    error = (f"out of step: asked for step {req.k} but the last step here was {self._last_k} "
+                             "(is another clock running on this world?)")
+                else:
                     try:
                         self.on_step(req)
                     except Exception as e:
