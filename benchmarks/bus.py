@@ -134,5 +134,5 @@ def recorder_throughput(n: int = 30000) -> tuple[float, float, int, int]:
             _stop(router)
         with open(out, "rb") as f:
             recorded = make_reader(f).get_summary().statistics.message_count
-    truth_recorded = recorded // 3  # each truth sample also yields a Foxglove pose and location
+    truth_recorded = recorded // 4  # each truth sample also yields a Foxglove pose, location and scene
     return rate, raw_rate, n, truth_recorded

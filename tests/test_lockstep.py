@@ -51,6 +51,7 @@ def test_router_clock_two_uavs_and_recorder_run_to_the_end_and_exit_zero(procs, 
         assert by_topic[f"{base}/sensor/baro"] == 300  # latest 50 Hz sample of each 25 Hz step
         assert by_topic[f"{base}/summary"] == 1 and by_topic[f"{base}/plan"] >= 3
         assert by_topic[f"{base}/foxglove/pose"] == 300 and by_topic[f"{base}/foxglove/location"] == 300
+        assert by_topic[f"{base}/foxglove/scene"] == 300
         assert by_topic[f"zuav/{world}/event/uav/{i}"] >= 4
     schemas = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values() if c.schema_id}
     truth = schemas[f"zuav/{world}/uav/1/truth"]
@@ -58,6 +59,11 @@ def test_router_clock_two_uavs_and_recorder_run_to_the_end_and_exit_zero(procs, 
     assert json.loads(truth.data)["properties"]["pos_enu"]["maxItems"] == 3
     assert schemas[f"zuav/{world}/uav/1/foxglove/pose"].name == "foxglove.PoseInFrame"
     assert schemas[f"zuav/{world}/uav/1/foxglove/location"].name == "foxglove.LocationFix"
+    assert schemas[f"zuav/{world}/uav/1/foxglove/scene"].name == "foxglove.SceneUpdate"
+    scene = [json.loads(m.data) for t, _, _, m in msgs if t.endswith("uav/1/foxglove/scene")][-1]
+    entity = scene["entities"][0]
+    assert entity["id"] == "uav/1" and entity["frame_id"] == "world" and entity["texts"][0]["text"] == "uav/1"
+    assert entity["cubes"][0]["pose"]["position"]["z"] == pytest.approx(5.0, abs=0.5)
     # sim time is the log time: the last truth sample is at the end of the run
     last = max(m.log_time for t, _, _, m in msgs if t.endswith("uav/1/truth"))
     assert last == 12_000_000_000

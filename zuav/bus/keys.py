@@ -71,8 +71,8 @@ def mavlink(w, vid, direction: str) -> str:
 
 def foxglove(w, vid, leaf: str) -> str:
     """Recording-only topics derived from a vehicle's truth (Foxglove well-known schemas)."""
-    if leaf not in ("pose", "location"):
-        raise ValueError("Foxglove topics are 'pose' and 'location'")
+    if leaf not in ("pose", "location", "scene"):
+        raise ValueError("Foxglove topics are 'pose', 'location' and 'scene'")
     return uav(w, vid, f"foxglove/{leaf}")
 
 

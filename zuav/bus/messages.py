@@ -246,11 +246,79 @@ class LocationFix(msgspec.Struct, kw_only=True):
     position_covariance_type: int
 
 
+class Duration(msgspec.Struct, kw_only=True):
+    sec: int
+    nsec: int
+
+
+class Color(msgspec.Struct, kw_only=True):
+    r: float
+    g: float
+    b: float
+    a: float
+
+
+class KeyValuePair(msgspec.Struct, kw_only=True):
+    key: str
+    value: str
+
+
+class CubePrimitive(msgspec.Struct, kw_only=True):
+    pose: Pose
+    size: Vector3
+    color: Color
+
+
+class ArrowPrimitive(msgspec.Struct, kw_only=True):
+    pose: Pose
+    shaft_length: float
+    shaft_diameter: float
+    head_length: float
+    head_diameter: float
+    color: Color
+
+
+class TextPrimitive(msgspec.Struct, kw_only=True):
+    pose: Pose
+    billboard: bool
+    font_size: float
+    scale_invariant: bool
+    color: Color
+    text: str
+
+
+class SceneEntity(msgspec.Struct, kw_only=True):
+    """foxglove.SceneEntity; the primitive kinds zuav does not draw are present and empty."""
+
+    timestamp: Time
+    frame_id: str
+    id: str
+    lifetime: Duration
+    frame_locked: bool
+    metadata: list[KeyValuePair]
+    arrows: list[ArrowPrimitive]
+    cubes: list[CubePrimitive]
+    spheres: list[dict] = []
+    cylinders: list[dict] = []
+    lines: list[dict] = []
+    triangles: list[dict] = []
+    texts: list[TextPrimitive] = []
+    models: list[dict] = []
+
+
+class SceneUpdate(msgspec.Struct, kw_only=True):
+    """foxglove.SceneUpdate (Foxglove well-known schema)."""
+
+    deletions: list[dict] = []
+    entities: list[SceneEntity]
+
+
 BUS_TYPES: tuple[type, ...] = (
     UavTruth, UavEstimate, UavSetpoint, UavPlan, ImuSample, GnssSample, BaroSample, MagSample, RangeSample,
     FlowSample, Command, Event, UavSummary, StepRequest, StepReply, ClockStatus,
 )
-FOXGLOVE_TYPES: dict[str, type] = {"foxglove.PoseInFrame": PoseInFrame, "foxglove.LocationFix": LocationFix}
+FOXGLOVE_TYPES: dict[str, type] = {"foxglove.PoseInFrame": PoseInFrame, "foxglove.LocationFix": LocationFix,
+                                   "foxglove.SceneUpdate": SceneUpdate}
 SENSOR_TYPES = {"imu": ImuSample, "gnss": GnssSample, "baro": BaroSample, "mag": MagSample, "range": RangeSample,
                 "flow": FlowSample}
 

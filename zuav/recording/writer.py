@@ -3,7 +3,8 @@
 Each channel's metadata keeps what replay needs to put the sample back on the bus unchanged: the Zenoh
 key, the encoding and the publisher (the MCAP ``sequence`` keeps the per-key sequence number). For every
 ``uav/<id>/truth`` sample the writer also derives a ``foxglove.PoseInFrame`` (frame "world", ENU) and a
-``foxglove.LocationFix`` so the file opens in Foxglove with the drones in 3D and on the map.
+``foxglove.LocationFix`` and a ``foxglove.SceneUpdate`` (a body, a heading arrow and a label) so the file
+opens in Foxglove with the drones in 3D and on the map.
 
 The file is written in small chunks and flushed to the OS whenever the queue runs dry: after a crash
 every complete chunk can be recovered with ``mcap.stream_reader.StreamReader`` (see :func:`recover`).
@@ -36,6 +37,11 @@ def _quat(roll: float, pitch: float, yaw: float) -> m.Quaternion:
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
     return m.Quaternion(w=cr * cp * cy + sr * sp * sy, x=sr * cp * cy - cr * sp * sy,
                         y=cr * sp * cy + sr * cp * sy, z=cr * cp * sy - sr * sp * cy)
+
+
+_BODY = m.Color(r=0.2, g=0.5, b=0.9, a=0.9)
+_HEADING = m.Color(r=1.0, g=0.4, b=0.1, a=1.0)
+_LABEL = m.Color(r=1.0, g=1.0, b=1.0, a=1.0)
 
 
 def _stamp(t_ns: int) -> m.Time:
@@ -113,7 +119,18 @@ class McapBusWriter:
         fix = m.LocationFix(timestamp=_stamp(t_ns), frame_id="world", latitude=truth.lat_deg,
                             longitude=truth.lon_deg, altitude=truth.alt_m, position_covariance=[0.0] * 9,
                             position_covariance_type=0)
-        for leaf, obj in (("pose", pose), ("location", fix)):
+        scene = m.SceneUpdate(entities=[m.SceneEntity(
+            timestamp=_stamp(t_ns), frame_id="world", id=f"uav/{truth.id}", lifetime=m.Duration(sec=0, nsec=0),
+            frame_locked=False, metadata=[m.KeyValuePair(key="landed", value=str(truth.landed).lower())],
+            cubes=[m.CubePrimitive(pose=pose.pose, size=m.Vector3(x=0.5, y=0.5, z=0.12), color=_BODY)],
+            arrows=[m.ArrowPrimitive(pose=pose.pose, shaft_length=0.5, shaft_diameter=0.05, head_length=0.2,
+                                     head_diameter=0.12, color=_HEADING)],
+            texts=[m.TextPrimitive(pose=m.Pose(position=m.Vector3(x=truth.pos_enu[0], y=truth.pos_enu[1],
+                                                                  z=truth.pos_enu[2] + 0.6),
+                                               orientation=m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+                                   billboard=True, font_size=14.0, scale_invariant=True, color=_LABEL,
+                                   text=f"uav/{truth.id}")])])
+        for leaf, obj in (("pose", pose), ("location", fix), ("scene", scene)):
             enc = codec.encoding_of(type(obj))
             cid = self._channel(keys.foxglove(info.world, truth.id, leaf), enc, {"derived_from": key})
             self._w.add_message(cid, log_time=t_ns, publish_time=t_ns, data=msgspec.json.encode(obj))
