@@ -132,3 +132,26 @@ def test_replay_gives_a_subscriber_the_same_payloads_in_order_at_the_recorded_rh
     wall = np.array([t for _, t in mine])
     err = (wall - wall[0]) - (sim - sim[0])
     assert np.median(np.abs(err)) < 0.05 and abs(err[-1]) < 0.25
+
+
+def test_ctrl_c_during_zuav_run_stops_everything_and_keeps_the_recording(tmp_path):
+    world = unique_world("ctrlc")
+    scn = small_scenario(tmp_path / "c.toml", world, vehicles=2, duration=5000.0)
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "zuav.cli", "run", scn, "--out", str(out)], stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True, env=os.environ | {"PYTHONUNBUFFERED": "1"})
+    lines = []
+    threading.Thread(target=lambda: [lines.append(x) for x in p.stdout], daemon=True).start()
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and sum("joined world" in x for x in lines) < 2:
+        time.sleep(0.1)
+    time.sleep(2.0)
+    p.send_signal(signal.SIGINT)
+    assert p.wait(60) == 130
+    text = "".join(lines)
+    assert "interrupted; recording kept at" in text
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failure"] == "interrupted" and summary["processes"]["recorder"] == 0
+    with open(out / "run.mcap", "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count > 100
+    assert subprocess.run(["pgrep", "-f", scn], capture_output=True, text=True).stdout.strip() == ""
