@@ -50,3 +50,30 @@ def demo_runs(tmp_path_factory):
         res = zuav_run("scenarios/demo.toml", "--out", str(out))
         runs.append((res, out))
     return runs
+
+
+def assert_same_recording(a, b):
+    """Two recordings hold the same payloads, channel by channel, in the same order."""
+    pa, pb = payloads_by_channel(a), payloads_by_channel(b)
+    assert sorted(pa) == sorted(pb)
+    for topic in pa:
+        assert pa[topic] == pb[topic], topic
+
+
+def start_zuav_run(scenario, out, joined: int):
+    """`zuav run` in the background; returns (process, its output lines) once `joined` agents joined."""
+    import os
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    p = subprocess.Popen([sys.executable, "-m", "zuav.cli", "run", str(scenario), "--out", str(out)],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         env=os.environ | {"PYTHONUNBUFFERED": "1"})
+    lines: list[str] = []
+    threading.Thread(target=lambda: [lines.append(x) for x in p.stdout], daemon=True).start()
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and sum("joined world" in x for x in lines) < joined:
+        time.sleep(0.1)
+    return p, lines

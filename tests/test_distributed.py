@@ -5,14 +5,13 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from conftest import payloads_by_channel
+from conftest import assert_same_recording, payloads_by_channel, start_zuav_run
 from procs import small_scenario, unique_world
 from zuav.runtime.batch import run_batch
 from zuav.scenario import load_scenario
@@ -72,24 +71,14 @@ def test_two_routers_with_agents_split_between_them_give_the_same_recording(proc
     assert clock.wait(300) == 0, clock.output
     for p in [*uavs, rec]:
         assert p.stop() == 0, p.output
-    single = payloads_by_channel(demo_runs[0][1] / "run.mcap")
-    split = payloads_by_channel(tmp_path / "r.mcap")
-    assert sorted(single) == sorted(split)
-    for topic in single:
-        assert single[topic] == split[topic], topic
+    assert_same_recording(demo_runs[0][1] / "run.mcap", tmp_path / "r.mcap")
 
 
 def test_a_uav_killed_during_zuav_run_is_named_and_nothing_is_left_behind(tmp_path):
     world = unique_world("fault")
     scn = small_scenario(tmp_path / "f.toml", world, vehicles=2, duration=900.0)
     out = tmp_path / "out"
-    p = subprocess.Popen([sys.executable, "-m", "zuav.cli", "run", scn, "--out", str(out)], stdout=subprocess.PIPE,
-                         stderr=subprocess.STDOUT, text=True, env=os.environ | {"PYTHONUNBUFFERED": "1"})
-    lines = []
-    threading.Thread(target=lambda: [lines.append(x) for x in p.stdout], daemon=True).start()
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not any("[uav/2] uav/2 joined" in x for x in lines):
-        time.sleep(0.1)
+    p, lines = start_zuav_run(scn, out, joined=2)
     time.sleep(2.0)
     pids = subprocess.run(["pgrep", "-f", f"zuav.cli uav --id 2 --scenario {scn}"], capture_output=True, text=True)
     assert pids.stdout.strip(), "".join(lines)
@@ -138,13 +127,7 @@ def test_ctrl_c_during_zuav_run_stops_everything_and_keeps_the_recording(tmp_pat
     world = unique_world("ctrlc")
     scn = small_scenario(tmp_path / "c.toml", world, vehicles=2, duration=5000.0)
     out = tmp_path / "out"
-    p = subprocess.Popen([sys.executable, "-m", "zuav.cli", "run", scn, "--out", str(out)], stdout=subprocess.PIPE,
-                         stderr=subprocess.STDOUT, text=True, env=os.environ | {"PYTHONUNBUFFERED": "1"})
-    lines = []
-    threading.Thread(target=lambda: [lines.append(x) for x in p.stdout], daemon=True).start()
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and sum("joined world" in x for x in lines) < 2:
-        time.sleep(0.1)
+    p, lines = start_zuav_run(scn, out, joined=2)
     time.sleep(2.0)
     p.send_signal(signal.SIGINT)
     assert p.wait(60) == 130

@@ -8,7 +8,7 @@ import uuid
 
 import pytest
 
-from conftest import payloads_by_channel
+from conftest import assert_same_recording
 from zuav.bus.session import wait_for_tcp
 
 
@@ -59,8 +59,4 @@ def test_demo_across_two_network_namespaces_is_still_deterministic(procs, tmp_pa
     assert clock.wait(300) == 0, clock.output + "\n".join(p.output for p in uavs)
     for p in [*uavs, rec]:
         assert p.stop() == 0, p.output
-    single = payloads_by_channel(demo_runs[0][1] / "run.mcap")
-    split = payloads_by_channel(tmp_path / "r.mcap")
-    assert sorted(single) == sorted(split)
-    for topic in single:
-        assert single[topic] == split[topic], topic
+    assert_same_recording(demo_runs[0][1] / "run.mcap", tmp_path / "r.mcap")
