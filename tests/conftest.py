@@ -77,3 +77,18 @@ def start_zuav_run(scenario, out, joined: int):
     while time.monotonic() < deadline and sum("joined world" in x for x in lines) < joined:
         time.sleep(0.1)
     return p, lines
+
+
+def stop_orchestrator(p, scenario) -> None:
+    """Make sure a `zuav run`/`zuav up` started by a test and everything it started are gone."""
+    import signal
+    import subprocess
+
+    if p.poll() is None:
+        p.send_signal(signal.SIGTERM)
+        try:
+            p.wait(30)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+    subprocess.run(["pkill", "-9", "-f", str(scenario)], capture_output=True)

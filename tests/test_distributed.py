@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from conftest import assert_same_recording, payloads_by_channel, start_zuav_run
+from conftest import assert_same_recording, payloads_by_channel, start_zuav_run, stop_orchestrator
 from procs import small_scenario, unique_world
 from zuav.runtime.batch import run_batch
 from zuav.scenario import load_scenario
@@ -79,6 +79,13 @@ def test_a_uav_killed_during_zuav_run_is_named_and_nothing_is_left_behind(tmp_pa
     scn = small_scenario(tmp_path / "f.toml", world, vehicles=2, duration=900.0)
     out = tmp_path / "out"
     p, lines = start_zuav_run(scn, out, joined=2)
+    try:
+        _killed_uav_checks(p, lines, scn, out)
+    finally:
+        stop_orchestrator(p, scn)
+
+
+def _killed_uav_checks(p, lines, scn, out):
     time.sleep(2.0)
     pids = subprocess.run(["pgrep", "-f", f"zuav.cli uav --id 2 --scenario {scn}"], capture_output=True, text=True)
     assert pids.stdout.strip(), "".join(lines)
@@ -128,9 +135,12 @@ def test_ctrl_c_during_zuav_run_stops_everything_and_keeps_the_recording(tmp_pat
     scn = small_scenario(tmp_path / "c.toml", world, vehicles=2, duration=5000.0)
     out = tmp_path / "out"
     p, lines = start_zuav_run(scn, out, joined=2)
-    time.sleep(2.0)
-    p.send_signal(signal.SIGINT)
-    assert p.wait(60) == 130
+    try:
+        time.sleep(2.0)
+        p.send_signal(signal.SIGINT)
+        assert p.wait(60) == 130
+    finally:
+        stop_orchestrator(p, scn)
     text = "".join(lines)
     assert "interrupted; recording kept at" in text
     summary = json.loads((out / "summary.json").read_text())
@@ -138,3 +148,39 @@ def test_ctrl_c_during_zuav_run_stops_everything_and_keeps_the_recording(tmp_pat
     with open(out / "run.mcap", "rb") as f:
         assert make_reader(f).get_summary().statistics.message_count > 100
     assert subprocess.run(["pgrep", "-f", scn], capture_output=True, text=True).stdout.strip() == ""
+
+
+def test_sigterm_to_zuav_run_also_stops_everything(tmp_path):
+    scn = small_scenario(tmp_path / "t.toml", unique_world("term"), vehicles=1, duration=5000.0)
+    p, lines = start_zuav_run(scn, tmp_path / "out", joined=1)
+    try:
+        time.sleep(1.0)
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(60) == 130
+    finally:
+        stop_orchestrator(p, scn)
+    assert "interrupted; recording kept at" in "".join(lines)
+    assert subprocess.run(["pgrep", "-f", scn], capture_output=True, text=True).stdout.strip() == ""
+
+
+def test_ctrl_c_works_even_when_sigint_was_inherited_as_ignored(tmp_path):
+    """A background job of a non-interactive shell starts with SIGINT ignored (CI often runs so)."""
+    scn = small_scenario(tmp_path / "i.toml", unique_world("ign"), vehicles=1, duration=5000.0)
+    p = subprocess.Popen([sys.executable, "-c", "import signal, sys, runpy; signal.signal(signal.SIGINT, "
+                          "signal.SIG_IGN); sys.argv = ['zuav', 'run', sys.argv[1], '--out', sys.argv[2]]; "
+                          "runpy.run_module('zuav.cli', run_name='__main__')", scn, str(tmp_path / "out")],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         env=os.environ | {"PYTHONUNBUFFERED": "1"})
+    try:
+        lines = []
+        import threading
+
+        threading.Thread(target=lambda: [lines.append(x) for x in p.stdout], daemon=True).start()
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not any("joined world" in x for x in lines):
+            time.sleep(0.1)
+        time.sleep(1.0)
+        p.send_signal(signal.SIGINT)
+        assert p.wait(60) == 130
+    finally:
+        stop_orchestrator(p, scn)

@@ -10,6 +10,7 @@ import time
 
 from mcap.reader import make_reader
 
+from conftest import stop_orchestrator
 from procs import small_scenario, unique_world
 from zuav.bus.session import free_tcp_port, wait_for_tcp
 
@@ -48,7 +49,10 @@ def test_zuav_up_runs_in_real_time_and_tools_can_join_until_ctrl_c(tmp_path):
         assert 1.9 < elapsed < 15.0  # ...arriving no faster than the wall clock
     finally:
         p.send_signal(signal.SIGINT)
-        rc = p.wait(60)
+        try:
+            rc = p.wait(60)
+        finally:
+            stop_orchestrator(p, scn)
     assert rc == 0, "".join(lines)
     assert "interrupted; recording kept" in "".join(lines)
     with open(tmp_path / "o" / "run.mcap", "rb") as f:

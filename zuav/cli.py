@@ -47,6 +47,18 @@ def _world(args, scn=None) -> str:
 
 
 # -- run / demo / up ------------------------------------------------------------------------------
+def _interruptible() -> None:
+    """Ctrl-C and SIGTERM stop an orchestrating command cleanly (its children are in their own sessions,
+    so this process must live to stop them). Installed explicitly: a process started in the background
+    by a non-interactive shell inherits SIGINT as ignored, and Python then never raises KeyboardInterrupt."""
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, interrupt)
+    signal.signal(signal.SIGTERM, interrupt)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     scn = _load(args.scenario, args)
     out = Path(args.out) if args.out else Path("runs") / scn.name
@@ -58,6 +70,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 0 if all(v["mission_complete"] for v in summary["vehicles"] if v["waypoints"]) else 1
     from zuav.runtime.distributed import run_distributed
 
+    _interruptible()
     code, _ = run_distributed(scn, args.scenario, out, ideal=args.ideal, seed=args.seed, policy=args.policy,
                               step_timeout_s=args.step_timeout, progress=not args.no_progress)
     print(f"summary: {out / 'summary.json'}\nrecording: {out / 'run.mcap'}")
@@ -74,6 +87,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     from zuav.runtime.distributed import run_distributed
 
     out = Path(args.out) if args.out else Path("runs") / f"{scn.name}-live"
+    _interruptible()
     print(f"zuav up: world {scn.name!r} in real time on {args.listen}; Ctrl-C stops it", flush=True)
     code, _ = run_distributed(scn, args.scenario, out, ideal=args.ideal, seed=args.seed, realtime=True,
                               listen=args.listen, record=not args.no_record)
