@@ -148,6 +148,11 @@ def test_a_killed_recorder_leaves_a_recoverable_file(procs, tmp_path):
     assert clock.wait(30) == 4 and "recorder/0" in clock.output
     recovered = recover(tmp_path / "r.mcap")
     assert len(recovered) > 500
+    from zuav.recording.replay import load
+
+    replayable = load(tmp_path / "r.mcap")  # what `zuav replay` would publish from it
+    assert len(replayable) == len(recovered)
+    assert [m.log_time for _, m in replayable] == sorted(m.log_time for _, m in replayable)
 
 
 def test_a_mission_command_on_the_bus_is_flown(procs, tmp_path):
@@ -177,3 +182,16 @@ def test_a_mission_command_on_the_bus_is_flown(procs, tmp_path):
     assert summary["waypoints"] == 2 and summary["mission_complete"] and summary["landed"]
     pos = [json.loads(m.data)["pos_enu"] for t, _, _, m in msgs if t.endswith("uav/1/truth")]
     assert min(sum((a - b) ** 2 for a, b in zip(p, [6.0, 4.0, 6.0])) for p in pos) < 1.0
+
+
+def test_replay_reads_a_killed_recorders_file_and_refuses_what_is_not_a_recording(tmp_path):
+    import mcap.writer  # noqa: F401
+
+    from zuav.recording.replay import ReplayError, load
+
+    bad = tmp_path / "x.mcap"
+    bad.write_bytes(b"not an mcap file at all")
+    with pytest.raises(ReplayError, match="not an MCAP recording"):
+        load(bad)
+    with pytest.raises(ReplayError, match="no such recording"):
+        load(tmp_path / "missing.mcap")

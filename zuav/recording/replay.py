@@ -2,8 +2,8 @@
 
 Each message goes back on its original key (or the same key in another world) with its original
 payload, encoding and stamp (publisher, sequence number, sim time), so a live subscriber sees what it
-saw during the run. Derived Foxglove channels are not replayed. An unfinished file (a killed
-recorder) replays what its complete chunks hold.
+saw during the run. Derived Foxglove channels are not replayed. A finished file streams through its
+index; an unfinished one (a killed recorder) replays what its complete chunks hold.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from __future__ import annotations
 import threading
 import time
 from pathlib import Path
+from typing import Iterator
 
 import zenoh
 from mcap.exceptions import McapError
@@ -25,33 +26,46 @@ class ReplayError(RuntimeError):
     pass
 
 
-def load(path: str | Path) -> list[tuple[Channel, Message]]:
-    """(channel, message) pairs of a recording in log-time order (stable within a time)."""
+def iter_recording(path: str | Path) -> Iterator[tuple[Channel, Message]]:
+    """(channel, message) pairs in log-time order. A finished file streams through its index; an
+    unfinished one (a killed recorder) is recovered chunk by chunk, then sorted in memory."""
     path = Path(path)
     if not path.is_file():
         raise ReplayError(f"{path}: no such recording")
-    out: list[tuple[Channel, Message]] = []
     try:
         with open(path, "rb") as f:
             reader = make_reader(f)
-            for _schema, channel, message in reader.iter_messages(log_time_order=False):
-                out.append((channel, message))
-    except (McapError, Exception):
-        out.clear()
-        channels: dict[int, Channel] = {}
-        with open(path, "rb") as f:
-            try:
-                for rec in StreamReader(f, skip_magic=False, emit_chunks=False).records:
-                    if isinstance(rec, Channel):
-                        channels[rec.id] = rec
-                    elif isinstance(rec, Message) and rec.channel_id in channels:
-                        out.append((channels[rec.channel_id], rec))
-            except Exception:
-                pass
-        if not out:
-            raise ReplayError(f"{path}: not an MCAP recording, or nothing in it can be recovered")
+            if reader.get_summary() is None:
+                raise McapError("no summary")
+    except Exception:
+        yield from _recovered(path)
+        return
+    with open(path, "rb") as f:
+        for _schema, channel, message in make_reader(f).iter_messages(log_time_order=True):
+            yield channel, message
+
+
+def _recovered(path: Path) -> list[tuple[Channel, Message]]:
+    out: list[tuple[Channel, Message]] = []
+    channels: dict[int, Channel] = {}
+    with open(path, "rb") as f:
+        try:
+            for rec in StreamReader(f, skip_magic=False, emit_chunks=False).records:
+                if isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Message) and rec.channel_id in channels:
+                    out.append((channels[rec.channel_id], rec))
+        except Exception:
+            pass  # the truncated tail
+    if not out:
+        raise ReplayError(f"{path}: not an MCAP recording, or nothing in it can be recovered")
     out.sort(key=lambda cm: cm[1].log_time)
     return out
+
+
+def load(path: str | Path) -> list[tuple[Channel, Message]]:
+    """All (channel, message) pairs of a recording in log-time order."""
+    return list(iter_recording(path))
 
 
 def replay(session: zenoh.Session, path: str | Path, speed: float = 1.0, world: str | None = None,
@@ -59,17 +73,18 @@ def replay(session: zenoh.Session, path: str | Path, speed: float = 1.0, world: 
     """Publish a recording; returns how many messages were put on the bus."""
     if speed <= 0:
         raise ReplayError("--speed must be positive")
-    items = [(c, msg) for c, msg in load(path) if "zenoh_key" in c.metadata]
     stop = stop or threading.Event()
     pubs: dict[tuple[str, str], zenoh.Publisher] = {}
-    if not items:
-        return 0
-    t0_log = items[0][1].log_time
+    t0_log = None
     t0 = time.monotonic()
     sent = 0
-    for channel, msg in items:
+    for channel, msg in iter_recording(path):
+        if "zenoh_key" not in channel.metadata:
+            continue  # derived Foxglove channels
         if stop.is_set():
             break
+        if t0_log is None:
+            t0_log, t0 = msg.log_time, time.monotonic()
         key = channel.metadata["zenoh_key"]
         if world:
             key = keys.with_world(key, world)
