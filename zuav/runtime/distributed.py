@@ -35,7 +35,7 @@ def warm_up_compiled_kernels(scn: Scenario | None = None) -> None:
     warm_up()
 
 
-def summaries_from_recording(path: Path, world: str) -> list[dict]:
+def summaries_from_recording(path: Path) -> list[dict]:
     out = {}
     with open(path, "rb") as f:
         for _s, channel, message in make_reader(f).iter_messages():
@@ -149,7 +149,7 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
                      "ideal_sensors": ideal or scn.sensors.ideal, "vehicles": []}
     if record and mcap_path.exists():
         try:
-            summary["vehicles"] = summaries_from_recording(mcap_path, world)
+            summary["vehicles"] = summaries_from_recording(mcap_path)
         except Exception as e:
             sup.say(f"[zuav] the recording {mcap_path} has no readable summary ({type(e).__name__}: {e})")
     sim = clock_result.get("sim_time_s", 0.0)

@@ -192,7 +192,3 @@ class VehicleStack:
             self.sense_and_estimate()
         self.control()
         self.advance()
-
-    # -- outputs ------------------------------------------------------------------------------
-    def estimate_pos(self) -> np.ndarray:
-        return self.state[:, 0:3] if self._truth_view else self.ekf.pos
