@@ -1,6 +1,8 @@
 """The UAV agent: one vehicle's full model stack (zuav.runtime.stack) on the bus.
 
-Inputs: ``uav/<id>/cmd`` (commands, applied at the start of the next step). Outputs per lockstep step,
+Inputs: ``uav/<id>/cmd`` (commands, applied at the start of the next step) and ``air/{rf,acoustic,
+optical}/*`` (emitters' states; those of the previous step become this step's effects, DESIGN.md §3,
+through zuav.runtime.world exactly as the batch runtime computes them). Outputs per lockstep step,
 stamped with the simulation time after the step: truth, estimate, setpoint, the latest sample of each
 sensor produced in the step, the plan when a new leg starts, events; a summary at the end of a run.
 """
@@ -18,9 +20,11 @@ from zuav.bus import messages as m
 from zuav.bus.agent import BusAgent
 from zuav.models.autopilot import MODE_NAMES, sample_setpoints
 from zuav.models.estimator import INNOVATION_NAMES
-from zuav.runtime.metrics import FlightMetrics, vehicle_summaries
+from zuav.models.propagation import Emission
+from zuav.runtime.metrics import vehicle_summaries
 from zuav.runtime.stack import VehicleStack
 from zuav.runtime.warmup import warm_up
+from zuav.runtime.world import emission_from_message, vehicle_effects
 from zuav.scenario import Scenario, ScenarioError, Vehicle
 
 
@@ -38,6 +42,26 @@ def _finite(x: float, big: float = 99.99) -> float:
     return float(x) if math.isfinite(x) else big
 
 
+# One message builder per sensor of the stack's sensor table (row 0: this agent's only vehicle).
+SENSOR_MESSAGES = {
+    "imu": lambda r, t, i: m.ImuSample(t=t, id=i, gyro_flu=_l(r.gyro[0]), accel_flu=_l(r.accel[0])),
+    "gnss": lambda g, t, i: m.GnssSample(
+        t=t, id=i, lat_deg=float(g.lat_deg[0]), lon_deg=float(g.lon_deg[0]), alt_m=float(g.alt_m[0]),
+        vel_ned=_l(g.vel_ned[0]), fix_type=int(g.fix_type[0]), satellites_used=int(g.satellites_used[0]),
+        eph_m=_finite(g.eph_m[0]), epv_m=_finite(g.epv_m[0]), sacc_m_s=_finite(g.sacc_m_s[0]),
+        hdop=_finite(g.hdop[0]), vdop=_finite(g.vdop[0]), cn0_dbhz=_l(g.cn0_dbhz[0])),
+    "baro": lambda r, t, i: m.BaroSample(t=t, id=i, pressure_pa=float(r.pressure_pa[0]),
+                                         temperature_k=float(r.temperature_k[0]),
+                                         pressure_alt_m=float(r.pressure_alt_m[0])),
+    "mag": lambda r, t, i: m.MagSample(t=t, id=i, field_flu=_l(r.field_flu[0])),
+    "range": lambda r, t, i: m.RangeSample(t=t, id=i, distance=float(r.distance_m[0]), valid=bool(r.valid[0])),
+    "flow": lambda r, t, i: m.FlowSample(t=t, id=i, flow_rad_s=_l(r.flow_rad_s[0]), quality=int(r.quality[0])),
+}
+
+# emissions older than this are off the air (an emitter that stopped publishing)
+EMISSION_TTL_S = 1.0
+
+
 class UavAgent(BusAgent):
     def __init__(self, session, world: str, vehicle_id: int, scenario: Scenario | None = None, **kw) -> None:
         scenario = scenario or default_scenario(world, vehicle_id)
@@ -50,8 +74,12 @@ class UavAgent(BusAgent):
         warm_up()  # before the clock can see this agent: no kernel compiles inside a step
         self.vid = vehicle_id
         self.stack = VehicleStack(scenario, mine)
-        self.metrics = FlightMetrics(1, self.stack.state[:, 0:3])
+        self.scenario = scenario
         self._commands: collections.deque = collections.deque()
+        # the last few emissions per emitter key, (t, emission): an emitter may already publish its next
+        # step's emission while this agent still reads the previous one
+        self._air: dict[str, collections.deque[tuple[float, Emission]]] = {}
+        self._air_lock = threading.Lock()
         self._events_sent = 0
         self._plan_t_start = None
         self._sp_p, self._sp_v, self._sp_a = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3))
@@ -59,12 +87,31 @@ class UavAgent(BusAgent):
         w, i = world, vehicle_id
         self.k_truth, self.k_est, self.k_sp, self.k_plan = keys.truth(w, i), keys.estimate(w, i), keys.setpoint(w, i), keys.plan(w, i)
         self.k_event = keys.event(w, self.name)
-        self.k_sensor = {s: keys.sensor(w, i, s) for s in keys.SENSOR_KINDS}
+        self.k_sensor = {s: keys.sensor(w, i, s) for s in SENSOR_MESSAGES}
         self.subscribe(keys.cmd(w, i), self._on_cmd)
+        for medium in ("rf", "acoustic", "optical"):
+            self.subscribe(keys.air_all(w, medium), self._on_air)
         self.start()
 
     def _on_cmd(self, rx) -> None:
         self._commands.append(rx.msg)
+
+    def _on_air(self, rx) -> None:
+        e = emission_from_message(rx.msg)
+        with self._air_lock:
+            self._air.setdefault(rx.key, collections.deque(maxlen=4)).append((rx.msg.t, e))
+
+    def _effects(self, t: float, dt: float):
+        """This step's effects: the emissions of the step before (lockstep), or the latest ones
+        within EMISSION_TTL_S (real time), at this vehicle's true position now."""
+        emissions = []
+        with self._air_lock:
+            for history in self._air.values():
+                before = [(te, e) for te, e in history if t - EMISSION_TTL_S <= te < t - 1e-9]
+                if before:
+                    emissions.append(max(before, key=lambda x: x[0])[1])
+        st = self.stack
+        return vehicle_effects(self.scenario, st.ids, t, st.state[:, 0:3], emissions)
 
     def _apply_commands(self) -> None:
         ap, t = self.stack.autopilot, self.stack.t
@@ -88,35 +135,15 @@ class UavAgent(BusAgent):
         self._apply_commands()
         n = int(round(req.dt / st.dt))
         latest: dict[str, object] = {}
-        for _ in range(n):
-            st.sense_and_estimate()
-            st.control()
-            self.metrics.update(st.state[:, 0:3], st.ekf.pos, st.autopilot.p_ref, st.autopilot.tracking,
-                                st.ekf.initialised)
-            self._collect_sensors(latest)
-            st.advance()
-        self.publish_state(latest)
 
-    def _collect_sensors(self, latest: dict) -> None:
-        st, f, t, i = self.stack, self.stack.sensors, self.stack.t, self.vid
-        latest["imu"] = m.ImuSample(t=t, id=i, gyro_flu=_l(st.imu.gyro[0]), accel_flu=_l(st.imu.accel[0]))
-        if f.gnss is not None:
-            g = f.gnss
-            latest["gnss"] = m.GnssSample(
-                t=t, id=i, lat_deg=float(g.lat_deg[0]), lon_deg=float(g.lon_deg[0]), alt_m=float(g.alt_m[0]),
-                vel_ned=_l(g.vel_ned[0]), fix_type=int(g.fix_type[0]), satellites_used=int(g.satellites_used[0]),
-                eph_m=_finite(g.eph_m[0]), epv_m=_finite(g.epv_m[0]), sacc_m_s=_finite(g.sacc_m_s[0]),
-                hdop=_finite(g.hdop[0]), vdop=_finite(g.vdop[0]), cn0_dbhz=_l(g.cn0_dbhz[0]))
-        if f.baro_alt is not None:
-            latest["baro"] = m.BaroSample(t=t, id=i, pressure_pa=float(f.baro_pressure[0]),
-                                          temperature_k=float(f.baro_temperature[0]),
-                                          pressure_alt_m=float(f.baro_alt[0]))
-        if f.mag is not None:
-            latest["mag"] = m.MagSample(t=t, id=i, field_flu=_l(f.mag[0]))
-        if f.range_m is not None:
-            latest["range"] = m.RangeSample(t=t, id=i, distance=float(f.range_m[0]), valid=bool(f.range_valid[0]))
-        if f.flow is not None:
-            latest["flow"] = m.FlowSample(t=t, id=i, flow_rad_s=_l(f.flow[0]), quality=int(f.flow_quality[0]))
+        def collect(stack: VehicleStack) -> None:  # the latest delivered sample of each sensor
+            for kind, reading in stack.readings.items():
+                if reading.present[0]:
+                    latest[kind] = SENSOR_MESSAGES[kind](reading, stack.t, self.vid)
+
+        effects = self._effects(st.t, req.dt)
+        st.run(n, effects, collect)
+        self.publish_state(latest)
 
     def publish_state(self, latest: dict) -> None:
         st, t, i = self.stack, self.stack.t, self.vid
@@ -141,7 +168,7 @@ class UavAgent(BusAgent):
         self.publish(self.k_sp, m.UavSetpoint(
             t=t, id=i, mode=MODE_NAMES[ap.mode[0]], armed=bool(ap.armed[0]), pos_enu=_l(self._sp_p[0]),
             vel_enu=_l(self._sp_v[0]), acc_enu=_l(self._sp_a[0]), yaw=float(ap.yaw_ref[0])), t)
-        for kind in keys.SENSOR_KINDS:
+        for kind in SENSOR_MESSAGES:
             if kind in latest:
                 self.publish(self.k_sensor[kind], latest[kind], t)
         if self._plan_t_start != ap.t_start[0]:
@@ -156,7 +183,7 @@ class UavAgent(BusAgent):
 
     def summary(self) -> m.UavSummary:
         st = self.stack
-        d = vehicle_summaries(st.ids, self.metrics, st.autopilot, st.landed, st.ekf)[0]
+        d = vehicle_summaries(st.ids, st.metrics, st.autopilot, st.landed, st.ekf)[0]
         return m.UavSummary(**d, rejected_messages=self.rejections.total)
 
     def publish_summary(self) -> None:

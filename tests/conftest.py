@@ -68,9 +68,12 @@ def start_zuav_run(scenario, out, joined: int):
     import threading
     import time
 
+    from procs import ProcessTree
+
     p = subprocess.Popen([sys.executable, "-m", "zuav.cli", "run", str(scenario), "--out", str(out)],
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                          env=os.environ | {"PYTHONUNBUFFERED": "1"})
+    p.tree = ProcessTree(p.pid)
     lines: list[str] = []
     threading.Thread(target=lambda: [lines.append(x) for x in p.stdout], daemon=True).start()
     deadline = time.monotonic() + 60
@@ -79,11 +82,19 @@ def start_zuav_run(scenario, out, joined: int):
     return p, lines
 
 
-def stop_orchestrator(p, scenario) -> None:
-    """Make sure a `zuav run`/`zuav up` started by a test and everything it started are gone."""
+def stop_orchestrator(p, scenario=None) -> list[str]:
+    """Make sure a `zuav run`/`zuav up` started by a test and everything it started are gone.
+
+    Returns (and keeps as ``p.survivors``) the command lines of its processes that were still running
+    when it had exited: a test asserts that list is empty. They are then killed by pid.
+    """
     import signal
     import subprocess
+    import time
 
+    from procs import ProcessTree
+
+    tree = getattr(p, "tree", None) or ProcessTree(p.pid)
     if p.poll() is None:
         p.send_signal(signal.SIGTERM)
         try:
@@ -91,4 +102,8 @@ def stop_orchestrator(p, scenario) -> None:
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
-    subprocess.run(["pkill", "-9", "-f", str(scenario)], capture_output=True)
+    deadline = time.monotonic() + 10.0  # children get a moment to finish their own shutdown
+    while tree.alive() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    p.survivors = tree.reap()
+    return p.survivors

@@ -43,14 +43,13 @@ def nees_run(moving: bool, n: int = 20, seconds: float = 40.0, seed: int = 5, pa
     scn = Scenario(name="nees", duration_s=seconds, vehicles=vehicles, seed=seed)
     st = VehicleStack(scn, ekf_params=params or matched_ekf_params(1.0 / scn.timing.physics_hz))
     out = []
-    for k in range(int(seconds * scn.timing.physics_hz)):
-        st.sense_and_estimate()  # the estimate and the truth both at t_k
-        if k % 25 == 0 and st.t > 5.0:
-            e = st.ekf
+    def observe(s):  # the estimate and the truth both at t_k
+        if s.k % 25 == 0 and s.t > 5.0:
+            e = s.ekf
             err = np.concatenate([
-                st.state[:, 0:3] - e.pos, st.state[:, 6:9] - e.vel, attitude_error(st.rot, e.rot),
-                st.imu.gyro_bias - e.gyro_bias, st.imu.accel_bias - e.accel_bias], axis=1)
+                s.state[:, 0:3] - e.pos, s.state[:, 6:9] - e.vel, attitude_error(s.rot, e.rot),
+                s.imu.gyro_bias - e.gyro_bias, s.imu.accel_bias - e.accel_bias], axis=1)
             out.append(np.einsum("ni,nij,nj->n", err, np.linalg.inv(e.cov), err))
-        st.control()
-        st.advance()
+
+    st.run(int(seconds * scn.timing.physics_hz), observe=observe)
     return np.array(out)  # (samples, vehicles)

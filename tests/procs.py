@@ -99,3 +99,88 @@ def small_scenario(path, world: str, vehicles: int = 2, duration: float = 12.0) 
                  f"mission = [[{x}, 6.0, 5.0], [{x + 4}, 6.0, 5.0]]\nmission_end = \"hold\"\n")
     path.write_text(text)
     return str(path)
+
+
+def _start_time(pid: int) -> str | None:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[19]
+    except OSError:
+        return None
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    try:
+        for task in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{task}/children") as f:
+                out += [int(x) for x in f.read().split()]
+    except OSError:
+        pass
+    return out
+
+
+class ProcessTree:
+    """Every process a test's orchestrator started, by pid (with its start time, so a reused pid is
+    never mistaken for ours), watched from the outside while it runs. Nothing is found by pattern."""
+
+    def __init__(self, root: int) -> None:
+        self.root = root
+        self.seen: dict[int, tuple[str, str]] = {}  # pid -> (start time, command line)
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._watch, daemon=True)
+        self._t.start()
+
+    def _watch(self) -> None:
+        while not self._stop.is_set():
+            self.scan()
+            self._stop.wait(0.1)
+
+    def scan(self) -> None:
+        todo = [self.root]
+        while todo:
+            pid = todo.pop()
+            for c in _children(pid):
+                if c not in self.seen:
+                    st = _start_time(c)
+                    try:
+                        with open(f"/proc/{c}/cmdline", "rb") as f:
+                            cmd = f.read().replace(b"\0", b" ").decode(errors="replace")
+                    except OSError:
+                        continue
+                    if st is not None:
+                        self.seen[c] = (st, cmd)
+                todo.append(c)
+
+    def find(self, text: str) -> list[int]:
+        """Our processes whose command line contains text."""
+        self.scan()
+        return [pid for pid, (_, cmd) in self.seen.items() if text in cmd and self._alive(pid)]
+
+    def _alive(self, pid: int) -> bool:
+        st = _start_time(pid)
+        if st is None or st != self.seen[pid][0]:
+            return False
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+        except OSError:
+            return False
+
+    def alive(self) -> list[str]:
+        """Command lines of the processes of this tree still running."""
+        return [self.seen[pid][1] for pid in list(self.seen) if self._alive(pid)]
+
+    def reap(self) -> list[str]:
+        """Stop watching; SIGKILL whatever of ours is still running (by pid); return what was."""
+        self._stop.set()
+        self._t.join(2)
+        left = []
+        for pid in list(self.seen):
+            if self._alive(pid):
+                left.append(self.seen[pid][1])
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+        return left

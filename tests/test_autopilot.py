@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+from zuav.models.effects import Effects
+
 from zuav.models.autopilot import HOLD, LAND, ON_GROUND, RTL
 from zuav.runtime.stack import VehicleStack
 from zuav.scenario import Scenario, Vehicle
@@ -76,12 +78,12 @@ def test_commands_on_the_ground_other_than_takeoff_or_mission_are_rejected():
 def test_gnss_loss_makes_the_estimate_unusable_then_failsafe_holds_and_lands():
     st = stack()
     run_until(st, 12.0)
-    honest = st.gnss.measure
-    st.gnss.measure = lambda pos, vel, **kw: honest(pos, vel, jammer_power_dbm=np.full(len(pos), -70.0))
+    st.effects = Effects.none(1)
+    st.effects.gnss_jam_power_dbm[:] = -70.0  # a strong in-band jammer at the antenna, from now on
     while st.t < 200.0 and not any(k == "failsafe" for k, _ in kinds(st)):
         st.step()
     t_fs = st.t
-    assert st.sensors.gnss is None or st.sensors.gnss.fix_type[0] == 0
+    assert "gnss" not in st.readings or st.readings["gnss"].fix_type[0] == 0
     assert st.ekf.pos_sigma_h[0] > st.autopilot.params.failsafe_eph_m
     assert st.autopilot.mode[0] == HOLD
     run_until(st, t_fs + st.autopilot.params.failsafe_hold_s + 0.1)

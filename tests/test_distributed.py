@@ -12,7 +12,7 @@ import pytest
 from mcap.reader import make_reader
 
 from conftest import assert_same_recording, payloads_by_channel, start_zuav_run, stop_orchestrator
-from procs import small_scenario, unique_world
+from procs import ProcessTree, small_scenario, unique_world
 from zuav.runtime.batch import run_batch
 from zuav.scenario import load_scenario
 
@@ -87,9 +87,9 @@ def test_a_uav_killed_during_zuav_run_is_named_and_nothing_is_left_behind(tmp_pa
 
 def _killed_uav_checks(p, lines, scn, out):
     time.sleep(2.0)
-    pids = subprocess.run(["pgrep", "-f", f"zuav.cli uav --id 2 --scenario {scn}"], capture_output=True, text=True)
-    assert pids.stdout.strip(), "".join(lines)
-    os.kill(int(pids.stdout.split()[0]), signal.SIGKILL)
+    pids = p.tree.find(f"zuav.cli uav --id 2 --scenario {scn}")
+    assert pids, "".join(lines)
+    os.kill(pids[0], signal.SIGKILL)
     assert p.wait(60) == 3
     text = "".join(lines)
     assert "run failed" in text and "uav/2" in text
@@ -97,8 +97,9 @@ def _killed_uav_checks(p, lines, scn, out):
     assert "uav/2" in summary["failure"] and summary["processes"]["recorder"] == 0
     with open(out / "run.mcap", "rb") as f:
         assert make_reader(f).get_summary().statistics.message_count > 100
-    left = subprocess.run(["pgrep", "-f", scn], capture_output=True, text=True)
-    assert left.stdout.strip() == ""
+    assert p.wait(1) == 3
+    stop_orchestrator(p)
+    assert p.survivors == []
 
 
 def test_replay_gives_a_subscriber_the_same_payloads_in_order_at_the_recorded_rhythm(procs, tmp_path, demo_runs):
@@ -147,7 +148,7 @@ def test_ctrl_c_during_zuav_run_stops_everything_and_keeps_the_recording(tmp_pat
     assert summary["failure"] == "interrupted" and summary["processes"]["recorder"] == 0
     with open(out / "run.mcap", "rb") as f:
         assert make_reader(f).get_summary().statistics.message_count > 100
-    assert subprocess.run(["pgrep", "-f", scn], capture_output=True, text=True).stdout.strip() == ""
+    assert p.survivors == []
 
 
 def test_sigterm_to_zuav_run_also_stops_everything(tmp_path):
@@ -160,7 +161,7 @@ def test_sigterm_to_zuav_run_also_stops_everything(tmp_path):
     finally:
         stop_orchestrator(p, scn)
     assert "interrupted; recording kept at" in "".join(lines)
-    assert subprocess.run(["pgrep", "-f", scn], capture_output=True, text=True).stdout.strip() == ""
+    assert p.survivors == []
 
 
 def test_ctrl_c_works_even_when_sigint_was_inherited_as_ignored(tmp_path):
@@ -171,6 +172,7 @@ def test_ctrl_c_works_even_when_sigint_was_inherited_as_ignored(tmp_path):
                           "runpy.run_module('zuav.cli', run_name='__main__')", scn, str(tmp_path / "out")],
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                          env=os.environ | {"PYTHONUNBUFFERED": "1"})
+    p.tree = ProcessTree(p.pid)
     try:
         lines = []
         import threading

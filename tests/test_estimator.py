@@ -5,7 +5,9 @@ import pytest
 from scipy.stats import chi2
 
 from ekf_nees import nees_run
+from zuav.models.effects import Effects
 from zuav.models.estimator import C_GNSS_POS, EkfParams
+from zuav.models.propagation import GPS_L1_CA_MIN_POWER_DBM
 from zuav.runtime.stack import VehicleStack
 from zuav.scenario import Scenario, Vehicle
 
@@ -48,25 +50,24 @@ def hovering_stack(seconds_to_hover=15.0):
     return st
 
 
-def spoof_gnss(st, offset_of_t):
-    """Add a position offset (ENU) to every GNSS fix: what a spoofer's effect does to the receiver."""
-    honest = st.gnss.measure
-
-    def measure(pos, vel, **kw):
-        return honest(pos + offset_of_t(st.t), vel, **kw)
-
-    st.gnss.measure = measure
+def spoofed_step(st, offset):
+    """One step with a spoofer's counterfeit signal at the antenna (10 dB over the authentic one)
+    encoding the position offset (ENU): through the stack's effect input, as an attack reaches it."""
+    eff = Effects.none(st.n)
+    eff.gnss_spoof_power_dbm[:] = GPS_L1_CA_MIN_POWER_DBM + 10.0
+    eff.gnss_spoof_pos_offset_enu[:] = offset
+    st.step(eff)
 
 
 def test_overt_gnss_spoof_is_rejected_then_accepted_after_reset_timeout():
     st = hovering_stack()
     t_attack = st.t
-    spoof_gnss(st, lambda t: np.array([50.0, 0.0, 0.0]))
     rejected_until = None
     while st.t < t_attack + 12.0:
-        st.step()
+        spoofed_step(st, [50.0, 0.0, 0.0])
         if st.ekf.gnss_pos_resets[0] == 0:
-            if st.sensors.gnss is not None:
+            if "gnss" in st.readings:
+                assert st.readings["gnss"].spoofed[0]
                 assert not st.ekf.accepted[0, C_GNSS_POS]
                 assert st.ekf.test_ratio[0, C_GNSS_POS] > 1.0
         elif rejected_until is None:
@@ -76,7 +77,7 @@ def test_overt_gnss_spoof_is_rejected_then_accepted_after_reset_timeout():
     # after the reset the estimate sits on the spoofed position: the vehicle is captured and moves
     # opposite to the offset to "hold" its position
     while st.t < t_attack + 30.0:
-        st.step()
+        spoofed_step(st, [50.0, 0.0, 0.0])
     assert st.ekf.pos[0, 0] - st.state[0, 0] == pytest.approx(50.0, abs=2.0)
     assert st.state[0, 0] < -40.0
 
@@ -85,11 +86,10 @@ def test_slow_gnss_drift_passes_the_gate_and_drags_the_vehicle():
     st = hovering_stack()
     t0 = st.t
     rate = 0.2  # m/s, far below what the 5-sigma gate sees per fix
-    spoof_gnss(st, lambda t: np.array([rate * (t - t0), 0.0, 0.0]))
     worst = 0.0
     while st.t < t0 + 30.0:
-        st.step()
-        if st.sensors.gnss is not None:
+        spoofed_step(st, [rate * (st.t - t0), 0.0, 0.0])
+        if "gnss" in st.readings:
             worst = max(worst, float(st.ekf.test_ratio[0, C_GNSS_POS]))
     assert worst < 1.0 and st.ekf.gnss_pos_resets[0] == 0
     assert st.state[0, 0] == pytest.approx(-rate * 30.0, abs=1.5)

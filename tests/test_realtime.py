@@ -11,7 +11,7 @@ import time
 from mcap.reader import make_reader
 
 from conftest import stop_orchestrator
-from procs import small_scenario, unique_world
+from procs import ProcessTree, small_scenario, unique_world
 from zuav.bus.session import free_tcp_port, wait_for_tcp
 
 
@@ -27,6 +27,7 @@ def test_zuav_up_runs_in_real_time_and_tools_can_join_until_ctrl_c(tmp_path):
     p = subprocess.Popen([sys.executable, "-m", "zuav.cli", "up", scn, "--listen", ep, "--out", str(tmp_path / "o")],
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                          env=os.environ | {"PYTHONUNBUFFERED": "1"})
+    p.tree = ProcessTree(p.pid)
     lines = []
     threading.Thread(target=lambda: [lines.append(x) for x in p.stdout], daemon=True).start()
     try:
@@ -57,7 +58,7 @@ def test_zuav_up_runs_in_real_time_and_tools_can_join_until_ctrl_c(tmp_path):
     assert "interrupted; recording kept" in "".join(lines)
     with open(tmp_path / "o" / "run.mcap", "rb") as f:
         assert make_reader(f).get_summary().statistics.message_count > 100
-    assert subprocess.run(["pgrep", "-f", scn], capture_output=True, text=True).stdout.strip() == ""
+    assert p.survivors == []
 
 
 def test_status_and_echo_say_clearly_when_nothing_is_there(procs):

@@ -5,8 +5,10 @@ import math
 import numpy as np
 import pytest
 
+from zuav.models.effects import FAULT_DIMS, Effects, FaultState
 from zuav.models.frames import GeodeticOrigin, euler_to_rotation, rotation_matrices
 from zuav.models.noise import NoiseBank, turn_on_draw
+from zuav.models.sensors.base import Truth
 from zuav.models.sensors.baro import Barometer, BaroParams, isa_altitude, isa_pressure
 from zuav.models.sensors.gnss import GnssParams, GnssReceiver, code_noise_m
 from zuav.models.sensors.imu import Imu, ImuParams
@@ -16,16 +18,28 @@ from zuav.models.sensors.rangefinder import FlowParams, OpticalFlow, Rangefinder
 ORIGIN = GeodeticOrigin(47.397742, 8.545594, 489.4)
 
 
+def faults(n: int, sensor: str) -> FaultState:
+    return FaultState(n, FAULT_DIMS[sensor], [np.random.default_rng(i) for i in range(n)])
+
+
+def truth(n: int = 1, pos=None, vel=None, rot=None, rates=None, force=None, t: float = 0.0, dt: float = 0.004) -> Truth:
+    z = np.zeros((n, 3))
+    return Truth(t, dt, z.copy() if pos is None else np.asarray(pos, float), z.copy() if vel is None else np.asarray(vel, float),
+                 np.tile(np.eye(3), (n, 1, 1)) if rot is None else rot, z.copy() if rates is None else np.asarray(rates, float),
+                 z.copy() if force is None else np.asarray(force, float))
+
+
 def test_imu_white_noise_matches_density_and_bias_walks():
     p = ImuParams()
     n = 400
-    imu = Imu(p, NoiseBank(1, range(1, n + 1), 1, 12), turn_on_draw(1, range(1, n + 1), 7, 6))
+    imu = Imu(p, NoiseBank(1, range(1, n + 1), 1, 12), turn_on_draw(1, range(1, n + 1), 7, 6), faults(n, "imu"))
     b0 = imu.gyro_bias.copy()
     dt = 0.004
     samples = []
+    none = Effects.none(n)
     for _ in range(250):
-        imu.measure(np.zeros((n, 3)), np.zeros((n, 3)), dt)
-        samples.append(imu.gyro - imu.gyro_bias)
+        r = imu.measure(truth(n, dt=dt), none)
+        samples.append(r.gyro - imu.gyro_bias)
     samples = np.array(samples)
     assert samples.std() == pytest.approx(p.gyro_noise_density / math.sqrt(dt), rel=0.05)
     drift = imu.gyro_bias - b0
@@ -34,11 +48,11 @@ def test_imu_white_noise_matches_density_and_bias_walks():
 
 
 def test_imu_saturates_at_its_range_and_ideal_imu_is_exact():
-    imu = Imu(ImuParams.ideal(), NoiseBank(1, [1], 1, 12), np.zeros((1, 6)))
-    imu.measure(np.array([[100.0, 0.1, 0.0]]), np.array([[0.0, 0.0, 500.0]]), 0.004)
-    assert imu.gyro[0, 0] == pytest.approx(ImuParams().gyro_range)
-    assert imu.gyro[0, 1] == 0.1
-    assert imu.accel[0, 2] == pytest.approx(18 * 9.80665)
+    imu = Imu(ImuParams.ideal(), NoiseBank(1, [1], 1, 12), np.zeros((1, 6)), faults(1, "imu"))
+    r = imu.measure(truth(rates=[[100.0, 0.1, 0.0]], force=[[0.0, 0.0, 500.0]]), Effects.none(1))
+    assert r.gyro[0, 0] == pytest.approx(ImuParams().gyro_range)
+    assert r.gyro[0, 1] == 0.1
+    assert r.accel[0, 2] == pytest.approx(18 * 9.80665)
 
 
 def test_isa_pressure_at_known_altitudes():
@@ -48,27 +62,30 @@ def test_isa_pressure_at_known_altitudes():
 
 
 def test_barometer_reports_pressure_altitude_with_datasheet_noise():
-    baro = Barometer(BaroParams(), NoiseBank(2, range(1, 2001), 3, 1), 489.4)
-    p, temp, alt = baro.measure(np.full(2000, 10.0))
+    baro = Barometer(BaroParams(), NoiseBank(2, range(1, 2001), 3, 1), 489.4, faults(2000, "baro"))
+    pos = np.zeros((2000, 3))
+    pos[:, 2] = 10.0
+    r = baro.measure(truth(2000, pos=pos), Effects.none(2000))
+    p, alt = r.pressure_pa, r.pressure_alt_m
     assert alt.mean() == pytest.approx(499.4, abs=0.02)
     assert (p - isa_pressure(np.array(499.4))).std() == pytest.approx(1.2, rel=0.1)
 
 
 def test_magnetometer_points_north_and_down_in_body_axes_when_level_facing_north():
     field = earth_field_enu(0.0, 60.0, 50e-6)
-    mag = Magnetometer(MagParams.ideal(), NoiseBank(1, [1], 4, 3), field)
+    mag = Magnetometer(MagParams.ideal(), NoiseBank(1, [1], 4, 3), field, faults(1, "mag"))
     rot = rotation_matrices(np.array([[0.0, 0.0, math.pi / 2]]))  # nose to north
-    body = mag.measure(rot)[0]
+    body = mag.measure(truth(rot=rot), Effects.none(1)).field_flu[0]
     assert body[0] == pytest.approx(25e-6)  # forward = north
     assert body[1] == pytest.approx(0.0, abs=1e-12)
     assert body[2] == pytest.approx(-50e-6 * math.sin(math.radians(60)))
 
 
 def test_gnss_round_trips_position_and_reports_ned_velocity():
-    rx = GnssReceiver(GnssParams.ideal(), NoiseBank(1, [1, 2], 2, 6), ORIGIN, 2)
+    rx = GnssReceiver(GnssParams.ideal(), NoiseBank(1, [1, 2], 2, 6), ORIGIN, 2, faults(2, "gnss"))
     pos = np.array([[100.0, -50.0, 20.0], [0.0, 0.0, 0.0]])
     vel = np.array([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]])
-    fix = rx.measure(pos, vel)
+    fix = rx.measure(truth(2, pos=pos, vel=vel), Effects.none(2))
     back = ORIGIN.geodetic_to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m)
     assert np.abs(back - pos).max() < 1e-6
     assert fix.vel_ned[0] == pytest.approx([2.0, 1.0, -3.0])
@@ -79,30 +96,36 @@ def test_gnss_round_trips_position_and_reports_ned_velocity():
 
 def test_gnss_noise_matches_its_reported_accuracy():
     n = 3000
-    rx = GnssReceiver(GnssParams(), NoiseBank(5, range(1, n + 1), 2, 6), ORIGIN, n)
-    fix = rx.measure(np.zeros((n, 3)), np.zeros((n, 3)))
+    rx = GnssReceiver(GnssParams(), NoiseBank(5, range(1, n + 1), 2, 6), ORIGIN, n, faults(n, "gnss"))
+    fix = rx.measure(truth(n), Effects.none(n))
     enu = ORIGIN.geodetic_to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m)
     assert enu[:, 0].std() == pytest.approx(fix.eph_m[0], rel=0.06)
     assert enu[:, 2].std() == pytest.approx(fix.epv_m[0], rel=0.06)
 
 
 def test_gnss_jamming_drops_weak_satellites_first_then_the_fix_and_reacquires_with_hysteresis():
-    rx = GnssReceiver(GnssParams(), NoiseBank(1, [1], 2, 6), ORIGIN, 1)
-    z = np.zeros((1, 3))
-    clean = rx.measure(z, z)
-    moderate = rx.measure(z, z, jammer_power_dbm=np.array([-95.0]))
+    rx = GnssReceiver(GnssParams(), NoiseBank(1, [1], 2, 6), ORIGIN, 1, faults(1, "gnss"))
+
+    def jam(power_dbm=None):
+        eff = Effects.none(1)
+        if power_dbm is not None:
+            eff.gnss_jam_power_dbm[:] = power_dbm
+        return eff
+
+    clean = rx.measure(truth(), jam())
+    moderate = rx.measure(truth(), jam(-95.0))
     assert 0 < moderate.satellites_used[0] < clean.satellites_used[0]
     lost = ~rx.tracked[0]
     assert rx.cn0_nominal[lost].max() < rx.cn0_nominal[~lost].min()  # low-elevation ones first
     assert moderate.eph_m[0] > clean.eph_m[0]
-    jammed = rx.measure(z, z, jammer_power_dbm=np.array([-80.0]))
+    jammed = rx.measure(truth(), jam(-80.0))
     assert jammed.fix_type[0] == 0 and jammed.satellites_used[0] == 0 and jammed.eph_m[0] > 100
     # between the tracking and the acquisition threshold nothing is re-acquired
-    partial = rx.measure(z, z, jammer_power_dbm=np.array([-93.0]))
+    partial = rx.measure(truth(), jam(-93.0))
     assert partial.satellites_used[0] == 0
-    fresh = GnssReceiver(GnssParams(), NoiseBank(1, [1], 2, 6), ORIGIN, 1)
-    assert fresh.measure(z, z, jammer_power_dbm=np.array([-93.0])).satellites_used[0] > 0
-    again = rx.measure(z, z)
+    fresh = GnssReceiver(GnssParams(), NoiseBank(1, [1], 2, 6), ORIGIN, 1, faults(1, "gnss"))
+    assert fresh.measure(truth(), jam(-93.0)).satellites_used[0] > 0
+    again = rx.measure(truth(), jam())
     assert again.satellites_used[0] == clean.satellites_used[0] and again.fix_type[0] == 3
 
 
@@ -113,18 +136,19 @@ def test_code_noise_follows_the_dll_jitter_table():
 
 
 def test_rangefinder_measures_slant_range_and_flags_out_of_range():
-    rf = Rangefinder(RangefinderParams.ideal(), NoiseBank(1, [1, 2, 3], 5, 1))
+    rf = Rangefinder(RangefinderParams.ideal(), NoiseBank(1, [1, 2, 3], 5, 1), faults(3, "range"))
     rot = rotation_matrices(np.array([[0.2, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
-    d, valid = rf.measure(np.array([5.0, 20.0, 0.0]), rot)
+    r = rf.measure(truth(3, pos=[[0, 0, 5.0], [0, 0, 20.0], [0, 0, 0.0]], rot=rot), Effects.none(3))
+    d, valid = r.distance_m, r.valid
     assert d[0] == pytest.approx(5.0 / math.cos(0.2))
     assert valid.tolist() == [True, False, False]
 
 
 def test_optical_flow_is_body_velocity_over_distance():
-    of = OpticalFlow(FlowParams.ideal(), NoiseBank(1, [1], 6, 2))
+    of = OpticalFlow(FlowParams.ideal(), NoiseBank(1, [1], 6, 2), faults(1, "flow"))
     rot = rotation_matrices(np.array([[0.0, 0.0, math.pi / 2]]))  # facing north
-    flow, dist, q = of.measure(np.array([2.0]), np.array([[0.0, 1.0, 0.0]]), rot)
-    assert flow[0] == pytest.approx([0.5, 0.0]) and q[0] == 255
+    r = of.measure(truth(pos=[[0, 0, 2.0]], vel=[[0.0, 1.0, 0.0]], rot=rot), Effects.none(1))
+    assert r.flow_rad_s[0] == pytest.approx([0.5, 0.0]) and r.quality[0] == 255
 
 
 def test_noise_streams_do_not_depend_on_the_other_vehicles_in_the_batch():

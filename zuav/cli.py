@@ -135,6 +135,19 @@ def cmd_uav(args: argparse.Namespace) -> int:
     return _run_agent(args, make)
 
 
+def cmd_emitter(args: argparse.Namespace) -> int:
+    from zuav.agents.emitter import EmitterAgent
+
+    def make(session, world, scn):
+        if scn is None:
+            raise ScenarioError("zuav emitter needs --scenario: the emitter is one of its [[emitters]]")
+        agent = EmitterAgent(session, world, args.id, scn)
+        print(f"{agent.name} joined world {world}", flush=True)
+        return agent
+
+    return _run_agent(args, make)
+
+
 def cmd_record(args: argparse.Namespace) -> int:
     from zuav.agents.recorder import RecorderAgent
 
@@ -152,12 +165,17 @@ def cmd_record(args: argparse.Namespace) -> int:
     return _run_agent(args, make, done)
 
 
+def scenario_agents(scn) -> list[str]:
+    """The agents a scenario consists of (besides the recorder): its vehicles and its emitters."""
+    return [f"uav/{v.id}" for v in scn.vehicles] + [f"emitter/{e.id}" for e in scn.emitters]
+
+
 def cmd_clock(args: argparse.Namespace) -> int:
     from zuav.runtime.clock import Clock, ClockError, result_line
 
     scn = _load(args.scenario, args) if args.scenario else None
     world = _world(args, scn)
-    expected = [f"uav/{v.id}" for v in scn.vehicles] if scn else []
+    expected = scenario_agents(scn) if scn else []
     expected += args.expect or []
     dt = args.dt or (1.0 / scn.timing.autopilot_hz if scn else 0.04)
     duration = args.duration if args.duration is not None else (scn.duration_s if scn else None)
@@ -299,6 +317,12 @@ def build_parser() -> argparse.ArgumentParser:
     scenario_opts(p)
     bus(p)
     p.set_defaults(func=cmd_uav)
+
+    p = sub.add_parser("emitter", help="one emitter of a scenario (jammer, spoofer, sound source, laser)")
+    p.add_argument("--id", required=True, help="the emitter's id in the scenario's [[emitters]]")
+    scenario_opts(p)
+    bus(p)
+    p.set_defaults(func=cmd_emitter)
 
     p = sub.add_parser("record", help="record every key of a world to MCAP")
     p.add_argument("--out", required=True, metavar="FILE.mcap")

@@ -46,6 +46,42 @@ class Vehicle(msgspec.Struct, forbid_unknown_fields=True):
     mission_end: Literal["land", "rtl", "hold"] = "land"
 
 
+class Emitter(msgspec.Struct, forbid_unknown_fields=True):
+    """An emitter switched on by time (``[[emitters]]``): an RF jammer or GNSS spoofer, a sound source,
+    a laser or a projected ground pattern. Its agent publishes on ``air/<medium>/<id>``."""
+
+    id: str
+    medium: Literal["rf", "acoustic", "optical"]
+    kind: Literal["noise_jammer", "gnss_spoofer", "tone", "laser", "pattern"]
+    pos: list[float]  # ENU m
+    start_s: float = 0.0
+    stop_s: float = 1e12
+    eirp_dbm: float = -1e9  # rf
+    center_hz: float = 1575.42e6  # rf, GPS L1
+    bandwidth_hz: float = 2.046e6  # rf
+    spoof_pos_offset_enu: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    spoof_vel_offset_enu: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    spl_1m_db: float = -1e9  # acoustic
+    freq_hz: float = 0.0  # acoustic
+    power_w: float = 0.0  # laser
+    divergence_rad: float = 1e-3  # laser
+    pattern_vel_enu: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])  # pattern
+    radius_m: float = 0.0  # pattern
+
+
+class Fault(msgspec.Struct, forbid_unknown_fields=True):
+    """A sensor fault of one vehicle during ``[start_s, stop_s)`` (``[[faults]]``)."""
+
+    vehicle: int
+    sensor: Literal["imu", "gnss", "baro", "mag", "range", "flow"]
+    mode: Literal["off", "stuck", "offset", "noise", "delay", "intermittent"]
+    start_s: float = 0.0
+    stop_s: float = 1e12
+    value: list[float] = msgspec.field(default_factory=lambda: [0.0])  # offset or noise sigma, per component
+    delay_samples: int = 0
+    drop_probability: float = 0.0
+
+
 class Scenario(msgspec.Struct, forbid_unknown_fields=True):
     name: str
     duration_s: float
@@ -55,6 +91,8 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True):
     timing: Timing = msgspec.field(default_factory=Timing)
     sensors: Sensors = msgspec.field(default_factory=Sensors)
     wind: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    emitters: list[Emitter] = []
+    faults: list[Fault] = []
     source: str = ""  # where it was loaded from (not a TOML field users set)
 
 
@@ -99,6 +137,41 @@ def _check(scn: Scenario, where: str) -> None:
                 fail(f"{here}.mission[{j}]", f"altitude {wp[2]} m must be above the ground")
         if v.takeoff_alt_m is not None and v.takeoff_alt_m <= 0:
             fail(f"{here}.takeoff_alt_m", "must be above the ground")
+    _check_attacks(scn, fail)
+
+
+def _check_attacks(scn: Scenario, fail) -> None:
+    from zuav.models.effects import FAULT_DIMS
+
+    names: set[str] = set()
+    for i, e in enumerate(scn.emitters):
+        here = f"emitters[{i}]"
+        if not _NAME.match(e.id):
+            fail(f"{here}.id", f"{e.id!r} must use only letters, digits, '_' and '-' (it becomes a bus key)")
+        if e.id in names:
+            fail(f"{here}.id", f"duplicate emitter id {e.id!r}")
+        names.add(e.id)
+        kinds = {"rf": ("noise_jammer", "gnss_spoofer"), "acoustic": ("tone",), "optical": ("laser", "pattern")}
+        if e.kind not in kinds[e.medium]:
+            fail(f"{here}.kind", f"{e.kind!r} is not a {e.medium} emitter; expected one of {', '.join(kinds[e.medium])}")
+        for fld in ("pos", "spoof_pos_offset_enu", "spoof_vel_offset_enu", "pattern_vel_enu"):
+            if len(getattr(e, fld)) != 3:
+                fail(f"{here}.{fld}", f"expected [east, north, up], got {len(getattr(e, fld))} values")
+        if not e.stop_s > e.start_s:
+            fail(f"{here}.stop_s", f"must be after start_s = {e.start_s}")
+    ids = {v.id for v in scn.vehicles}
+    for i, f in enumerate(scn.faults):
+        here = f"faults[{i}]"
+        if f.vehicle not in ids:
+            fail(f"{here}.vehicle", f"no vehicle with id {f.vehicle}")
+        if len(f.value) not in (1, FAULT_DIMS[f.sensor]):
+            fail(f"{here}.value", f"expected 1 or {FAULT_DIMS[f.sensor]} values for {f.sensor}, got {len(f.value)}")
+        if not 0.0 <= f.drop_probability <= 1.0:
+            fail(f"{here}.drop_probability", f"must be in [0, 1], got {f.drop_probability}")
+        if not 0 <= f.delay_samples <= 64:
+            fail(f"{here}.delay_samples", f"must be in 0..64, got {f.delay_samples}")
+        if not f.stop_s > f.start_s:
+            fail(f"{here}.stop_s", f"must be after start_s = {f.start_s}")
 
 
 def parse_scenario(text: str, where: str = "<string>") -> Scenario:

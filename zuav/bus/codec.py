@@ -45,22 +45,11 @@ def decode(payload: bytes, cls: type):
 
 
 def expected_type(key: str) -> type | None:
-    """The message type a key carries, or None for raw keys (MAVLink, Remote ID) and unknown ones."""
-    info = keys.parse(key)
-    if info is None:
-        return None
-    r = info.rest
-    if info.section == "uav" and len(r) >= 2:
-        leaf = r[1]
-        if leaf == "sensor" and len(r) == 3:
-            return m.SENSOR_TYPES.get(r[2])
-        return {"truth": m.UavTruth, "estimate": m.UavEstimate, "setpoint": m.UavSetpoint, "plan": m.UavPlan,
-                "cmd": m.Command, "summary": m.UavSummary}.get(leaf) if len(r) == 2 else None
-    if info.section == "event":
-        return m.Event
-    if info.section == "clock":
-        return {"tick": m.StepRequest, "status": m.ClockStatus}.get(r[0]) if r else None
-    return None
+    """The message type a key carries (zuav.bus.contract), or None for raw keys (MAVLink, Remote ID)
+    and unknown ones."""
+    from zuav.bus.contract import type_for
+
+    return type_for(key)
 
 
 def decode_for_key(key: str, payload: bytes, encoding: str):

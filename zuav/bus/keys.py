@@ -76,6 +76,27 @@ def foxglove(w, vid, leaf: str) -> str:
     return uav(w, vid, f"foxglove/{leaf}")
 
 
+AIR_MEDIA = ("rf", "acoustic", "optical", "rid")
+
+
+def air(w: str, medium: str, emitter: str) -> str:
+    """What an emitter puts on the air: ``air/<medium>/<emitter>``."""
+    if medium not in AIR_MEDIA:
+        raise ValueError(f"unknown medium {medium!r}; expected one of {', '.join(AIR_MEDIA)}")
+    return f"{world(w)}/air/{medium}/{_chunk(emitter, 'emitter id')}"
+
+
+def air_all(w: str, medium: str) -> str:
+    if medium not in AIR_MEDIA:
+        raise ValueError(f"unknown medium {medium!r}; expected one of {', '.join(AIR_MEDIA)}")
+    return f"{world(w)}/air/{medium}/*"
+
+
+def net(w: str, sender, receiver) -> str:
+    """Inter-UAV messages through the channel model: ``net/<from>/<to>``."""
+    return f"{world(w)}/net/{_chunk(sender, 'sender')}/{_chunk(receiver, 'receiver')}"
+
+
 def event(w: str, agent: str) -> str:
     """Events of an agent named 'kind/id' (or a plain source name)."""
     return f"{world(w)}/event/{agent}"

@@ -176,6 +176,54 @@ class UavSummary(Message):
     rejected_messages: int = 0
 
 
+# -- the air: emitters' states, per step (DESIGN.md §2, §6) --------------------------------------
+Position = Annotated[list[Annotated[float, msgspec.Meta(ge=-1e6, le=1e6)]], msgspec.Meta(min_length=3, max_length=3)]
+Offset = Annotated[list[Annotated[float, msgspec.Meta(ge=-1e7, le=1e7)]], msgspec.Meta(min_length=3, max_length=3)]
+Speed3 = Annotated[list[Annotated[float, msgspec.Meta(ge=-1e3, le=1e3)]], msgspec.Meta(min_length=3, max_length=3)]
+EmitterName = Annotated[str, msgspec.Meta(pattern="^[A-Za-z0-9_-]{1,64}$")]
+
+
+class RfEmission(Message):
+    """An RF emitter during the step that starts at t: a noise jammer, or a GNSS spoofer whose
+    counterfeit signal encodes the victims' true position plus spoof_pos_offset_enu."""
+
+    t: Seconds
+    emitter: EmitterName
+    kind: Literal["noise_jammer", "gnss_spoofer"]
+    active: bool
+    pos_enu: Position
+    eirp_dbm: Annotated[float, msgspec.Meta(ge=-1e9, le=90.0)]  # 90 dBm = 1 MW, beyond any field jammer
+    center_hz: Annotated[float, msgspec.Meta(gt=0.0, le=1e11)]
+    bandwidth_hz: Annotated[float, msgspec.Meta(gt=0.0, le=1e10)]
+    spoof_pos_offset_enu: Offset = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    spoof_vel_offset_enu: Speed3 = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+
+class AcousticEmission(Message):
+    """A sound source during the step that starts at t (an acoustic injection attack on MEMS IMUs)."""
+
+    t: Seconds
+    emitter: EmitterName
+    active: bool
+    pos_enu: Position
+    spl_1m_db: Annotated[float, msgspec.Meta(ge=-1e9, le=200.0)]  # dB SPL at 1 m
+    freq_hz: Annotated[float, msgspec.Meta(ge=0.0, le=1e6)]
+
+
+class OpticalEmission(Message):
+    """A laser pointed at the vehicles, or a pattern projected on the ground, during the step at t."""
+
+    t: Seconds
+    emitter: EmitterName
+    kind: Literal["laser", "pattern"]
+    active: bool
+    pos_enu: Position
+    power_w: Annotated[float, msgspec.Meta(ge=0.0, le=1e5)] = 0.0
+    divergence_rad: Annotated[float, msgspec.Meta(gt=0.0, le=3.2)] = 1e-3
+    pattern_vel_enu: Speed3 = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    radius_m: Annotated[float, msgspec.Meta(ge=0.0, le=1e4)] = 0.0
+
+
 class StepRequest(Message):
     """Advance one lockstep step from t to t + dt. watermarks: for each key, the sequence number of the
     last message published on it in earlier steps; an agent consumes those before it computes."""
@@ -315,7 +363,8 @@ class SceneUpdate(msgspec.Struct, kw_only=True):
 
 BUS_TYPES: tuple[type, ...] = (
     UavTruth, UavEstimate, UavSetpoint, UavPlan, ImuSample, GnssSample, BaroSample, MagSample, RangeSample,
-    FlowSample, Command, Event, UavSummary, StepRequest, StepReply, ClockStatus,
+    FlowSample, Command, Event, UavSummary, StepRequest, StepReply, ClockStatus, RfEmission, AcousticEmission,
+    OpticalEmission,
 )
 FOXGLOVE_TYPES: dict[str, type] = {"foxglove.PoseInFrame": PoseInFrame, "foxglove.LocationFix": LocationFix,
                                    "foxglove.SceneUpdate": SceneUpdate}

@@ -11,8 +11,9 @@ import numpy as np
 
 from zuav.models.autopilot import MODE_NAMES
 from zuav.models.estimator import INNOVATION_NAMES
-from zuav.runtime.metrics import FlightMetrics, format_table, vehicle_summaries
+from zuav.runtime.metrics import format_table, vehicle_summaries
 from zuav.runtime.stack import VehicleStack
+from zuav.runtime.world import BatchWorld
 from zuav.scenario import Scenario
 
 
@@ -98,22 +99,24 @@ def run_batch(scenario: Scenario, out_dir: str | Path | None = None, *, progress
     steps = int(round(scenario.duration_s * scenario.timing.physics_hz))
     log_div = scenario.timing.physics_hz // scenario.timing.log_hz
     series = TimeSeries(steps // log_div + 1, st.n) if record else None
-    metrics = FlightMetrics(st.n, st.state[:, 0:3])
+    world = BatchWorld(scenario, st)
+
+    def observe(stack: VehicleStack) -> None:
+        if series is not None and stack.k % log_div == 0:
+            series.append(stack)
+
     bar = Progress(scenario.duration_s, sys.stderr.isatty() if progress is None else progress)
     t_step0 = time.perf_counter()
     for k in range(steps):
-        st.sense_and_estimate()
-        st.control()
-        metrics.update(st.state[:, 0:3], st.ekf.pos, st.autopilot.p_ref, st.autopilot.tracking, st.ekf.initialised)
-        if series is not None and k % log_div == 0:
-            series.append(st)
-        st.advance()
+        if k % st.div_autopilot == 0:
+            world.update(st)
+        st.step(observe=observe)
         if k % 250 == 0:
             bar.update(st.t)
     bar.update(st.t, force=True)
     bar.close()
     step_wall = time.perf_counter() - t_step0
-    vehicles = vehicle_summaries(st.ids, metrics, st.autopilot, st.landed, st.ekf)
+    vehicles = vehicle_summaries(st.ids, st.metrics, st.autopilot, st.landed, st.ekf)
     sim_time = steps * st.dt
     summary = {
         "scenario": scenario.name,

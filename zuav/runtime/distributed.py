@@ -89,7 +89,8 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
     failure = ""
     interrupted = False
     uavs = [f"uav/{v.id}" for v in scn.vehicles]
-    order = ["clock", *uavs, "recorder", "router"]
+    emitters = [f"emitter/{e.id}" for e in scn.emitters]
+    order = ["clock", *emitters, *uavs, "recorder", "router"]
     session = None
     try:
         sup.start("router", ["router", "--listen", ep])
@@ -100,6 +101,8 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
             sup.start("recorder", ["record", "--out", str(mcap_path), *args])
         for v in scn.vehicles:
             sup.start(f"uav/{v.id}", ["uav", "--id", str(v.id), *args])
+        for e in scn.emitters:
+            sup.start(f"emitter/{e.id}", ["emitter", "--id", e.id, *args])
         clock_args = ["clock", *args, "--policy", policy, "--step-timeout", str(step_timeout_s)]
         if record:
             clock_args += ["--expect", "recorder/0"]

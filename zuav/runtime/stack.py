@@ -5,15 +5,16 @@ planner/controller -> mixer -> dynamics. The batch runtime steps thousands of ve
 agent process steps one (N = 1). Since every model computes each vehicle on its own and every vehicle
 draws from its own random streams, both give the same numbers for the same vehicle.
 
-Order within step k (t = k dt): sensors sample the truth at t; the EKF propagates with the IMU and fuses
-what arrived; the autopilot ticks (at its rate); the setpoint is sampled at t; the controller computes
-rotor thrusts; RK4 advances the truth to t + dt.
+Order within step k (t = k dt), written once in :meth:`VehicleStack.step`: sensors sample the truth
+at t and the effects that reach them; the EKF propagates with the IMU and fuses what arrived; the
+autopilot ticks (at its rate); the setpoint is sampled at t; the controller computes rotor thrusts;
+RK4 advances the truth to t + dt. Runtimes observe the step (``observe``), they never copy it.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -21,33 +22,68 @@ from zuav.models import noise as nz
 from zuav.models.autopilot import Autopilot, AutopilotParams
 from zuav.models.controller import TrackingLimits, lqr_gain, track
 from zuav.models.dynamics import QuadrotorParams, hover_state, mix, step_dynamics
+from zuav.models.effects import FAULT_DIMS, Effects, FaultState
 from zuav.models.estimator import Ekf, EkfParams
 from zuav.models.frames import GeodeticOrigin, ned_to_enu, rotation_matrices
 from zuav.models.sensors.baro import Barometer, BaroParams
-from zuav.models.sensors.gnss import GnssFix, GnssParams, GnssReceiver
+from zuav.models.sensors.gnss import GnssParams, GnssReceiver
 from zuav.models.sensors.imu import Imu, ImuParams
 from zuav.models.sensors.mag import MagParams, Magnetometer, earth_field_enu
+from zuav.models.sensors.base import Truth
 from zuav.models.sensors.rangefinder import FlowParams, OpticalFlow, Rangefinder, RangefinderParams
+from zuav.runtime.metrics import FlightMetrics
 from zuav.scenario import Scenario, Vehicle
 
 
-@dataclass
-class SensorFrame:
-    """What the sensors produced in the current step (None where a sensor was not due)."""
-
-    gnss: GnssFix | None = None
-    baro_alt: np.ndarray | None = None
-    baro_pressure: np.ndarray | None = None
-    baro_temperature: np.ndarray | None = None
-    mag: np.ndarray | None = None
-    range_m: np.ndarray | None = None
-    range_valid: np.ndarray | None = None
-    flow: np.ndarray | None = None
-    flow_quality: np.ndarray | None = None
+def _divider(physics_hz: int, rate_hz: float | None) -> int:
+    return 1 if rate_hz is None else max(1, int(round(physics_hz / rate_hz)))
 
 
-def _divider(physics_hz: int, rate_hz: float) -> int:
-    return max(1, int(round(physics_hz / rate_hz)))
+def _fault_state(scenario: Scenario, ids, sensor: str, tracking: bool = True) -> FaultState:
+    gens = [nz.vehicle_generator(scenario.seed, vid, nz.STREAM_FAULTS + 16 * SENSOR_ORDER.index(sensor))
+            for vid in ids]
+    return FaultState(len(ids), FAULT_DIMS[sensor], gens, tracking=tracking)
+
+
+# -- the sensor table: one builder per sensor, in the order they sample ------------------------------
+def _imu(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
+    p = ImuParams.ideal() if scn.sensors.ideal else ImuParams()
+    return Imu(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_IMU, 12), nz.turn_on_draw(scn.seed, ids, nz.STREAM_IMU_TURN_ON, 6),
+               _fault_state(scn, ids, "imu", tracking=False))
+
+
+def _gnss(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
+    p = GnssParams.ideal() if scn.sensors.ideal else GnssParams()
+    return GnssReceiver(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_GNSS, 6, chunk=64), origin, n,
+                        _fault_state(scn, ids, "gnss"))
+
+
+def _baro(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
+    p = BaroParams.ideal() if scn.sensors.ideal else BaroParams()
+    return Barometer(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_BARO, 1, chunk=64), origin.alt_m,
+                     _fault_state(scn, ids, "baro"))
+
+
+def _mag(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
+    p = MagParams.ideal() if scn.sensors.ideal else MagParams()
+    s = scn.sensors
+    field = earth_field_enu(s.mag_declination_deg, s.mag_inclination_deg, s.mag_intensity_ut * 1e-6)
+    return Magnetometer(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_MAG, 3, chunk=64), field, _fault_state(scn, ids, "mag"))
+
+
+def _range(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
+    p = RangefinderParams.ideal() if scn.sensors.ideal else RangefinderParams()
+    return Rangefinder(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_RANGE, 1, chunk=64), _fault_state(scn, ids, "range"))
+
+
+def _flow(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
+    p = FlowParams.ideal() if scn.sensors.ideal else FlowParams()
+    return OpticalFlow(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_FLOW, 2, chunk=64), _fault_state(scn, ids, "flow"))
+
+
+SENSOR_TABLE: dict[str, Callable] = {"imu": _imu, "gnss": _gnss, "baro": _baro, "mag": _mag, "range": _range,
+                                     "flow": _flow}
+SENSOR_ORDER = tuple(SENSOR_TABLE)
 
 
 class VehicleStack:
@@ -68,8 +104,6 @@ class VehicleStack:
         self._p = self.params.as_array()
         self.gain = lqr_gain(self.params)
         self.limits = TrackingLimits().as_array()
-        ideal = scenario.sensors.ideal
-        seed = scenario.seed
         ids = self.ids
         # truth
         start = np.array([v.start for v in vehicles], float)
@@ -83,32 +117,20 @@ class VehicleStack:
         self.specific_force[:, 2] = self.params.gravity
         self.mean_rates = np.zeros((n, 3))  # body rates averaged over the last step (delta-angle gyro)
         self.rot = rotation_matrices(self.state[:, 3:6])
-        # sensors
+        # sensors, from the table; each samples every `dividers[name]` physics steps
         self.origin = GeodeticOrigin(scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.alt_m)
-        s = scenario.sensors
-        imu_p = ImuParams.ideal() if ideal else ImuParams()
-        self.imu = Imu(imu_p, nz.NoiseBank(seed, ids, nz.STREAM_IMU, 12),
-                       nz.turn_on_draw(seed, ids, nz.STREAM_IMU_TURN_ON, 6))
-        gp = GnssParams.ideal() if ideal else GnssParams()
-        self.gnss = GnssReceiver(gp, nz.NoiseBank(seed, ids, nz.STREAM_GNSS, 6, chunk=64), self.origin, n)
-        bp = BaroParams.ideal() if ideal else BaroParams()
-        self.baro = Barometer(bp, nz.NoiseBank(seed, ids, nz.STREAM_BARO, 1, chunk=64), self.origin.alt_m)
-        mp = MagParams.ideal() if ideal else MagParams()
-        self.field_enu = earth_field_enu(s.mag_declination_deg, s.mag_inclination_deg, s.mag_intensity_ut * 1e-6)
-        self.mag = Magnetometer(mp, nz.NoiseBank(seed, ids, nz.STREAM_MAG, 3, chunk=64), self.field_enu)
-        rp = RangefinderParams.ideal() if ideal else RangefinderParams()
-        self.rangefinder = Rangefinder(rp, nz.NoiseBank(seed, ids, nz.STREAM_RANGE, 1, chunk=64))
-        fp = FlowParams.ideal() if ideal else FlowParams()
-        self.flow = OpticalFlow(fp, nz.NoiseBank(seed, ids, nz.STREAM_FLOW, 2, chunk=64))
-        self.div_gnss = _divider(hz, gp.rate_hz)
-        self.div_baro = _divider(hz, bp.rate_hz)
-        self.div_mag = _divider(hz, mp.rate_hz)
-        self.div_range = _divider(hz, rp.rate_hz)
-        self.div_flow = _divider(hz, fp.rate_hz)
+        self.sensors = {name: build(scenario, ids, self.origin, n) for name, build in SENSOR_TABLE.items()}
+        self.dividers = {name: _divider(hz, s.rate_hz) for name, s in self.sensors.items()}
+        self.imu, self.gnss, self.mag = self.sensors["imu"], self.sensors["gnss"], self.sensors["mag"]
+        self.field_enu = self.mag.field_enu
         self.div_autopilot = _divider(hz, scenario.timing.autopilot_hz)
-        self.sensors = SensorFrame()
+        self.readings: dict[str, object] = {}  # what the sensors delivered in the current step
+        self.effects = Effects.none(n)  # what reaches the sensors; a runtime sets it each step
+        self._imu_gyro = np.zeros((n, 3))  # the last IMU sample delivered (held while the IMU is off)
+        self._imu_accel = np.zeros((n, 3))
+        self._imu_accel[:, 2] = self.params.gravity
         # estimator, autopilot
-        self.ekf = Ekf(ekf_params or EkfParams(), n, math.radians(s.mag_declination_deg))
+        self.ekf = Ekf(ekf_params or EkfParams(), n, math.radians(scenario.sensors.mag_declination_deg))
         self.autopilot = Autopilot(AutopilotParams(), start, self.state[:, 5].copy(), self.params.hover_thrust)
         for i, v in enumerate(vehicles):
             wps = np.array(v.mission, float).reshape(-1, 3)
@@ -116,6 +138,7 @@ class VehicleStack:
             self.autopilot.set_mission(i, wps, v.takeoff_time_s, alt, v.mission_end)
         self.wrench = np.zeros((n, 4))
         self.thrust_cmd = np.zeros((n, 4))
+        self.metrics = FlightMetrics(n, self.state[:, 0:3])
         # the estimate the controller uses when the estimator is bypassed (dynamics + controller only)
         self._truth_view = not full_loop
 
@@ -124,43 +147,45 @@ class VehicleStack:
         return self.k * self.dt
 
     # -- one step -------------------------------------------------------------------------------
-    def sense_and_estimate(self) -> None:
-        k, t, dt = self.k, self.t, self.dt
+    def truth(self) -> Truth:
         st = self.state
-        self.imu.measure(self.mean_rates, self.specific_force, dt)
-        frame = SensorFrame()
-        ekf = self.ekf
-        if k % self.div_gnss == 0:
-            frame.gnss = self.gnss.measure(st[:, 0:3], st[:, 6:9])
-        if k % self.div_baro == 0:
-            frame.baro_pressure, frame.baro_temperature, frame.baro_alt = self.baro.measure(st[:, 2])
-        if k % self.div_mag == 0:
-            frame.mag = self.mag.measure(self.rot)
-        if k % self.div_range == 0:
-            frame.range_m, frame.range_valid = self.rangefinder.measure(st[:, 2], self.rot)
-        if k % self.div_flow == 0:
-            frame.flow, _, frame.flow_quality = self.flow.measure(st[:, 2], st[:, 6:9], self.rot)
-        self.sensors = frame
-        # estimator
-        if k > 0:
-            ekf.predict(self.imu.gyro, self.imu.accel, dt)
-        g = frame.gnss
+        return Truth(self.t, self.dt, st[:, 0:3], st[:, 6:9], self.rot, self.mean_rates, self.specific_force)
+
+    def sense(self, effects: Effects) -> dict[str, object]:
+        """Every sensor due in this step measures the truth and the effects that reach it."""
+        truth = self.truth()
+        k = self.k
+        self.readings = {name: s.measure(truth, effects) for name, s in self.sensors.items()
+                         if k % self.dividers[name] == 0}
+        return self.readings
+
+    def estimate(self, readings: dict[str, object]) -> None:
+        """The EKF predicts on the IMU and fuses what arrived (GNSS, baro, mag, range, then flow)."""
+        ekf, t = self.ekf, self.t
+        imu = readings.get("imu")
+        if imu is not None:
+            np.copyto(self._imu_gyro, imu.gyro, where=imu.present[:, None])
+            np.copyto(self._imu_accel, imu.accel, where=imu.present[:, None])
+        if self.k > 0:
+            ekf.predict(self._imu_gyro, self._imu_accel, self.dt)
+        g, baro, mag = readings.get("gnss"), readings.get("baro"), readings.get("mag")
+        rng, flow = readings.get("range"), readings.get("flow")
         if g is not None:
-            has_fix = g.fix_type >= 3
+            has_fix = (g.fix_type >= 3) & g.present
             pos = self.origin.geodetic_to_enu(g.lat_deg, g.lon_deg, g.alt_m)
             vel = ned_to_enu(g.vel_ned)
-            if not ekf.initialised.all() and frame.mag is not None and frame.baro_alt is not None:
-                ekf.initialise(has_fix, pos, self.imu.accel, frame.mag, frame.baro_alt, g.eph_m, g.epv_m, t,
-                               on_ground=self.starts_on_ground)
+            if not ekf.initialised.all() and mag is not None and baro is not None:
+                ekf.initialise(has_fix & mag.present & baro.present, pos, self._imu_accel, mag.field_flu,
+                               baro.pressure_alt_m, g.eph_m, g.epv_m, t, on_ground=self.starts_on_ground)
             ekf.fuse_gnss(pos, vel, g.eph_m, g.epv_m, g.sacc_m_s, has_fix, t)
-        if frame.baro_alt is not None:
-            ekf.fuse_baro(frame.baro_alt, np.ones(self.n, dtype=bool))
-        if frame.mag is not None:
-            ekf.fuse_mag(frame.mag, self.field_enu, np.ones(self.n, dtype=bool))
-        if frame.range_m is not None:
-            ekf.fuse_range(frame.range_m, frame.range_valid)
-        if frame.flow is not None and frame.range_m is not None:
-            ekf.fuse_flow(frame.flow, frame.flow_quality, frame.range_m, frame.range_valid)
+        if baro is not None:
+            ekf.fuse_baro(baro.pressure_alt_m, baro.present)
+        if mag is not None:
+            ekf.fuse_mag(mag.field_flu, self.field_enu, mag.present)
+        if rng is not None:
+            ekf.fuse_range(rng.distance_m, rng.valid)
+        if flow is not None and rng is not None:
+            ekf.fuse_flow(flow.flow_rad_s, flow.quality, rng.distance_m, rng.valid)
 
     def control(self) -> None:
         ap = self.autopilot
@@ -186,9 +211,24 @@ class VehicleStack:
                       self.specific_force, self.rot, self.mean_rates)
         self.k += 1
 
-    def step(self) -> None:
-        """One physics step of every vehicle."""
+    def step(self, effects: Effects | None = None, observe: Callable[["VehicleStack"], None] | None = None) -> None:
+        """One physics step of every vehicle: the only place the step order lives.
+
+        Sensors sample the truth at t with ``effects`` (default: the stack's ``effects``); the EKF
+        predicts and fuses; the autopilot ticks at its rate; the controller computes rotor thrusts;
+        the run metrics are updated; ``observe(stack)`` sees that state (what runtimes log or publish:
+        the readings of this step, the setpoint at t); RK4 advances the truth to t + dt.
+        """
         if self.full_loop:
-            self.sense_and_estimate()
+            self.estimate(self.sense(self.effects if effects is None else effects))
         self.control()
+        ap, ekf = self.autopilot, self.ekf
+        self.metrics.update(self.state[:, 0:3], ekf.pos, ap.p_ref, ap.tracking, ekf.initialised)
+        if observe is not None:
+            observe(self)
         self.advance()
+
+    def run(self, steps: int, effects: Effects | None = None,
+            observe: Callable[["VehicleStack"], None] | None = None) -> None:
+        for _ in range(steps):
+            self.step(effects, observe)

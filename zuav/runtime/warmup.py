@@ -12,19 +12,12 @@ from zuav.scenario import Scenario, Vehicle
 
 
 def warm_up() -> None:
-    from zuav.runtime.metrics import FlightMetrics
     from zuav.runtime.stack import VehicleStack
 
     scn = Scenario(name="warmup", duration_s=30.0, vehicles=[
         Vehicle(id=1, start=[0.0, 0.0, 0.0], takeoff_time_s=0.0, takeoff_alt_m=3.0, mission=[[4.0, 0.0, 3.0]])])
     st = VehicleStack(scn)
-    metrics = FlightMetrics(1, st.state[:, 0:3])
-    for _ in range(int(4.0 / st.dt)):  # take-off and the first leg: planner, range and flow fusion
-        st.sense_and_estimate()
-        st.control()
-        metrics.update(st.state[:, 0:3], st.ekf.pos, st.autopilot.p_ref, st.autopilot.tracking, st.ekf.initialised)
-        st.advance()
+    st.run(int(4.0 / st.dt))  # take-off and the first leg: planner, range and flow fusion
     st.autopilot.command(0, st.t, "hold")
     st.autopilot.command(0, st.t, "land")
-    for _ in range(25):
-        st.step()
+    st.run(25)

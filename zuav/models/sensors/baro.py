@@ -6,7 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from zuav.models.effects import Effects, FaultState
 from zuav.models.noise import NoiseBank
+from zuav.models.sensors.base import Truth
 
 # ISO 2533 / ICAO standard atmosphere sea-level values and troposphere lapse rate
 P0_PA = 101325.0
@@ -36,15 +38,32 @@ class BaroParams:
         return BaroParams(pressure_noise_pa=0.0)
 
 
+@dataclass
+class BaroReading:
+    pressure_pa: np.ndarray  # (N,)
+    temperature_k: np.ndarray  # (N,)
+    pressure_alt_m: np.ndarray  # (N,) ISA pressure altitude
+    present: np.ndarray  # (N,) bool
+
+
 class Barometer:
-    def __init__(self, params: BaroParams, noise: NoiseBank, origin_alt_m: float) -> None:
+    name = "baro"
+
+    def __init__(self, params: BaroParams, noise: NoiseBank, origin_alt_m: float, faults: FaultState) -> None:
         self.params = params
+        self.rate_hz = params.rate_hz
         self.noise = noise  # dim 1
         self.origin_alt_m = origin_alt_m
+        self.faults = faults
 
-    def measure(self, z_enu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(pressure_pa, temperature_k, pressure altitude m) for vehicle heights z above the origin."""
-        alt = self.origin_alt_m + z_enu
+    def measure(self, truth: Truth, effects: Effects) -> BaroReading:
+        """Pressure, temperature and pressure altitude for vehicle heights z above the origin."""
+        alt = self.origin_alt_m + truth.pos_enu[:, 2]
         pressure = isa_pressure(alt) + self.noise.draw()[:, 0] * self.params.pressure_noise_pa
+        present = np.ones(alt.shape[0], dtype=bool)
+        fault = effects.fault("baro")
+        if fault is not None or self.faults.tracking:
+            values, present = self.faults.apply(fault, pressure[:, None], present)
+            pressure = values[:, 0]
         temperature = T0_K - LAPSE_K_PER_M * alt
-        return pressure, temperature, isa_altitude(pressure)
+        return BaroReading(pressure, temperature, isa_altitude(pressure), present)

@@ -6,6 +6,11 @@ Each visible satellite has a carrier-to-noise density C/N0 that falls with eleva
 threshold and re-acquired only above the higher acquisition threshold (hysteresis). The tracked set
 gives the DOPs; the DOPs and the code-tracking noise at the mean C/N0 scale the position noise.
 The constellation is frozen for the run (minutes of flight), the same sky for every vehicle.
+
+A counterfeit signal (a spoofer) that reaches the antenna stronger than the authentic one captures
+the tracking loops (power ratio >= 1, zuav.models.propagation.SPOOF_CAPTURE_RATIO_DB); the receiver
+then reports the solution the counterfeit encodes (the truth plus the spoofer's offset), at the
+counterfeit's higher C/N0.
 """
 
 from __future__ import annotations
@@ -15,8 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from zuav.models.effects import Effects, FaultState
 from zuav.models.frames import GeodeticOrigin, enu_to_ned
 from zuav.models.noise import NoiseBank
+from zuav.models.propagation import GPS_L1_CA_MIN_POWER_DBM, SPOOF_CAPTURE_RATIO_DB
+from zuav.models.sensors.base import Truth
 
 CHIP_RATE = 1.023e6  # GPS L1 C/A chips per second (IS-GPS-200)
 CHIP_LENGTH_M = 299_792_458.0 / CHIP_RATE  # 293.05 m
@@ -94,12 +102,18 @@ class GnssFix:
     hdop: np.ndarray
     vdop: np.ndarray
     cn0_dbhz: np.ndarray  # (N, S) effective C/N0 per satellite in view
+    present: np.ndarray  # (N,) a message was delivered
+    spoofed: np.ndarray  # (N,) tracking the counterfeit signal (truth for the referee; not a receiver flag)
 
 
 class GnssReceiver:
+    name = "gnss"
+
     def __init__(self, params: GnssParams, noise: NoiseBank, origin: GeodeticOrigin, n: int,
-                 sky: tuple = DEFAULT_SKY) -> None:
+                 faults: FaultState, sky: tuple = DEFAULT_SKY) -> None:
         self.params = params
+        self.rate_hz = params.rate_hz
+        self.faults = faults
         self.noise = noise  # dim 6: position ENU, velocity ENU
         self.origin = origin
         az = np.radians([s[0] for s in sky])
@@ -113,12 +127,29 @@ class GnssReceiver:
         self.hdop_nominal, self.vdop_nominal = (float(x[0]) for x in dops(self.los_enu, all_tracked))
         self.code_noise_nominal = float(code_noise_m(np.mean(self.cn0_nominal)))
 
-    def measure(self, pos_enu: np.ndarray, vel_enu: np.ndarray,
-                jammer_power_dbm: np.ndarray | None = None) -> GnssFix:
-        """One epoch. jammer_power_dbm (N,): in-band jammer power received at each antenna, if any."""
+    def measure(self, truth: Truth, effects: Effects) -> GnssFix:
+        """One epoch from the true position and velocity and the RF at the antenna."""
+        pos_enu, vel_enu = truth.pos_enu, truth.vel_enu
+        spoofed = np.zeros(pos_enu.shape[0], dtype=bool)
+        if effects.gnss_spoofed:
+            ratio = effects.gnss_spoof_power_dbm - GPS_L1_CA_MIN_POWER_DBM
+            spoofed = ratio >= SPOOF_CAPTURE_RATIO_DB
+            if spoofed.any():
+                pos_enu = pos_enu + np.where(spoofed[:, None], effects.gnss_spoof_pos_offset_enu, 0.0)
+                vel_enu = vel_enu + np.where(spoofed[:, None], effects.gnss_spoof_vel_offset_enu, 0.0)
+        return self.solve(pos_enu, vel_enu, effects.gnss_jam_power_dbm if effects.gnss_jammed else None,
+                          effects, spoofed)
+
+    def solve(self, pos_enu: np.ndarray, vel_enu: np.ndarray, jammer_power_dbm: np.ndarray | None = None,
+              effects: Effects | None = None, spoofed: np.ndarray | None = None) -> GnssFix:
+        """One epoch for the signals' position/velocity. jammer_power_dbm (N,): in-band jammer power
+        received at each antenna, if any."""
         p = self.params
         n = pos_enu.shape[0]
         cn0 = np.broadcast_to(self.cn0_nominal, (n, self.cn0_nominal.size)).copy()
+        if spoofed is not None and spoofed.any():
+            gain = effects.gnss_spoof_power_dbm - GPS_L1_CA_MIN_POWER_DBM
+            cn0 = np.where(spoofed[:, None], cn0 + gain[:, None], cn0)
         if jammer_power_dbm is not None:
             jn0 = np.asarray(jammer_power_dbm, float)[:, None] - p.noise_density_dbm_hz
             cn0 = effective_cn0_dbhz(cn0, jn0, p.jammer_q)
@@ -140,6 +171,11 @@ class GnssReceiver:
         noisy[:, 1] += w[:, 1] * safe_h
         noisy[:, 2] += w[:, 2] * safe_v
         vel = vel_enu + w[:, 3:6] * np.where(has_fix, sigma_vel, 0.0)[:, None]
+        present = np.ones(n, dtype=bool)
+        fault = effects.fault("gnss") if effects is not None else None
+        if fault is not None or self.faults.tracking:
+            values, present = self.faults.apply(fault, np.concatenate([noisy, vel], axis=1), present)
+            noisy, vel = values[:, 0:3], values[:, 3:6]
         lat, lon, alt = self.origin.enu_to_geodetic(noisy)
         big = 9999.0  # what receivers report as accuracy without a fix
         return GnssFix(
@@ -147,4 +183,6 @@ class GnssReceiver:
             vel_ned=enu_to_ned(vel), fix_type=fix_type, satellites_used=used,
             eph_m=np.where(has_fix, sigma_h, big), epv_m=np.where(has_fix, sigma_v, big),
             sacc_m_s=np.where(has_fix, sigma_vel, big), hdop=hdop, vdop=vdop, cn0_dbhz=cn0,
+            present=present,
+            spoofed=spoofed if spoofed is not None else np.zeros(n, dtype=bool),
         )

@@ -4,6 +4,11 @@ Model per axis: y = clip(x + b + sigma_d * n, -range, range), with a bias b that
 value and then random-walks, b += sigma_rw * sqrt(dt) * n. The discrete white-noise sigma is the noise
 density times sqrt(sample rate). Defaults are those PX4's Gazebo IMU plugin takes from the ADIS16448
 datasheet (PX4-SITL_gazebo gazebo_imu_plugin.h, kDefaultAdis*).
+
+Acoustic injection (Son et al., USENIX Security 2015): sound near a MEMS gyroscope's drive resonance
+moves its proof mass; the sensor's sampling aliases the tone to a low frequency |f - k f_s| that the
+flight controller sees as a rotation. The response falls off with detuning as a second-order
+resonance of the given bandwidth.
 """
 
 from __future__ import annotations
@@ -14,7 +19,9 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from zuav.models.effects import Effects, FaultState
 from zuav.models.noise import NoiseBank
+from zuav.models.sensors.base import Truth
 
 
 @numba.njit(cache=True)
@@ -40,25 +47,73 @@ class ImuParams:
     accel_turn_on_bias_sigma: float = 20.0e-3 * 9.8  # m/s^2, ADIS16448 via PX4 SITL
     gyro_range: float = 1000.0 / 180.0 * math.pi  # rad/s, ADIS16448 datasheet (+-1000 deg/s)
     accel_range: float = 18.0 * 9.80665  # m/s^2, ADIS16448 datasheet (+-18 g)
+    # acoustic response of the gyro
+    gyro_resonance_hz: float = 27.0e3  # drive-mode resonance, InvenSense MPU-6000 datasheet (Z axis, typ. 27 kHz)
+    gyro_resonance_bandwidth_hz: float = 200.0  # [D] -3 dB width; Son et al. found resonances by scanning in ~100 Hz steps
+    gyro_acoustic_rad_s_per_pa: float = 0.08  # [D] at resonance: Son et al. report a resonant output std "dozens of
+    #   times" the normal one (~0.014 rad/s here) at ~110 dB SPL (6.3 Pa), i.e. ~0.5 rad/s
+    internal_sample_hz: float = 819.2  # ADIS16448 datasheet internal sample rate (aliases the injected tone)
 
     @staticmethod
     def ideal() -> "ImuParams":
         return ImuParams(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
+P_REF_PA = 20e-6  # reference sound pressure of dB SPL (ISO 1683)
+
+
+def acoustic_gyro_amplitude(p: ImuParams, spl_db: np.ndarray, freq_hz: np.ndarray) -> np.ndarray:
+    """Amplitude [rad/s] of the gyro tone injected by sound of spl_db at freq_hz."""
+    pressure = P_REF_PA * 10.0 ** (np.asarray(spl_db, float) / 20.0)
+    detune = 2.0 * (np.asarray(freq_hz, float) - p.gyro_resonance_hz) / p.gyro_resonance_bandwidth_hz
+    return p.gyro_acoustic_rad_s_per_pa * pressure / np.sqrt(1.0 + detune ** 2)
+
+
+def aliased_hz(freq_hz: np.ndarray, sample_hz: float) -> np.ndarray:
+    """The frequency a tone at freq_hz appears at after sampling at sample_hz: |f - round(f / fs) fs|."""
+    f = np.asarray(freq_hz, float)
+    return np.abs(f - np.round(f / sample_hz) * sample_hz)
+
+
+@dataclass
+class ImuReading:
+    gyro: np.ndarray  # (N, 3) rad/s FLU
+    accel: np.ndarray  # (N, 3) m/s^2 FLU, specific force
+    present: np.ndarray  # (N,) bool
+
+
 class Imu:
     """Gyro and accelerometer of N vehicles, sampled every physics step."""
 
-    def __init__(self, params: ImuParams, noise: NoiseBank, turn_on: np.ndarray) -> None:
+    name = "imu"
+    rate_hz = None  # every physics step
+
+    def __init__(self, params: ImuParams, noise: NoiseBank, turn_on: np.ndarray, faults: FaultState) -> None:
         self.params = params
+        self.faults = faults
         self.noise = noise  # dim 12: gyro white, accel white, gyro walk, accel walk
         n = turn_on.shape[0]
         self.gyro_bias = turn_on[:, 0:3] * params.gyro_turn_on_bias_sigma
         self.accel_bias = turn_on[:, 3:6] * params.accel_turn_on_bias_sigma
         self.gyro = np.zeros((n, 3))
         self.accel = np.zeros((n, 3))
+        self._present = np.ones(n, dtype=bool)
 
-    def measure(self, body_rates: np.ndarray, specific_force: np.ndarray, dt: float) -> None:
+    def measure(self, truth: Truth, effects: Effects) -> ImuReading:
+        self.sample(truth.mean_rates_flu, truth.specific_force_flu, truth.dt)
+        gyro, accel, present = self.gyro, self.accel, self._present
+        if effects.acoustic:
+            p = self.params
+            amp = acoustic_gyro_amplitude(p, effects.imu_acoustic_spl_db, effects.imu_acoustic_freq_hz)
+            tone = amp * np.sin(2.0 * np.pi * aliased_hz(effects.imu_acoustic_freq_hz, p.internal_sample_hz) * truth.t)
+            gyro = np.clip(gyro + tone[:, None], -p.gyro_range, p.gyro_range)
+        fault = effects.fault("imu")
+        if fault is not None or self.faults.tracking:
+            values, present = self.faults.apply(fault, np.concatenate([gyro, accel], axis=1), present)
+            gyro, accel = values[:, 0:3], values[:, 3:6]
+        return ImuReading(gyro, accel, present)
+
+    def sample(self, body_rates: np.ndarray, specific_force: np.ndarray, dt: float) -> None:
         """Sample the IMU over a step of dt seconds; results in ``self.gyro`` and ``self.accel``."""
         p = self.params
         rate_sqrt = math.sqrt(1.0 / dt)

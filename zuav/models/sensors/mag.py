@@ -7,7 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from zuav.models.effects import Effects, FaultState
 from zuav.models.noise import NoiseBank
+from zuav.models.sensors.base import Truth
 
 
 @dataclass(frozen=True)
@@ -28,13 +30,28 @@ def earth_field_enu(declination_deg: float, inclination_deg: float, intensity_t:
     return np.array([h * math.sin(d), h * math.cos(d), -intensity_t * math.sin(i)])
 
 
+@dataclass
+class MagReading:
+    field_flu: np.ndarray  # (N, 3) tesla
+    present: np.ndarray  # (N,) bool
+
+
 class Magnetometer:
-    def __init__(self, params: MagParams, noise: NoiseBank, field_enu: np.ndarray) -> None:
+    name = "mag"
+
+    def __init__(self, params: MagParams, noise: NoiseBank, field_enu: np.ndarray, faults: FaultState) -> None:
         self.params = params
+        self.rate_hz = params.rate_hz
         self.noise = noise  # dim 3
         self.field_enu = field_enu
+        self.faults = faults
 
-    def measure(self, rotations: np.ndarray) -> np.ndarray:
-        """Body-frame field [T] (N, 3) for body-to-world rotations (N, 3, 3)."""
-        body = np.einsum("nji,j->ni", rotations, self.field_enu)
-        return body + self.noise.draw() * self.params.noise_t
+    def measure(self, truth: Truth, effects: Effects) -> MagReading:
+        """Body-frame field [T] (N, 3) for the body-to-world rotations."""
+        body = np.einsum("nji,j->ni", truth.rotation, self.field_enu)
+        field_flu = body + self.noise.draw() * self.params.noise_t
+        present = np.ones(body.shape[0], dtype=bool)
+        fault = effects.fault("mag")
+        if fault is not None or self.faults.tracking:
+            field_flu, present = self.faults.apply(fault, field_flu, present)
+        return MagReading(field_flu, present)

@@ -1,4 +1,10 @@
-"""Downward rangefinder and downward optical flow over flat ground at z = 0."""
+"""Downward rangefinder and downward optical flow over flat ground at z = 0.
+
+Optical attacks reach the flow sensor's camera (Davidson et al., "Controlling UAVs with sensor input
+spoofing attacks", WOOT 2016; ../shared/reference/attacks-remoteid.md): a pattern moving on the ground
+at v_p makes the sensor measure the vehicle's velocity *relative to the pattern*, (v - v_p) / h; a
+laser dazzles it (no features, quality 0) above an irradiance threshold.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from zuav.models.effects import Effects, FaultState
 from zuav.models.noise import NoiseBank
+from zuav.models.sensors.base import Truth
 
 
 @dataclass(frozen=True)
@@ -22,19 +30,35 @@ class RangefinderParams:
         return RangefinderParams(noise_m=0.0)
 
 
-class Rangefinder:
-    def __init__(self, params: RangefinderParams, noise: NoiseBank) -> None:
-        self.params = params
-        self.noise = noise  # dim 1
+@dataclass
+class RangeReading:
+    distance_m: np.ndarray  # (N,) along the body -z axis
+    valid: np.ndarray  # (N,) inside the sensor's range and tilt limits (and delivered)
+    present: np.ndarray  # (N,) bool
 
-    def measure(self, z: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(distance_m, valid) along the body -z axis to the ground plane."""
+
+class Rangefinder:
+    name = "range"
+
+    def __init__(self, params: RangefinderParams, noise: NoiseBank, faults: FaultState) -> None:
+        self.params = params
+        self.rate_hz = params.rate_hz
+        self.noise = noise  # dim 1
+        self.faults = faults
+
+    def measure(self, truth: Truth, effects: Effects) -> RangeReading:
+        """Distance along the body -z axis to the ground plane."""
         p = self.params
-        cos_tilt = rotations[:, 2, 2]
+        cos_tilt = truth.rotation[:, 2, 2]
         safe = np.where(cos_tilt > 1e-3, cos_tilt, 1e-3)
-        distance = z / safe + self.noise.draw()[:, 0] * p.noise_m
-        valid = (cos_tilt > p.max_tilt_cos) & (distance >= p.min_m) & (distance <= p.max_m)
-        return distance, valid
+        distance = truth.pos_enu[:, 2] / safe + self.noise.draw()[:, 0] * p.noise_m
+        present = np.ones(distance.shape[0], dtype=bool)
+        fault = effects.fault("range")
+        if fault is not None or self.faults.tracking:
+            values, present = self.faults.apply(fault, distance[:, None], present)
+            distance = values[:, 0]
+        valid = (cos_tilt > p.max_tilt_cos) & (distance >= p.min_m) & (distance <= p.max_m) & present
+        return RangeReading(distance, valid, present)
 
 
 @dataclass(frozen=True)
@@ -43,27 +67,50 @@ class FlowParams:
     min_distance_m: float = 0.08  # PMW3901 datasheet: working range from 80 mm
     max_distance_m: float = 20.0  # [D] texture resolution limit assumed for outdoor flight
     noise_rad_s: float = 0.05  # [D] per axis, below PX4's assumed EKF2_OF_N_MIN = 0.15 rad/s
+    dazzle_irradiance_w_m2: float = 240.0  # [D] 10,000 lux of 660 nm light (V = 0.061, 41.7 lm/W), the level that
+    #   collapsed camera features in the laser-blinding study the reference cites (IEEE 9444889)
 
     @staticmethod
     def ideal() -> "FlowParams":
         return FlowParams(noise_rad_s=0.0)
 
 
+@dataclass
+class FlowReading:
+    flow_rad_s: np.ndarray  # (N, 2) body x/y
+    distance_m: np.ndarray  # (N,) the sensor's own distance to the ground
+    quality: np.ndarray  # (N,) 0-255
+    present: np.ndarray  # (N,) bool
+
+
 class OpticalFlow:
     """Rotation-compensated translational flow: body-frame horizontal velocity over distance [rad/s]."""
 
-    def __init__(self, params: FlowParams, noise: NoiseBank) -> None:
-        self.params = params
-        self.noise = noise  # dim 2
+    name = "flow"
 
-    def measure(self, z: np.ndarray, vel_enu: np.ndarray, rotations: np.ndarray):
-        """(flow_rad_s (N, 2), distance_m (N,), quality (N,) 0-255)."""
+    def __init__(self, params: FlowParams, noise: NoiseBank, faults: FaultState) -> None:
+        self.params = params
+        self.rate_hz = params.rate_hz
+        self.noise = noise  # dim 2
+        self.faults = faults
+
+    def measure(self, truth: Truth, effects: Effects) -> FlowReading:
         p = self.params
+        rotations = truth.rotation
         cos_tilt = rotations[:, 2, 2]
-        distance = z / np.where(cos_tilt > 1e-3, cos_tilt, 1e-3)
-        v_body = np.einsum("nji,nj->ni", rotations, vel_enu)
+        distance = truth.pos_enu[:, 2] / np.where(cos_tilt > 1e-3, cos_tilt, 1e-3)
+        vel = truth.vel_enu
+        if effects.optical:
+            vel = vel - effects.flow_pattern_vel_enu
+        v_body = np.einsum("nji,nj->ni", rotations, vel)
         valid = (cos_tilt > 0.7) & (distance >= p.min_distance_m) & (distance <= p.max_distance_m)
+        if effects.optical:
+            valid = valid & (effects.flow_laser_irradiance_w_m2 < p.dazzle_irradiance_w_m2)
         safe = np.where(valid, distance, 1.0)
         flow = v_body[:, 0:2] / safe[:, None] + self.noise.draw() * p.noise_rad_s
-        quality = np.where(valid, 255, 0).astype(np.int64)
-        return flow, distance, quality
+        present = np.ones(distance.shape[0], dtype=bool)
+        fault = effects.fault("flow")
+        if fault is not None or self.faults.tracking:
+            flow, present = self.faults.apply(fault, flow, present)
+        quality = np.where(valid & present, 255, 0).astype(np.int64)
+        return FlowReading(flow, distance, quality, present)

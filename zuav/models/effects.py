@@ -1,0 +1,184 @@
+"""What reaches a vehicle's sensors from outside: the one door attacks use (DESIGN.md §6).
+
+An :class:`Effects` is an explicit input of every step of a vehicle stack, one row per vehicle:
+
+* at the GNSS antenna, in-band RF power from jammers (J, dBm) and a spoofer's counterfeit signal
+  (its power at the antenna, and the position/velocity error it encodes);
+* at the IMU's MEMS, acoustic sound pressure level and frequency;
+* at the downward camera / optical-flow sensor, laser irradiance and a moving projected pattern;
+* sensor faults (off, stuck, offset, noise, delay, intermittent), per sensor.
+
+Each sensor model measures from the truth *and* its row of effects. ``Effects.none(n)`` is the clean
+input: every sensor then gives exactly the numbers it gives without effects (tests keep it so).
+The physics that turns an emitter's emission into these quantities (path loss, spreading) lives in
+:mod:`zuav.models.propagation`; the batch runtime and the UAV agent both call it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+NO_POWER_DBM = -np.inf
+
+# Fault modes, per sensor and vehicle. Never renumber: scenario files and messages use the names.
+FAULT_NONE, FAULT_OFF, FAULT_STUCK, FAULT_OFFSET, FAULT_NOISE, FAULT_DELAY, FAULT_INTERMITTENT = range(7)
+FAULT_MODES = ("none", "off", "stuck", "offset", "noise", "delay", "intermittent")
+
+
+@dataclass
+class SensorFault:
+    """Faults of one sensor for N vehicles.
+
+    mode (N,) int, one of FAULT_MODES; value (N, dim): the offset for ``offset``, the standard deviation
+    for ``noise`` (per component); delay_samples (N,) the age in samples of what ``delay`` delivers;
+    drop_probability (N,) the chance that ``intermittent`` loses a sample.
+    """
+
+    mode: np.ndarray
+    value: np.ndarray
+    delay_samples: np.ndarray
+    drop_probability: np.ndarray
+
+    @staticmethod
+    def none(n: int, dim: int) -> "SensorFault":
+        return SensorFault(np.zeros(n, dtype=np.int64), np.zeros((n, dim)), np.zeros(n, dtype=np.int64),
+                           np.zeros(n))
+
+    @property
+    def active(self) -> bool:
+        return bool(self.mode.any())
+
+
+# Dimension of the signal a fault acts on, per sensor (imu: gyro then accel; gnss: ENU position then
+# velocity; baro: pressure; mag: field; range: distance; flow: flow rates).
+FAULT_DIMS = {"imu": 6, "gnss": 6, "baro": 1, "mag": 3, "range": 1, "flow": 2}
+
+
+@dataclass
+class Effects:
+    """Per-vehicle effects for one step. Arrays have the vehicle as first axis."""
+
+    n: int
+    gnss_jam_power_dbm: np.ndarray  # (N,) in-band jammer power at the antenna; -inf: none
+    gnss_spoof_power_dbm: np.ndarray  # (N,) counterfeit L1 C/A power at the antenna; -inf: none
+    gnss_spoof_pos_offset_enu: np.ndarray  # (N, 3) m, position error the counterfeit signal encodes
+    gnss_spoof_vel_offset_enu: np.ndarray  # (N, 3) m/s, velocity error it encodes
+    imu_acoustic_spl_db: np.ndarray  # (N,) sound pressure level at the IMU, dB re 20 uPa; -inf: none
+    imu_acoustic_freq_hz: np.ndarray  # (N,) its frequency
+    flow_laser_irradiance_w_m2: np.ndarray  # (N,) laser irradiance at the flow camera's aperture
+    flow_pattern_vel_enu: np.ndarray  # (N, 3) m/s, velocity of a pattern projected on the ground below
+    faults: dict[str, SensorFault] = field(default_factory=dict)
+
+    @staticmethod
+    def none(n: int) -> "Effects":
+        return Effects(
+            n=n,
+            gnss_jam_power_dbm=np.full(n, NO_POWER_DBM),
+            gnss_spoof_power_dbm=np.full(n, NO_POWER_DBM),
+            gnss_spoof_pos_offset_enu=np.zeros((n, 3)),
+            gnss_spoof_vel_offset_enu=np.zeros((n, 3)),
+            imu_acoustic_spl_db=np.full(n, NO_POWER_DBM),
+            imu_acoustic_freq_hz=np.zeros(n),
+            flow_laser_irradiance_w_m2=np.zeros(n),
+            flow_pattern_vel_enu=np.zeros((n, 3)),
+        )
+
+    def fault(self, sensor: str) -> SensorFault | None:
+        f = self.faults.get(sensor)
+        return f if f is not None and f.active else None
+
+    def set_fault(self, sensor: str, vehicle: int, mode: str, value=0.0, delay_samples: int = 0,
+                  drop_probability: float = 0.0) -> None:
+        """Set one vehicle's fault on one sensor (mode a name from FAULT_MODES)."""
+        if sensor not in FAULT_DIMS:
+            raise ValueError(f"unknown sensor {sensor!r}; expected one of {', '.join(FAULT_DIMS)}")
+        if mode not in FAULT_MODES:
+            raise ValueError(f"unknown fault mode {mode!r}; expected one of {', '.join(FAULT_MODES)}")
+        f = self.faults.setdefault(sensor, SensorFault.none(self.n, FAULT_DIMS[sensor]))
+        f.mode[vehicle] = FAULT_MODES.index(mode)
+        f.value[vehicle] = np.broadcast_to(np.asarray(value, float), (FAULT_DIMS[sensor],))
+        f.delay_samples[vehicle] = int(delay_samples)
+        f.drop_probability[vehicle] = float(drop_probability)
+
+    def rows(self, idx: np.ndarray | list[int]) -> "Effects":
+        """The effects of a subset of vehicles (in that order)."""
+        idx = np.asarray(idx, dtype=np.int64)
+        faults = {k: SensorFault(f.mode[idx], f.value[idx], f.delay_samples[idx], f.drop_probability[idx])
+                  for k, f in self.faults.items()}
+        return Effects(idx.size, self.gnss_jam_power_dbm[idx], self.gnss_spoof_power_dbm[idx],
+                       self.gnss_spoof_pos_offset_enu[idx], self.gnss_spoof_vel_offset_enu[idx],
+                       self.imu_acoustic_spl_db[idx], self.imu_acoustic_freq_hz[idx],
+                       self.flow_laser_irradiance_w_m2[idx], self.flow_pattern_vel_enu[idx], faults)
+
+    @property
+    def gnss_jammed(self) -> bool:
+        return bool(np.isfinite(self.gnss_jam_power_dbm).any())
+
+    @property
+    def gnss_spoofed(self) -> bool:
+        return bool(np.isfinite(self.gnss_spoof_power_dbm).any())
+
+    @property
+    def acoustic(self) -> bool:
+        return bool(np.isfinite(self.imu_acoustic_spl_db).any())
+
+    @property
+    def optical(self) -> bool:
+        return bool((self.flow_laser_irradiance_w_m2 > 0).any() or self.flow_pattern_vel_enu.any())
+
+
+class FaultState:
+    """What faults remember between samples of one sensor (the stuck value, the delay line) and the
+    random streams of noise and intermittent faults, one generator per vehicle so a vehicle draws
+    the same numbers alone or in a batch."""
+
+    def __init__(self, n: int, dim: int, generators: list[np.random.Generator], max_delay: int = 64,
+                 tracking: bool = True) -> None:
+        self.dim = dim
+        # keep the delay line and last value while no fault is active (off for the IMU's 250 Hz: its
+        # stuck fault then holds the value at the fault's onset, its delay line fills from the onset)
+        self.tracking = tracking
+        self.gens = generators
+        self.last = np.zeros((n, dim))
+        self.have_last = np.zeros(n, dtype=bool)
+        self.history = np.zeros((max_delay + 1, n, dim))
+        self.count = 0
+
+    def apply(self, fault: SensorFault | None, values: np.ndarray, present: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Faulted (values (N, dim), present (N,)) of one sample; with no fault, the inputs unchanged."""
+        hist = self.history
+        slot = self.count % hist.shape[0]
+        self.count += 1
+        hist[slot] = values
+        if fault is None:
+            self.last[present] = values[present]
+            self.have_last |= present
+            return values, present
+        values = values.copy()
+        present = present.copy()
+        for v in np.flatnonzero(fault.mode):
+            mode = fault.mode[v]
+            if mode == FAULT_OFF:
+                present[v] = False
+            elif mode == FAULT_STUCK:
+                if self.have_last[v]:
+                    values[v] = self.last[v]
+                else:
+                    self.last[v] = values[v]
+                    self.have_last[v] = True
+            elif mode == FAULT_OFFSET:
+                values[v] += fault.value[v]
+            elif mode == FAULT_NOISE:
+                values[v] += fault.value[v] * self.gens[v].standard_normal(self.dim)
+            elif mode == FAULT_DELAY:
+                d = int(min(max(fault.delay_samples[v], 0), hist.shape[0] - 1, self.count - 1))
+                values[v] = hist[(slot - d) % hist.shape[0], v]
+            elif mode == FAULT_INTERMITTENT:
+                if self.gens[v].random() < fault.drop_probability[v]:
+                    present[v] = False
+        keep = present & (fault.mode != FAULT_STUCK)
+        self.last[keep] = values[keep]
+        self.have_last |= keep
+        return values, present
