@@ -15,11 +15,12 @@ from zuav.scenario import Scenario, Vehicle
 def matched_ekf_params(dt: float) -> EkfParams:
     """EKF noise equal to the simulated sensors' (PX4's defaults are deliberately conservative)."""
     imu, gnss = ImuParams(), GnssParams()
+    period = EkfParams().filter_period_s  # the EKF's noises are per-prediction sigmas at its filter period
     return EkfParams(
-        gyro_noise=imu.gyro_noise_density / math.sqrt(dt),
-        accel_noise=imu.accel_noise_density / math.sqrt(dt),
-        gyro_bias_noise=imu.gyro_random_walk / math.sqrt(dt),
-        accel_bias_noise=imu.accel_random_walk / math.sqrt(dt),
+        gyro_noise=imu.gyro_noise_density / math.sqrt(period),
+        accel_noise=imu.accel_noise_density / math.sqrt(period),
+        gyro_bias_noise=imu.gyro_random_walk / math.sqrt(period),
+        accel_bias_noise=imu.accel_random_walk / math.sqrt(period),
         gps_pos_noise=0.0, gps_vel_noise=0.0, gps_vel_vert_scale=1.0,
         # baro_noise stays PX4's 3.5 m: it absorbs the barometer's offset, which the filter does not model
         mag_noise=3.2e-7, range_noise=RangefinderParams().noise_m, flow_noise=FlowParams().noise_rad_s,

@@ -104,28 +104,56 @@ def test_rotor_commands_are_clipped_to_thrust_limits():
     assert m.max() <= P.rotor_thrust_max + 1e-9
 
 
-def test_vehicle_on_ground_stays_cannot_sink_and_lifts_off_with_thrust():
+def test_vehicle_on_ground_rests_at_its_static_sag_and_lifts_off_with_thrust():
     s, m = hover_state(1, [0.0, 0.0, 0.0])
     m[:] = 0.0
     landed, sf, _ = run(s, m, np.zeros((1, 4)), 1.0)
-    assert landed[0] and s[0, 2] == 0.0 and s[0, 8] == 0.0
-    assert sf[0] == pytest.approx([0.0, 0.0, P.gravity])
+    assert landed[0] and s[0, 2] == pytest.approx(-P.static_sag_m, abs=1e-5) and abs(s[0, 8]) < 1e-4
+    assert sf[0] == pytest.approx([0.0, 0.0, P.gravity], abs=1e-3)
     s2, m2 = hover_state(1, [0.0, 0.0, 0.5])
     m2[:] = 0.0
     landed, sf, _ = run(s2, m2, np.zeros((1, 4)), 2.0)
-    assert landed[0] and s2[0, 2] == 0.0
+    assert landed[0] and s2[0, 2] == pytest.approx(-P.static_sag_m, abs=1e-4)
     landed, _, _ = run(s, m, np.full((1, 4), 4.0), 1.0)
     assert not landed[0] and s[0, 2] > 0.5
 
 
-def test_touchdown_impulse_reaches_the_accelerometer():
-    s, m = hover_state(1, [0.0, 0.0, 0.001])
+def test_touchdown_is_smooth_enough_for_the_imu_and_levels_the_vehicle():
+    """A 1 m/s touchdown with 10 deg of roll: the contact spreads the stop over steps (no impulse), the
+    accelerometer and gyro stay well inside the ADIS16448's +-18 g and +-1000 deg/s, the feet level it."""
+    from zuav.models.sensors.imu import ImuParams
+
+    s, m = hover_state(1, [0.0, 0.0, 0.05])
     s[0, 8] = -1.0
+    s[0, 3] = math.radians(10.0)
     m[:] = 0.0
-    landed, sf, _ = run(s, m, np.zeros((1, 4)), DT)
-    assert landed[0]
-    # the ground removed 1 m/s (plus one step of gravity) within one step
-    assert sf[0, 2] == pytest.approx(1.0 / DT + P.gravity, rel=1e-3)
+    landed, sf, rot = np.zeros(1, bool), np.zeros((1, 3)), np.zeros((1, 3, 3))
+    rates = np.zeros((1, 3))
+    peak_acc = peak_rate = 0.0
+    for _ in range(int(1.0 / DT)):
+        step_dynamics(s, m, np.zeros((1, 4)), np.zeros((1, 3)), P.as_array(), DT, landed, sf, rot, rates)
+        peak_acc = max(peak_acc, float(np.abs(sf).max()))
+        peak_rate = max(peak_rate, float(np.abs(rates).max()))
+    imu = ImuParams()
+    assert peak_acc < 0.5 * imu.accel_range and peak_rate < 0.75 * imu.gyro_range  # was > 100 rad/s with the snap
+    assert landed[0] and abs(s[0, 3]) < math.radians(0.5) and abs(s[0, 4]) < math.radians(0.5)
+
+
+def test_attitude_integrates_through_vertical_pitch_without_loss():
+    """A constant pitch rate through +-90 deg: the quaternion inside keeps the rotation exact."""
+    s, m = hover_state(1, [0.0, 0.0, 100.0])
+    m[:] = 0.0
+    s[0, 10] = 1.0  # rad/s about body y
+    p = QuadrotorParams(rate_time_constant_s=1e9).as_array()  # no damping: the rate stays constant
+    landed, sf, rot = np.zeros(1, bool), np.zeros((1, 3)), np.zeros((1, 3, 3))
+    t = 0.0
+    while t < 3.0:
+        step_dynamics(s, m, np.zeros((1, 4)), np.zeros((1, 3)), p, DT, landed, sf, rot, np.zeros((1, 3)))
+        t += DT
+    # rotation about y by 3 rad: R = Ry(3)
+    c, si = math.cos(3.0), math.sin(3.0)
+    assert rot[0] == pytest.approx(np.array([[c, 0, si], [0, 1, 0], [-si, 0, c]]), abs=1e-6)
+    assert all(-math.pi <= a <= math.pi for a in s[0, 3:6])
 
 
 def test_vectorised_step_equals_single_vehicle_steps():

@@ -82,6 +82,13 @@ class Fault(msgspec.Struct, forbid_unknown_fields=True):
     drop_probability: float = 0.0
 
 
+def turbulence_w20(scn: "Scenario") -> float:
+    from zuav.models.wind import TURBULENCE_W20_M_S
+
+    t = scn.turbulence
+    return TURBULENCE_W20_M_S[t] if isinstance(t, str) else float(t)
+
+
 class Scenario(msgspec.Struct, forbid_unknown_fields=True):
     name: str
     duration_s: float
@@ -91,6 +98,9 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True):
     timing: Timing = msgspec.field(default_factory=Timing)
     sensors: Sensors = msgspec.field(default_factory=Sensors)
     wind: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # Dryden turbulence intensity: a name (none, light, moderate, severe: W20 = 0, 15, 30, 45 kt) or
+    # W20 itself, the wind speed at 20 ft in m/s (zuav.models.wind)
+    turbulence: str | float = "none"
     emitters: list[Emitter] = []
     faults: list[Fault] = []
     source: str = ""  # where it was loaded from (not a TOML field users set)
@@ -116,6 +126,12 @@ def _check(scn: Scenario, where: str) -> None:
         fail("timing.physics_hz", f"{t.physics_hz} Hz must be a positive multiple of 50 (sensor rates divide it)")
     if len(scn.wind) != 3:
         fail("wind", f"expected [east, north, up] in m/s, got {len(scn.wind)} values")
+    from zuav.models.wind import TURBULENCE_W20_M_S
+
+    if isinstance(scn.turbulence, str) and scn.turbulence not in TURBULENCE_W20_M_S:
+        fail("turbulence", f"{scn.turbulence!r}: expected one of {', '.join(TURBULENCE_W20_M_S)} or W20 in m/s")
+    if not isinstance(scn.turbulence, str) and not 0.0 <= scn.turbulence <= 40.0:
+        fail("turbulence", f"W20 = {scn.turbulence} m/s must be in [0, 40]")
     if not scn.vehicles:
         fail("vehicles", "a scenario needs at least one [[vehicles]] entry")
     seen: set[int] = set()

@@ -49,6 +49,11 @@ class AutopilotParams:
     thrust_max: float = 16.0  # m/s^2, 80 % of the default vehicle's 20 N / 1 kg, leaving margin to control
     body_rate_max: float = 10.0  # rad/s [D], well inside the gyro range
     min_leg_s: float = 1.0  # s [D]
+    planning_tilt_deg: float = 30.0  # [D] tilt a leg may use against the wind, leaving 15 deg of MPC_TILTMAX_AIR
+    #   to the controller for gusts and corrections
+    min_ground_speed: float = 1.0  # m/s [D] slowest leg the wind may force
+    saturation_timeout_s: float = 5.0  # s [D] held back by the tilt limit this long: the wind is too strong
+    leg_timeout_s: float = 30.0  # s [D] past a leg's planned end without reaching its target: give the leg up
 
 
 @dataclass
@@ -120,6 +125,9 @@ class Autopilot:
         self.mission_progress = np.zeros(n, dtype=np.int64)  # waypoints reached
         self.mission_active = np.zeros(n, dtype=bool)
         self.events: list[Event] = []
+        self.saturated_for = np.zeros(n)
+        self.wind_estimate = np.zeros((n, 3))  # ENU m/s, set by the runtime from the controller's integral
+        self.max_airspeed = np.inf  # set by the runtime: g tan(planning tilt) m / KDV
         self._pending: list[int] = []
 
     # -- configuration and commands ----------------------------------------------------------
@@ -183,9 +191,13 @@ class Autopilot:
         self.mission_progress[i] = 0
         self._start_task(i, t, list(wps), self.mission_end[i], MISSION)
 
-    def _land(self, i, t):
+    def _land(self, i, t, here=None):
         """Descend fast to the slow-down height, then at the landing speed to the ground (PX4's land
-        mode slows to MPC_LAND_SPEED below MPC_LAND_ALT2)."""
+        mode slows to MPC_LAND_SPEED below MPC_LAND_ALT2); from the setpoint, or from ``here``."""
+        if here is not None:  # start from where the vehicle is, not from a setpoint it cannot reach
+            self.p_ref[i] = here
+            self.v_ref[i] = 0.0
+            self.a_ref[i] = 0.0
         sp = self.p_ref[i]
         pts = [np.array([sp[0], sp[1], 0.0])]
         if sp[2] > self.params.land_slow_alt + 0.5:
@@ -229,7 +241,8 @@ class Autopilot:
         vz = np.where((self.mode[idx] == LAND) & (goal[:, 2] <= 0.0), p.land_speed, vz)
         d = goal - start
         duration = np.maximum(
-            planner.rest_to_rest_duration(np.hypot(d[:, 0], d[:, 1]), p.cruise_speed, p.horizontal_accel, p.min_leg_s),
+            planner.rest_to_rest_duration(np.hypot(d[:, 0], d[:, 1]), self._ground_speed(idx, d), p.horizontal_accel,
+                                          p.min_leg_s),
             np.maximum.reduce([1.875 * np.abs(d[:, 2]) / vz,
                                np.sqrt(10.0 / np.sqrt(3.0) * np.abs(d[:, 2]) / p.vertical_accel),
                                np.full(idx.size, p.min_leg_s)]))
@@ -252,6 +265,23 @@ class Autopilot:
         self.target[idx] = goal
         self.leg_active[idx] = True
 
+    def _ground_speed(self, idx: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Cruise ground speed per leg, slowed where the wind leaves less airspeed than cruise needs.
+
+        The airspeed the vehicle can hold at the planning tilt is g tan(tilt) m / KDV; against a head
+        wind h with cross wind c the ground speed is sqrt(A^2 - c^2) - h (the wind estimate comes from
+        the controller's integral, as PX4's velocity integral absorbs the wind's drag).
+        """
+        p = self.params
+        w = self.wind_estimate[idx, 0:2]
+        dist = np.hypot(d[:, 0], d[:, 1])
+        u = d[:, 0:2] / np.maximum(dist, 1e-9)[:, None]
+        along = np.einsum("ni,ni->n", w, u)
+        cross = np.linalg.norm(w - along[:, None] * u, axis=1)
+        air = self.max_airspeed
+        speed = np.sqrt(np.maximum(air * air - cross * cross, 0.0)) + along
+        return np.clip(speed, p.min_ground_speed, p.cruise_speed)
+
     def _install(self, i: int, t: float, prim: planner.Primitives, row: int) -> None:
         self.t_start[i] = t
         self.duration[i] = prim.duration[row]
@@ -264,9 +294,35 @@ class Autopilot:
 
     # -- the periodic tick -----------------------------------------------------------------------
     def update(self, t: float, est_pos: np.ndarray, est_vel: np.ndarray, est_eph: np.ndarray,
-               est_ok: np.ndarray, collective_cmd: np.ndarray, dt: float) -> None:
-        """Run the mode logic at time t (called at the autopilot rate, every dt seconds)."""
+               est_ok: np.ndarray, collective_cmd: np.ndarray, dt: float, saturated: np.ndarray | None = None) -> None:
+        """Run the mode logic at time t (called at the autopilot rate, every dt seconds).
+
+        saturated (N,): the controller's tilt limit holds the vehicle back; for saturation_timeout_s in a
+        row (or a leg overdue by leg_timeout_s) the vehicle gives up and lands where it is.
+        """
         p = self.params
+        if saturated is not None:
+            # held back *and* making no headway toward the target (flying upwind at the tilt limit is fine)
+            to_target = self.target[:, 0:2] - est_pos[:, 0:2]
+            dist = np.maximum(np.linalg.norm(to_target, axis=1), 1e-6)
+            headway = np.einsum("ni,ni->n", to_target, est_vel[:, 0:2]) / dist
+            stuck = saturated & self.armed & ((headway < 0.5) | (dist < p.acceptance_radius))
+            # leaky: noise makes the limit bind on and off, so time held back counts up, free time down
+            self.saturated_for = np.where(stuck, self.saturated_for + dt, np.maximum(self.saturated_for - dt, 0.0))
+            for i in np.flatnonzero((self.saturated_for >= p.saturation_timeout_s) & (self.mode != LAND)
+                                    & ~self.failsafe & self.armed):
+                self.failsafe[i] = True
+                self.failsafe_since[i] = t
+                self.events.append(Event(t, i, "saturated", f"tilt limit held for {p.saturation_timeout_s:.0f} s: "
+                                                           "cannot hold against the wind; landing here"))
+                self._land(i, t, here=est_pos[i])
+        overdue = self.armed & self.leg_active & (t > self.t_start + self.duration + p.leg_timeout_s) & ~self.failsafe
+        for i in np.flatnonzero(overdue & (self.mode != LAND)):
+            self.failsafe[i] = True
+            self.failsafe_since[i] = t
+            self.events.append(Event(t, i, "leg_timeout", f"target {np.round(self.target[i], 1).tolist()} not reached "
+                                                          f"{p.leg_timeout_s:.0f} s after the leg's end; landing here"))
+            self._land(i, t, here=est_pos[i])
         leg_done = self.t_start + self.duration <= t
         # takeoff when due and the estimator is ready
         due = (~self.armed) & (t >= self.takeoff_time) & est_ok
@@ -296,6 +352,8 @@ class Autopilot:
                 self._land(i, t)
         # legs that are over: next target, or the task's follow-up action
         near = np.linalg.norm(est_pos - self.target, axis=1) <= p.acceptance_radius
+        # landing accepts its altitude steps wherever the wind has carried the vehicle
+        near |= (self.mode == LAND) & (np.abs(est_pos[:, 2] - self.target[:, 2]) <= p.acceptance_radius)
         for i in np.flatnonzero(self.armed & self.leg_active & leg_done & near):
             self.queue[i].pop(0)
             if self.mode[i] == MISSION:

@@ -80,13 +80,20 @@ class TrackingLimits:
 
     position_h_m: float = 3.0  # with this LQR's gains, ~5 m/s of approach speed
     position_v_m: float = 2.0
-    tilt_ref_rad: float = math.radians(35.0)  # reference tilt from the planned acceleration
-    tilt_demand_rad: float = math.radians(30.0)  # extra tilt the position/velocity errors may ask for
+    tilt_max_rad: float = math.radians(45.0)  # PX4 MPC_TILTMAX_AIR: the total tilt the controller may command
+    tilt_demand_rad: float = math.radians(30.0)  # [D] of which the position/velocity errors may ask for at most
     vertical_force_n: float = 6.0  # collective thrust the altitude errors may add or remove
+    # Velocity-loop integral (PX4's), which holds station against a steady disturbance such as wind drag
+    integral_xy: float = 0.4  # (m/s^2) per (m/s s), PX4 MPC_XY_VEL_I_ACC
+    integral_z: float = 2.0  # PX4 MPC_Z_VEL_I_ACC
+    integral_z_max: float = 9.80665  # m/s^2: PX4 clamps the vertical integral to +-g
+    position_gain_xy: float = 0.95  # (m/s)/m, PX4 MPC_XY_P: position error into the velocity setpoint
+    position_gain_z: float = 1.0  # PX4 MPC_Z_P
 
     def as_array(self) -> np.ndarray:
-        return np.array([self.position_h_m, self.position_v_m, self.tilt_ref_rad, self.tilt_demand_rad,
-                         self.vertical_force_n])
+        return np.array([self.position_h_m, self.position_v_m, self.tilt_max_rad, self.tilt_demand_rad,
+                         self.vertical_force_n, self.integral_xy, self.integral_z, self.integral_z_max,
+                         self.position_gain_xy, self.position_gain_z])
 
 
 @numba.njit(cache=True)
@@ -99,31 +106,42 @@ def _clip_norm2(e, i, limit):
 
 @numba.njit(cache=True)
 def track(gain, mass, gravity, drag_linear, limits, pos, vel, euler, rates, p_ref, v_ref, a_ref, yaw_ref, armed,
-          wrench):
+          integral, saturated, dt, wrench):
     """Wrench [F, tau_x, tau_y, tau_z] (N, 4) that tracks the references; zero for disarmed vehicles.
 
-    limits: TrackingLimits.as_array().
+    limits: TrackingLimits.as_array(). integral (N, 3): the velocity-error integral [m/s^2] (world),
+    advanced by dt here and frozen while the tilt limit holds the vehicle back (anti-windup);
+    saturated (N,) is set where the commanded tilt is at its limit.
     """
     e = np.empty(12)
+    tilt_max = limits[2]
     for v in range(pos.shape[0]):
         if not armed[v]:
             for i in range(4):
                 wrench[v, i] = 0.0
+                if i < 3:
+                    integral[v, i] = 0.0
+            saturated[v] = False
             continue
         yaw = euler[v, 2]
         c, s = math.cos(yaw), math.sin(yaw)
-        # force the vehicle must produce along the plan (world), then in the heading frame
-        fx = mass * a_ref[v, 0] + drag_linear * v_ref[v, 0]
-        fy = mass * a_ref[v, 1] + drag_linear * v_ref[v, 1]
-        fz = mass * (a_ref[v, 2] + gravity) + drag_linear * v_ref[v, 2]
+        # force the vehicle must produce along the plan (world), plus the integral, then in the heading frame
+        fx = mass * (a_ref[v, 0] + integral[v, 0]) + drag_linear * v_ref[v, 0]
+        fy = mass * (a_ref[v, 1] + integral[v, 1]) + drag_linear * v_ref[v, 1]
+        fz = mass * (a_ref[v, 2] + gravity + integral[v, 2]) + drag_linear * v_ref[v, 2]
         if fz < 0.1 * mass * gravity:
             fz = 0.1 * mass * gravity
+        fh = math.sqrt(fx * fx + fy * fy)
+        over = fh > fz * math.tan(tilt_max)
+        if over:  # the reference alone asks for more than the tilt limit: keep the vertical force
+            k = fz * math.tan(tilt_max) / fh
+            fx *= k
+            fy *= k
         fhx = c * fx + s * fy
         fhy = -s * fx + c * fy
         f_ff = math.sqrt(fx * fx + fy * fy + fz * fz)
-        tmax = limits[2]
-        pitch_ref = min(max(math.atan2(fhx, fz), -tmax), tmax)
-        roll_ref = min(max(math.atan2(-fhy, math.sqrt(fhx * fhx + fz * fz)), -tmax), tmax)
+        pitch_ref = math.atan2(fhx, fz)
+        roll_ref = math.atan2(-fhy, math.sqrt(fhx * fhx + fz * fz))
         dx = p_ref[v, 0] - pos[v, 0]
         dy = p_ref[v, 1] - pos[v, 1]
         dvx = v_ref[v, 0] - vel[v, 0]
@@ -147,12 +165,36 @@ def track(gain, mass, gravity, drag_linear, limits, pos, vel, euler, rates, p_re
         d_roll = (gain[1, 0] * e[0] + gain[1, 1] * e[1] + gain[1, 6] * e[6] + gain[1, 7] * e[7]) / gain[1, 3]
         d_pitch = (gain[2, 0] * e[0] + gain[2, 1] * e[1] + gain[2, 6] * e[6] + gain[2, 7] * e[7]) / gain[2, 4]
         demand = math.sqrt(d_roll * d_roll + d_pitch * d_pitch)
+        k = 1.0
         if demand > limits[3]:
             k = limits[3] / demand
+        # the total, reference plus demand, stays inside the tilt limit (PX4 limitTilt)
+        rr, pp = roll_ref + k * d_roll, pitch_ref + k * d_pitch
+        if rr * rr + pp * pp > tilt_max * tilt_max and demand > 0.0:
+            a = k * k * demand * demand
+            b = 2.0 * k * (roll_ref * d_roll + pitch_ref * d_pitch)
+            cc = roll_ref * roll_ref + pitch_ref * pitch_ref - tilt_max * tilt_max
+            disc = b * b - 4.0 * a * cc
+            scale = (-b + math.sqrt(disc)) / (2.0 * a) if disc > 0.0 else 0.0
+            k *= min(max(scale, 0.0), 1.0)
+            over = True
+        saturated[v] = over
+        if k < 1.0:
             e[0] *= k
             e[1] *= k
             e[6] *= k
             e[7] *= k
+        # velocity-loop integral on PX4's velocity setpoint v_ref + K_p (p_ref - p) (so that no position
+        # error remains at rest); the horizontal part is frozen while the tilt limit binds
+        evx = v_ref[v, 0] + limits[8] * dx - vel[v, 0]
+        evy = v_ref[v, 1] + limits[8] * dy - vel[v, 1]
+        evz = v_ref[v, 2] + limits[9] * (p_ref[v, 2] - pos[v, 2]) - vel[v, 2]
+        # (conditional integration: only near the reference, where the tracking errors are not clipped)
+        if not over and dx * dx + dy * dy < limits[0] * limits[0]:
+            integral[v, 0] += limits[5] * evx * dt
+            integral[v, 1] += limits[5] * evy * dt
+        if abs(p_ref[v, 2] - pos[v, 2]) < limits[1]:
+            integral[v, 2] = min(max(integral[v, 2] + limits[6] * evz * dt, -limits[7]), limits[7])
         f_demand = abs(gain[0, 2] * e[2] + gain[0, 8] * e[8])
         if f_demand > limits[4]:
             e[2] *= limits[4] / f_demand

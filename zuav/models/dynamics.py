@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from zuav.models.frames import euler_to_rotation
+from zuav.models.frames import rotation_to_euler
 
 GRAVITY = 9.80665  # standard gravity [m/s^2], ISO 80000-3
 
@@ -58,11 +58,32 @@ class QuadrotorParams:
     arm_y: float = 0.2  # m, rotor lever arm about the roll axis, PX4 SIH_L_ROLL
     motor_tau: float = 0.05  # s, first-order motor lag, PX4 SIH_T_TAU
     drag_linear: float = 1.0  # N/(m/s), PX4 SIH_KDV
-    drag_angular: float = 0.025  # N m/(rad/s), PX4 SIH_KDW
+    # Angular damping: PX4 SIH pairs SIH_KDW = 0.025 N m s with SIH_IXX = SIH_IYY = 0.025 kg m^2, a rate
+    # time constant I/KDW of 1 s; kept here for the seed's inertia: kdw = I / (1 s) per axis.
+    rate_time_constant_s: float = 0.025 / 0.025  # s, PX4 SIH_IXX / SIH_KDW
     gravity: float = GRAVITY
+    # Ground contact: four feet under the body, each a penalty spring-damper with friction, stable under
+    # RK4 at 250 Hz (../shared/reference/wind-contact-ekf.md §2.4: omega_n dt = 0.4 vertically, 0.45 in
+    # roll/pitch; c dt / m and c dt / I well below 2.78). [D]
+    foot_xy: float = 0.1  # m, feet at (+-0.1, +-0.1) in the body x-y plane [D]
+    foot_stiffness: float = 2500.0  # N/m per foot: omega_n = sqrt(4 k / m) = 100 rad/s, static sag 1 mm [D]
+    foot_damping: float = 25.0  # N s/m per foot: vertical damping ratio 0.5 [D]
+    foot_damping_ramp_m: float = 0.5e-3  # damping grows over this depth: no force step at touchdown (Hunt-Crossley-like)
+    ground_friction: float = 1.0  # Coulomb coefficient, the SDF surface default mu = 1 (sdformat surface.sdf)
+    friction_slip_m_s: float = 0.05  # tanh regularisation: mu F_n dt / (m v_eps) = 0.8 < 2 (ibid. §2.4) [D]
     # Allocation and its inverse, filled in __post_init__.
     allocation: np.ndarray = field(init=False, repr=False, compare=False)
     allocation_inv: np.ndarray = field(init=False, repr=False, compare=False)
+
+    @property
+    def drag_angular(self) -> np.ndarray:
+        """Per-axis angular damping [N m s/rad], I / rate_time_constant_s."""
+        return np.array([self.ixx, self.iyy, self.izz]) / self.rate_time_constant_s
+
+    @property
+    def static_sag_m(self) -> float:
+        """How far the feet sink under the vehicle's weight at rest."""
+        return self.mass * self.gravity / (4.0 * self.foot_stiffness)
 
     def __post_init__(self) -> None:
         b = mixer_allocation(self.arm_x, self.arm_y, self.rotor_torque_max / self.rotor_thrust_max)
@@ -76,18 +97,24 @@ class QuadrotorParams:
 
     def as_array(self) -> np.ndarray:
         """Packed parameters for the compiled kernels (order fixed by the P_* indices below)."""
+        f = self.foot_xy
         return np.array(
             [
                 self.mass, self.ixx, self.iyy, self.izz, self.rotor_thrust_max, self.motor_tau,
-                self.drag_linear, self.drag_angular, self.gravity,
-                *self.allocation.ravel(), *self.allocation_inv.ravel(),
+                self.drag_linear, self.gravity,
+                *self.allocation.ravel(), *self.allocation_inv.ravel(), *self.drag_angular,
+                2.0 * f, self.foot_stiffness, self.foot_damping, self.foot_damping_ramp_m, self.ground_friction,
+                self.friction_slip_m_s, f, -f, -f, f, f, f, -f, -f,
             ]
         )
 
 
-P_MASS, P_IXX, P_IYY, P_IZZ, P_TMAX, P_TAU, P_KDV, P_KDW, P_G = range(9)
-P_ALLOC = 9  # 16 entries, row-major: wrench = B @ rotor_thrusts
-P_ALLOC_INV = 25  # 16 entries
+P_MASS, P_IXX, P_IYY, P_IZZ, P_TMAX, P_TAU, P_KDV, P_G = range(8)
+P_ALLOC = 8  # 16 entries, row-major: wrench = B @ rotor_thrusts
+P_ALLOC_INV = 24  # 16 entries
+P_KDW = 40  # 3 entries, per axis
+P_FOOT_REACH, P_K_FOOT, P_C_FOOT, P_RAMP, P_MU, P_V_EPS = range(43, 49)  # contact is checked below P_FOOT_REACH
+P_FEET = 49  # 4 feet x (x, y) in body axes
 
 
 def mixer_allocation(arm_x: float, arm_y: float, torque_per_thrust: float) -> np.ndarray:
@@ -110,12 +137,39 @@ def mixer_allocation(arm_x: float, arm_y: float, torque_per_thrust: float) -> np
 
 
 @numba.njit(cache=True)
-def _derivative(s, m, tcmd, wind, p, ds, dm):
-    """Time derivative of state s (12) and rotor thrusts m (4) for one vehicle."""
-    sr, cr = math.sin(s[3]), math.cos(s[3])
-    sp, cp = math.sin(s[4]), math.cos(s[4])
-    sy, cy = math.sin(s[5]), math.cos(s[5])
-    # wrench from rotor thrusts through the allocation matrix
+def quat_to_rotation(q, out):
+    """Body-to-world rotation matrix of a unit quaternion q = [w, x, y, z]."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    out[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    out[0, 1] = 2.0 * (x * y - w * z)
+    out[0, 2] = 2.0 * (x * z + w * y)
+    out[1, 0] = 2.0 * (x * y + w * z)
+    out[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    out[1, 2] = 2.0 * (y * z - w * x)
+    out[2, 0] = 2.0 * (x * z - w * y)
+    out[2, 1] = 2.0 * (y * z + w * x)
+    out[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+
+
+@numba.njit(cache=True)
+def euler_to_quat(roll, pitch, yaw, q):
+    """q = q_z(yaw) q_y(pitch) q_x(roll), the quaternion of R = Rz Ry Rx."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    q[0] = cy * cp * cr + sy * sp * sr
+    q[1] = cy * cp * sr - sy * sp * cr
+    q[2] = cy * sp * cr + sy * cp * sr
+    q[3] = sy * cp * cr - cy * sp * sr
+
+
+@numba.njit(cache=True)
+def _derivative(x, m, tcmd, wind, p, dx, dm):
+    """Time derivative of the integration state x (13: position, quaternion [w x y z], velocity,
+    body rates) and rotor thrusts m (4) for one vehicle, with ground contact at the feet."""
+    rot = np.empty((3, 3))
+    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+    quat_to_rotation(x[3:7], rot)
     f = 0.0
     tx = 0.0
     ty = 0.0
@@ -126,23 +180,68 @@ def _derivative(s, m, tcmd, wind, p, ds, dm):
         ty += p[P_ALLOC + 8 + i] * m[i]
         tz += p[P_ALLOC + 12 + i] * m[i]
     mass = p[P_MASS]
-    kdv = p[P_KDV] / mass
-    a_thrust = f / mass
-    ds[0] = s[6]
-    ds[1] = s[7]
-    ds[2] = s[8]
-    # thrust along body z: the third column of R = Rz(yaw) Ry(pitch) Rx(roll) (zuav.models.frames)
-    ds[6] = a_thrust * (cy * sp * cr + sy * sr) - kdv * (s[6] - wind[0])
-    ds[7] = a_thrust * (sy * sp * cr - cy * sr) - kdv * (s[7] - wind[1])
-    ds[8] = a_thrust * (cp * cr) - p[P_G] - kdv * (s[8] - wind[2])
-    pr, qr, rr = s[9], s[10], s[11]
-    ds[3] = pr + (qr * sr + rr * cr) * sp / cp
-    ds[4] = qr * cr - rr * sr
-    ds[5] = (qr * sr + rr * cr) / cp
-    ixx, iyy, izz, kdw = p[P_IXX], p[P_IYY], p[P_IZZ], p[P_KDW]
-    ds[9] = ((iyy - izz) * qr * rr + tx - kdw * pr) / ixx
-    ds[10] = ((izz - ixx) * pr * rr + ty - kdw * qr) / iyy
-    ds[11] = ((ixx - iyy) * pr * qr + tz - kdw * rr) / izz
+    kdv = p[P_KDV]
+    pr, qr, rr = x[10], x[11], x[12]
+    # aerodynamic drag on airspeed (PX4 SIH: F = -SIH_KDV v_apparent)
+    fx = f * rot[0, 2] - kdv * (x[7] - wind[0])
+    fy = f * rot[1, 2] - kdv * (x[8] - wind[1])
+    fz = f * rot[2, 2] - kdv * (x[9] - wind[2]) - mass * p[P_G]
+    # ground contact: a spring-damper with friction at each foot (flat ground z = 0); no impulses
+    z = x[2]
+    if z < p[P_FOOT_REACH]:
+        wx = rot[0, 0] * pr + rot[0, 1] * qr + rot[0, 2] * rr  # body rates in world axes
+        wy = rot[1, 0] * pr + rot[1, 1] * qr + rot[1, 2] * rr
+        wz = rot[2, 0] * pr + rot[2, 1] * qr + rot[2, 2] * rr
+        k, c, ramp, mu, v_eps = p[P_K_FOOT], p[P_C_FOOT], p[P_RAMP], p[P_MU], p[P_V_EPS]
+        twx = 0.0
+        twy = 0.0
+        twz = 0.0
+        for i in range(4):
+            bx = p[P_FEET + 2 * i]
+            by = p[P_FEET + 2 * i + 1]
+            rx = rot[0, 0] * bx + rot[0, 1] * by  # foot relative to the centre of mass, world axes
+            ry = rot[1, 0] * bx + rot[1, 1] * by
+            rz = rot[2, 0] * bx + rot[2, 1] * by
+            depth = -(z + rz)
+            if depth <= 0.0:
+                continue
+            vfx = x[7] + wy * rz - wz * ry  # foot velocity v + w x r
+            vfy = x[8] + wz * rx - wx * rz
+            vfz = x[9] + wx * ry - wy * rx
+            damp = c * (depth / ramp if depth < ramp else 1.0)
+            fn = k * depth - damp * vfz
+            if fn <= 0.0:
+                continue
+            vt = math.sqrt(vfx * vfx + vfy * vfy)
+            ft = 0.0
+            if vt > 1e-9:
+                ft = mu * fn * math.tanh(vt / v_eps) / vt
+            cfx = -ft * vfx
+            cfy = -ft * vfy
+            fx += cfx
+            fy += cfy
+            fz += fn
+            twx += ry * fn - rz * cfy
+            twy += rz * cfx - rx * fn
+            twz += rx * cfy - ry * cfx
+        tx += rot[0, 0] * twx + rot[1, 0] * twy + rot[2, 0] * twz  # into body axes
+        ty += rot[0, 1] * twx + rot[1, 1] * twy + rot[2, 1] * twz
+        tz += rot[0, 2] * twx + rot[1, 2] * twy + rot[2, 2] * twz
+    dx[0] = x[7]
+    dx[1] = x[8]
+    dx[2] = x[9]
+    dx[7] = fx / mass
+    dx[8] = fy / mass
+    dx[9] = fz / mass
+    # quaternion kinematics q' = q (x) [0, w] / 2: valid through any orientation
+    dx[3] = 0.5 * (-qx * pr - qy * qr - qz * rr)
+    dx[4] = 0.5 * (qw * pr + qy * rr - qz * qr)
+    dx[5] = 0.5 * (qw * qr + qz * pr - qx * rr)
+    dx[6] = 0.5 * (qw * rr + qx * qr - qy * pr)
+    ixx, iyy, izz = p[P_IXX], p[P_IYY], p[P_IZZ]
+    dx[10] = ((iyy - izz) * qr * rr + tx - p[P_KDW] * pr) / ixx
+    dx[11] = ((izz - ixx) * pr * rr + ty - p[P_KDW + 1] * qr) / iyy
+    dx[12] = ((ixx - iyy) * pr * qr + tz - p[P_KDW + 2] * rr) / izz
     tau = p[P_TAU]
     for i in range(4):
         dm[i] = (tcmd[i] - m[i]) / tau
@@ -153,101 +252,85 @@ def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_
     """Advance every vehicle by one RK4 step of ``dt`` seconds, in place.
 
     state (N, 12), motors (N, 4) rotor thrusts [N], thrust_cmd (N, 4) commanded rotor thrusts [N]
-    (clipped here to [0, T_MAX]), wind (N, 3) ENU [m/s]. Writes landed (N,) bool and the specific
-    force an accelerometer would feel over the step, body FLU [m/s^2], into specific_force (N, 3),
+    (clipped here to [0, T_MAX]), wind (N, 3) ENU [m/s]. The attitude is integrated as a quaternion
+    and written back as Z-Y-X Euler angles. Writes landed (N,) bool (resting on the ground), the
+    specific force an accelerometer feels over the step, body FLU [m/s^2], into specific_force (N, 3),
     the body-to-world rotation after the step into rotation (N, 3, 3), and the body rates averaged
     over the step (trapezoidal), what a delta-angle gyro reports, into mean_rates (N, 3).
     """
     n = state.shape[0]
+    nx = 13
     rot = np.empty((3, 3))
-    k1 = np.empty(12)
-    k2 = np.empty(12)
-    k3 = np.empty(12)
-    k4 = np.empty(12)
+    x = np.empty(nx)
+    k1 = np.empty(nx)
+    k2 = np.empty(nx)
+    k3 = np.empty(nx)
+    k4 = np.empty(nx)
     m1 = np.empty(4)
     m2 = np.empty(4)
     m3 = np.empty(4)
     m4 = np.empty(4)
-    st = np.empty(12)
+    xt = np.empty(nx)
     mt = np.empty(4)
     tcmd = np.empty(4)
     tmax = params[P_TMAX]
+    g = params[P_G]
     for v in range(n):
         s = state[v]
         m = motors[v]
         w = wind[v]
-        v_start0, v_start1, v_start2 = s[6], s[7], s[8]
-        w_start0, w_start1, w_start2 = s[9], s[10], s[11]
+        for i in range(3):
+            x[i] = s[i]
+            x[7 + i] = s[6 + i]
+            x[10 + i] = s[9 + i]
+        euler_to_quat(s[3], s[4], s[5], x[3:7])
         for i in range(4):
             c = thrust_cmd[v, i]
             tcmd[i] = 0.0 if c < 0.0 else (tmax if c > tmax else c)
-        _derivative(s, m, tcmd, w, params, k1, m1)
-        for i in range(12):
-            st[i] = s[i] + 0.5 * dt * k1[i]
+        _derivative(x, m, tcmd, w, params, k1, m1)
+        for i in range(nx):
+            xt[i] = x[i] + 0.5 * dt * k1[i]
         for i in range(4):
             mt[i] = m[i] + 0.5 * dt * m1[i]
-        _derivative(st, mt, tcmd, w, params, k2, m2)
-        for i in range(12):
-            st[i] = s[i] + 0.5 * dt * k2[i]
+        _derivative(xt, mt, tcmd, w, params, k2, m2)
+        for i in range(nx):
+            xt[i] = x[i] + 0.5 * dt * k2[i]
         for i in range(4):
             mt[i] = m[i] + 0.5 * dt * m2[i]
-        _derivative(st, mt, tcmd, w, params, k3, m3)
-        for i in range(12):
-            st[i] = s[i] + dt * k3[i]
+        _derivative(xt, mt, tcmd, w, params, k3, m3)
+        for i in range(nx):
+            xt[i] = x[i] + dt * k3[i]
         for i in range(4):
             mt[i] = m[i] + dt * m3[i]
-        _derivative(st, mt, tcmd, w, params, k4, m4)
-        for i in range(12):
-            s[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        _derivative(xt, mt, tcmd, w, params, k4, m4)
+        for i in range(nx):
+            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         for i in range(4):
             m[i] += dt / 6.0 * (m1[i] + 2.0 * m2[i] + 2.0 * m3[i] + m4[i])
-        # body rates averaged over the step, taken before any ground contact changes them
-        mr0 = 0.5 * (w_start0 + s[9])
-        mr1 = 0.5 * (w_start1 + s[10])
-        mr2 = 0.5 * (w_start2 + s[11])
-        # yaw kept in [-pi, pi)
-        s[5] = (s[5] + math.pi) % (2.0 * math.pi) - math.pi
-        # collective thrust and its vertical component after the step
-        f = 0.0
-        for i in range(4):
-            f += params[P_ALLOC + i] * m[i]
-        euler_to_rotation(s[3], s[4], s[5], rot)
-        mass = params[P_MASS]
-        lifting = f * rot[2, 2] > mass * params[P_G]
-        # Ground contact (flat ground at z = 0): the vehicle cannot sink; without enough thrust to
-        # lift off it rests level on its legs, keeping only its heading.
-        on_ground = False
-        snap_roll = 0.0
-        snap_pitch = 0.0
-        if s[2] <= 0.0:
-            s[2] = 0.0
-            if s[8] < 0.0:
-                s[8] = 0.0
-            if not lifting:
-                on_ground = True
-                snap_roll = -s[3]
-                snap_pitch = -s[4]
-                s[3] = 0.0
-                s[4] = 0.0
-                for i in range(6, 12):
-                    s[i] = 0.0
-                euler_to_rotation(s[3], s[4], s[5], rot)
-        landed[v] = on_ground
+        qn = math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
+        for i in range(3, 7):
+            x[i] /= qn
+        quat_to_rotation(x[3:7], rot)
+        roll, pitch, yaw = rotation_to_euler(rot)
+        a0 = (x[7] - s[6]) / dt
+        a1 = (x[8] - s[7]) / dt
+        a2 = (x[9] - s[8]) / dt + g
+        for i in range(3):
+            mean_rates[v, i] = 0.5 * (s[9 + i] + x[10 + i])
+            s[i] = x[i]
+            s[6 + i] = x[7 + i]
+            s[9 + i] = x[10 + i]
+        s[3] = roll
+        s[4] = pitch
+        s[5] = yaw
         # Specific force in body axes: the step's mean acceleration plus gravity, as a delta-velocity
-        # IMU reports it. This includes thrust and drag in flight and the ground's push and contact
-        # impulses on the ground, so integrating the accelerometer reproduces the velocity change.
-        g = params[P_G]
-        a0 = (s[6] - v_start0) / dt
-        a1 = (s[7] - v_start1) / dt
-        a2 = (s[8] - v_start2) / dt + g
+        # IMU reports it (thrust, drag and the ground's push alike).
         for i in range(3):
             specific_force[v, i] = rot[0, i] * a0 + rot[1, i] * a1 + rot[2, i] * a2
             for j in range(3):
                 rotation[v, i, j] = rot[i, j]
-        # levelling on the legs is a rotation the gyro sees too (small-angle, body ~ world axes)
-        mean_rates[v, 0] = mr0 + snap_roll / dt
-        mean_rates[v, 1] = mr1 + snap_pitch / dt
-        mean_rates[v, 2] = mr2
+        # on its feet on the ground (in wind stronger than mu m g / KDV ~ 10 m/s it may slide along)
+        landed[v] = s[2] < 0.01 and abs(x[9]) < 0.1 and rot[2, 2] > 0.9
 
 
 @numba.njit(cache=True)

@@ -57,7 +57,7 @@ def _orthonormalise(r):
 
 
 @numba.njit(cache=True)
-def predict(pos, vel, rot, bg, ba, cov, gyro, accel, dt, gravity, q_gyro, q_accel, q_gyro_bias, q_accel_bias,
+def predict(pos, vel, rot, bg, ba, cov, gyro, accel, dt, period, gravity, q_gyro, q_accel, q_gyro_bias, q_accel_bias,
             active):
     """Strapdown propagation and covariance prediction over dt for vehicles with active[v]."""
     n = pos.shape[0]
@@ -123,11 +123,13 @@ def predict(pos, vel, rot, bg, ba, cov, gyro, accel, dt, gravity, q_gyro, q_acce
                     acc_a -= m[i, IBG + k] * r[j, k]
                 p[i, IV + j] += dt * acc_v
                 p[i, IA + j] += dt * acc_a
-        # process noise (PX4 EKF2 style: per-step standard deviations of delta angle / delta velocity)
-        qv = (q_accel * dt) ** 2
-        qa = (q_gyro * dt) ** 2
-        qbg = (q_gyro_bias * dt) ** 2
-        qba = (q_accel_bias * dt) ** 2
+        # process noise: PX4 EKF2 adds (sigma * T)^2 per prediction at its filter period T
+        # (EKF2_PREDICT_US), i.e. sigma^2 T per second; added here as sigma^2 T dt per step of dt so the
+        # per-second growth is EKF2's at any IMU rate (../shared/reference/wind-contact-ekf.md §4.2)
+        qv = q_accel * q_accel * period * dt
+        qa = q_gyro * q_gyro * period * dt
+        qbg = q_gyro_bias * q_gyro_bias * period * dt
+        qba = q_accel_bias * q_accel_bias * period * dt
         for i in range(3):
             p[IV + i, IV + i] += qv
             p[IA + i, IA + i] += qa

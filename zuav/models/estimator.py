@@ -51,6 +51,7 @@ class EkfParams:
     flow_noise: float = 0.15  # rad/s, EKF2_OF_N_MIN
     flow_gate: float = 3.0  # SD, EKF2_OF_GATE
     reset_timeout_s: float = 7.0  # s, EKF2 reset_timeout_max (hard-coded 7e6 us)
+    filter_period_s: float = 0.01  # s, EKF2_PREDICT_US: the noises above are per-prediction sigmas at this period
     init_tilt_sigma: float = 0.1  # rad, EKF2_ANGERR_INIT
     init_gyro_bias_sigma: float = 0.1  # rad/s, EKF2_GBIAS_INIT
     init_accel_bias_sigma: float = 0.2  # m/s^2, EKF2_ABIAS_INIT
@@ -182,7 +183,7 @@ class Ekf:
     def predict(self, gyro: np.ndarray, accel: np.ndarray, dt: float) -> None:
         p = self.params
         k.predict(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov, gyro, accel, dt,
-                  p.gravity, p.gyro_noise, p.accel_noise, p.gyro_bias_noise, p.accel_bias_noise, self.initialised)
+                  p.filter_period_s, p.gravity, p.gyro_noise, p.accel_noise, p.gyro_bias_noise, p.accel_bias_noise, self.initialised)
         np.subtract(gyro, self.gyro_bias, out=self.rates)
         self._euler_stale = True
 

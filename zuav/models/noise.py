@@ -20,6 +20,7 @@ STREAM_RANGE = 5
 STREAM_FLOW = 6
 STREAM_IMU_TURN_ON = 7
 STREAM_BARO_TURN_ON = 8
+STREAM_WIND = 9
 STREAM_FAULTS = 100  # + 16 x the sensor's place in the sensor table
 
 

@@ -32,7 +32,8 @@ from zuav.models.sensors.mag import MagParams, Magnetometer, earth_field_enu
 from zuav.models.sensors.base import Truth
 from zuav.models.sensors.rangefinder import FlowParams, OpticalFlow, Rangefinder, RangefinderParams
 from zuav.runtime.metrics import FlightMetrics
-from zuav.scenario import Scenario, Vehicle
+from zuav.models.wind import DrydenParams, DrydenTurbulence
+from zuav.scenario import Scenario, Vehicle, turbulence_w20
 
 
 def _divider(physics_hz: int, rate_hz: float | None) -> int:
@@ -110,8 +111,12 @@ class VehicleStack:
         self.state, self.motors = hover_state(n, start)
         self.state[:, 5] = np.radians([v.yaw_deg for v in vehicles])
         self.motors[:] = 0.0
-        self.wind = np.tile(np.asarray(scenario.wind, float), (n, 1))
+        self.mean_wind = np.tile(np.asarray(scenario.wind, float), (n, 1))
+        self.wind = self.mean_wind.copy()  # mean plus turbulence, what drag acts on
+        self.turbulence = DrydenTurbulence(DrydenParams(turbulence_w20(scenario)),
+                                           nz.NoiseBank(scenario.seed, ids, nz.STREAM_WIND, 3), self.mean_wind)
         self.landed = self.state[:, 2] <= 0.0
+        self.state[self.landed, 2] = -self.params.static_sag_m  # parked: resting on its feet
         self.starts_on_ground = self.landed.copy()  # what the vehicle knows: it is parked on the ground
         self.specific_force = np.zeros((n, 3))
         self.specific_force[:, 2] = self.params.gravity
@@ -132,12 +137,16 @@ class VehicleStack:
         # estimator, autopilot
         self.ekf = Ekf(ekf_params or EkfParams(), n, math.radians(scenario.sensors.mag_declination_deg))
         self.autopilot = Autopilot(AutopilotParams(), start, self.state[:, 5].copy(), self.params.hover_thrust)
+        self.autopilot.max_airspeed = (self.params.gravity * math.tan(math.radians(self.autopilot.params.planning_tilt_deg))
+                                       * self.params.mass / self.params.drag_linear)
         for i, v in enumerate(vehicles):
             wps = np.array(v.mission, float).reshape(-1, 3)
             alt = v.takeoff_alt_m if v.takeoff_alt_m is not None else (wps[0, 2] if len(wps) else 10.0)
             self.autopilot.set_mission(i, wps, v.takeoff_time_s, alt, v.mission_end)
         self.wrench = np.zeros((n, 4))
         self.thrust_cmd = np.zeros((n, 4))
+        self.integral = np.zeros((n, 3))  # the controller's velocity-error integral [m/s^2]
+        self.saturated = np.zeros(n, dtype=bool)  # the tilt limit holds the vehicle back
         self.metrics = FlightMetrics(n, self.state[:, 0:3])
         # the estimate the controller uses when the estimator is bypassed (dynamics + controller only)
         self._truth_view = not full_loop
@@ -199,14 +208,19 @@ class VehicleStack:
             eph = ekf.pos_sigma_h
             ok = ekf.initialised
         if self.k % self.div_autopilot == 0:
-            ap.update(self.t, pos, vel, eph, ok, self.wrench[:, 0], self.div_autopilot * self.dt)
+            # the wind the velocity integral holds against: m I = -KDV w, so w = -m I / KDV
+            ap.wind_estimate[:] = -self.params.mass * self.integral / self.params.drag_linear
+            vertical_thrust = self.wrench[:, 0] * (self.rot[:, 2, 2] if self._truth_view else self.ekf.rot[:, 2, 2])
+            ap.update(self.t, pos, vel, eph, ok, vertical_thrust, self.div_autopilot * self.dt, self.saturated)
         ap.setpoints(self.t)
         p = self.params
         track(self.gain, p.mass, p.gravity, p.drag_linear, self.limits, pos, vel, euler, rates, ap.p_ref, ap.v_ref, ap.a_ref,
-              ap.yaw_ref, ap.armed, self.wrench)
+              ap.yaw_ref, ap.armed, self.integral, self.saturated, self.dt, self.wrench)
         mix(self.wrench, self._p, self.thrust_cmd)
 
     def advance(self) -> None:
+        if self.turbulence.active:
+            self.wind = self.mean_wind + self.turbulence.step(self.state[:, 2], self.state[:, 6:9], self.dt)
         step_dynamics(self.state, self.motors, self.thrust_cmd, self.wind, self._p, self.dt, self.landed,
                       self.specific_force, self.rot, self.mean_rates)
         self.k += 1

@@ -1,7 +1,7 @@
 """IMU: 3-axis gyroscope and accelerometer (specific force), body FLU.
 
 Model per axis: y = clip(x + b + sigma_d * n, -range, range), with a bias b that starts at a turn-on
-value and then random-walks, b += sigma_rw * sqrt(dt) * n. The discrete white-noise sigma is the noise
+value and drifts about it as a first-order Gauss-Markov process of the plugin's correlation time. The discrete white-noise sigma is the noise
 density times sqrt(sample rate). Defaults are those PX4's Gazebo IMU plugin takes from the ADIS16448
 datasheet (PX4-SITL_gazebo gazebo_imu_plugin.h, kDefaultAdis*).
 
@@ -25,12 +25,13 @@ from zuav.models.sensors.base import Truth
 
 
 @numba.njit(cache=True)
-def _sample(rates, force, noise, gyro_bias, accel_bias, g_sigma, a_sigma, g_walk, a_walk, g_range, a_range,
-            gyro, accel):
+def _sample(rates, force, noise, gyro_bias, accel_bias, g_sigma, a_sigma, g_walk, a_walk, g_phi, a_phi, g_range,
+            a_range, gyro, accel, g_turn_on, a_turn_on):
     for v in range(rates.shape[0]):
         for i in range(3):
-            gyro_bias[v, i] += noise[v, 6 + i] * g_walk
-            accel_bias[v, i] += noise[v, 9 + i] * a_walk
+            # Gauss-Markov drift about the turn-on bias (Gazebo IMU plugin, Maybeck 4-114)
+            gyro_bias[v, i] = g_turn_on[v, i] + g_phi * (gyro_bias[v, i] - g_turn_on[v, i]) + noise[v, 6 + i] * g_walk
+            accel_bias[v, i] = a_turn_on[v, i] + a_phi * (accel_bias[v, i] - a_turn_on[v, i]) + noise[v, 9 + i] * a_walk
             g = rates[v, i] + gyro_bias[v, i] + noise[v, i] * g_sigma
             a = force[v, i] + accel_bias[v, i] + noise[v, 3 + i] * a_sigma
             gyro[v, i] = min(max(g, -g_range), g_range)
@@ -40,10 +41,12 @@ def _sample(rates, force, noise, gyro_bias, accel_bias, g_sigma, a_sigma, g_walk
 @dataclass(frozen=True)
 class ImuParams:
     gyro_noise_density: float = 2.0 * 35.0 / 3600.0 / 180.0 * math.pi  # rad/s/sqrt(Hz), ADIS16448 via PX4 SITL
-    gyro_random_walk: float = 2.0 * 4.2 / 3600.0 / 180.0 * math.pi  # rad/s^2/sqrt(Hz), ADIS16448 via PX4 SITL
+    gyro_random_walk: float = 2.0 * 4.0 / 3600.0 / 180.0 * math.pi  # rad/s^2/sqrt(Hz), kDefaultAdisGyroRandomWalk (3.88e-5)
+    gyro_bias_correlation_time_s: float = 1000.0  # s, kDefaultAdisGyroBiasCorrelationTime (gazebo_imu_plugin.h)
     gyro_turn_on_bias_sigma: float = 0.5 / 180.0 * math.pi  # rad/s, ADIS16448 via PX4 SITL
     accel_noise_density: float = 2.0 * 2.0e-3  # m/s^2/sqrt(Hz), ADIS16448 via PX4 SITL
     accel_random_walk: float = 2.0 * 3.0e-3  # m/s^3/sqrt(Hz), ADIS16448 via PX4 SITL
+    accel_bias_correlation_time_s: float = 300.0  # s, kDefaultAdisAccelerometerBiasCorrelationTime
     accel_turn_on_bias_sigma: float = 20.0e-3 * 9.8  # m/s^2, ADIS16448 via PX4 SITL
     gyro_range: float = 1000.0 / 180.0 * math.pi  # rad/s, ADIS16448 datasheet (+-1000 deg/s)
     accel_range: float = 18.0 * 9.80665  # m/s^2, ADIS16448 datasheet (+-18 g)
@@ -56,7 +59,8 @@ class ImuParams:
 
     @staticmethod
     def ideal() -> "ImuParams":
-        return ImuParams(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        return ImuParams(gyro_noise_density=0.0, gyro_random_walk=0.0, gyro_turn_on_bias_sigma=0.0,
+                         accel_noise_density=0.0, accel_random_walk=0.0, accel_turn_on_bias_sigma=0.0)
 
 
 P_REF_PA = 20e-6  # reference sound pressure of dB SPL (ISO 1683)
@@ -93,8 +97,10 @@ class Imu:
         self.faults = faults
         self.noise = noise  # dim 12: gyro white, accel white, gyro walk, accel walk
         n = turn_on.shape[0]
-        self.gyro_bias = turn_on[:, 0:3] * params.gyro_turn_on_bias_sigma
-        self.accel_bias = turn_on[:, 3:6] * params.accel_turn_on_bias_sigma
+        self.gyro_turn_on = turn_on[:, 0:3] * params.gyro_turn_on_bias_sigma
+        self.accel_turn_on = turn_on[:, 3:6] * params.accel_turn_on_bias_sigma
+        self.gyro_bias = self.gyro_turn_on.copy()
+        self.accel_bias = self.accel_turn_on.copy()
         self.gyro = np.zeros((n, 3))
         self.accel = np.zeros((n, 3))
         self._present = np.ones(n, dtype=bool)
@@ -117,7 +123,10 @@ class Imu:
         """Sample the IMU over a step of dt seconds; results in ``self.gyro`` and ``self.accel``."""
         p = self.params
         rate_sqrt = math.sqrt(1.0 / dt)
-        dt_sqrt = math.sqrt(dt)
+        g_phi, a_phi = math.exp(-dt / p.gyro_bias_correlation_time_s), math.exp(-dt / p.accel_bias_correlation_time_s)
+        # driving noise of the Gauss-Markov bias, RW sqrt(tau/2 (1 - exp(-2 dt / tau))) (Maybeck 4-114)
+        g_walk = p.gyro_random_walk * math.sqrt(0.5 * p.gyro_bias_correlation_time_s * (1.0 - g_phi * g_phi))
+        a_walk = p.accel_random_walk * math.sqrt(0.5 * p.accel_bias_correlation_time_s * (1.0 - a_phi * a_phi))
         _sample(body_rates, specific_force, self.noise.draw(), self.gyro_bias, self.accel_bias,
-                p.gyro_noise_density * rate_sqrt, p.accel_noise_density * rate_sqrt, p.gyro_random_walk * dt_sqrt,
-                p.accel_random_walk * dt_sqrt, p.gyro_range, p.accel_range, self.gyro, self.accel)
+                p.gyro_noise_density * rate_sqrt, p.accel_noise_density * rate_sqrt, g_walk, a_walk, g_phi, a_phi,
+                p.gyro_range, p.accel_range, self.gyro, self.accel, self.gyro_turn_on, self.accel_turn_on)
