@@ -18,7 +18,8 @@ import numpy as np
 from zuav.bus import keys
 from zuav.bus import messages as m
 from zuav.bus.agent import BusAgent
-from zuav.models.autopilot import MODE_NAMES, sample_setpoints
+from zuav.models.autopilot import MODE_NAMES, Event, sample_setpoints
+from zuav.models.commands import Geofence, check_command
 from zuav.models.estimator import INNOVATION_NAMES
 from zuav.models.propagation import Emission
 from zuav.runtime.metrics import vehicle_summaries
@@ -76,6 +77,8 @@ class UavAgent(BusAgent):
         self.stack = VehicleStack(scenario, mine)
         self.scenario = scenario
         self._commands: collections.deque = collections.deque()
+        self.geofence = Geofence()
+        self._rejected_reasons: set[str] = set()
         # the last few emissions per emitter key, (t, emission): an emitter may already publish its next
         # step's emission while this agent still reads the previous one
         self._air: dict[str, collections.deque[tuple[float, Emission]]] = {}
@@ -114,13 +117,23 @@ class UavAgent(BusAgent):
         return vehicle_effects(self.scenario, st.ids, t, st.state[:, 0:3], emissions)
 
     def _apply_commands(self) -> None:
+        """Commands pass the vehicle's checks (zuav.models.commands) before the autopilot sees them; a
+        rejected one becomes a command_rejected event (once per reason) and is counted."""
         ap, t = self.stack.autopilot, self.stack.t
+        key = keys.cmd(self.world, self.vid)
         while self._commands:
             c = self._commands.popleft()
-            try:
-                ap.command(0, t, c.kind, target=c.target_enu, altitude=c.altitude, waypoints=c.waypoints)
-            except (ValueError, TypeError) as e:
-                self.rejections.reject(keys.cmd(self.world, self.vid), f"command {c.kind}: {e}")
+            reason = check_command(c.kind, c.target_enu, c.altitude, c.waypoints, ap.home[0], self.geofence)
+            if reason is None:
+                try:
+                    ap.command(0, t, c.kind, target=c.target_enu, altitude=c.altitude, waypoints=c.waypoints)
+                    continue
+                except Exception as e:  # noqa: BLE001 - no command may stop the vehicle's step
+                    reason = f"{type(e).__name__}: {e}"
+            self.rejections.reject(key, f"command {c.kind}: {reason}")
+            if reason not in self._rejected_reasons:
+                self._rejected_reasons.add(reason)
+                ap.events.append(Event(t, 0, "command_rejected", f"{c.kind}: {reason}"))
 
     # -- stepping --------------------------------------------------------------------------------
     def on_step(self, req: m.StepRequest) -> None:

@@ -195,3 +195,32 @@ def test_replay_reads_a_killed_recorders_file_and_refuses_what_is_not_a_recordin
         load(bad)
     with pytest.raises(ReplayError, match="no such recording"):
         load(tmp_path / "missing.mcap")
+
+
+def test_schema_valid_but_absurd_commands_are_rejected_with_events_and_the_mission_is_flown(procs, tmp_path):
+    """issue #7: {"kind": "goto"} used to raise inside the step and stop the world."""
+    import zenoh
+
+    from zuav.bus.session import open_session
+
+    world, scn, ep, agents = start_world(procs, tmp_path, vehicles=1, duration=15.0)
+    assert agents["uav/1"].wait_for_line("joined world", 30)
+    session = open_session([ep])
+    hostile = [b'{"kind": "goto"}', b'{"kind": "goto", "target_enu": [1e9, 0, 10]}',
+               b'{"kind": "goto", "target_enu": [5, 5, -20]}', b'{"kind": "mission", "waypoints": []}']
+    enc = zenoh.Encoding("application/json;zuav.Command")
+    for payload in hostile:
+        session.put(f"zuav/{world}/uav/1/cmd", payload, encoding=enc)
+    clock = procs.start("clock", "clock", "--scenario", scn, "--expect", "recorder/0", "--connect", ep)
+    assert clock.wait(120) == 0, clock.output
+    session.close()
+    assert agents["uav/1"].stop() == 0
+    assert agents["recorder"].stop() == 0
+    _, msgs = read_mcap(tmp_path / "r.mcap")
+    summary = [json.loads(m.data) for t, _, _, m in msgs if t.endswith("uav/1/summary")][0]
+    assert summary["mission_complete"] and summary["rejected_messages"] == len(hostile)
+    rejected = [json.loads(m.data)["detail"] for t, _, _, m in msgs if t.endswith("event/uav/1")
+                and json.loads(m.data)["kind"] == "command_rejected"]
+    assert len(rejected) == len(hostile)
+    assert any("missing" in r for r in rejected) and any("geofence" in r for r in rejected)
+    assert any("below the minimum" in r for r in rejected) and any("no waypoints" in r for r in rejected)
