@@ -120,6 +120,14 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def _cmdline(pid: int) -> str | None:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return None
+
+
 class ProcessTree:
     """Every process a test's orchestrator started, by pid (with its start time, so a reused pid is
     never mistaken for ours), watched from the outside while it runs. Nothing is found by pattern."""
@@ -141,21 +149,20 @@ class ProcessTree:
         while todo:
             pid = todo.pop()
             for c in _children(pid):
-                if c not in self.seen:
-                    st = _start_time(c)
-                    try:
-                        with open(f"/proc/{c}/cmdline", "rb") as f:
-                            cmd = f.read().replace(b"\0", b" ").decode(errors="replace")
-                    except OSError:
-                        continue
-                    if st is not None:
-                        self.seen[c] = (st, cmd)
+                st = _start_time(c)
+                if st is None:
+                    continue
+                # re-read the command line every time: a child caught between fork and exec still
+                # shows its parent's
+                cmd = _cmdline(c)
+                if cmd is not None and (c not in self.seen or self.seen[c][0] == st):
+                    self.seen[c] = (st, cmd)
                 todo.append(c)
 
     def find(self, text: str) -> list[int]:
         """Our processes whose command line contains text."""
         self.scan()
-        return [pid for pid, (_, cmd) in self.seen.items() if text in cmd and self._alive(pid)]
+        return [pid for pid, (_, cmd) in list(self.seen.items()) if text in cmd and self._alive(pid)]
 
     def _alive(self, pid: int) -> bool:
         st = _start_time(pid)

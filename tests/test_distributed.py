@@ -86,7 +86,11 @@ def test_a_uav_killed_during_zuav_run_is_named_and_nothing_is_left_behind(tmp_pa
 
 
 def _killed_uav_checks(p, lines, scn, out):
-    time.sleep(2.0)
+    deadline = time.monotonic() + 30.0
+    rec = out / "run.mcap"
+    # the world has stepped a while: the recording is growing past a few hundred messages
+    while not (rec.exists() and rec.stat().st_size > 100_000) and time.monotonic() < deadline:
+        time.sleep(0.1)
     pids = p.tree.find(f"zuav.cli uav --id 2 --scenario {scn}")
     assert pids, "".join(lines)
     os.kill(pids[0], signal.SIGKILL)
