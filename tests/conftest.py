@@ -52,6 +52,26 @@ def demo_runs(tmp_path_factory):
     return runs
 
 
+def assert_truth_equals_batch(recording, timeseries, world: str) -> int:
+    """Every truth sample a distributed run recorded at a time the batch time series also has is
+    bit-equal to it (position and velocity). Returns the fewest samples compared for one vehicle."""
+    import json
+
+    series = payloads_by_channel(recording)
+    fewest = None
+    for i, vid in enumerate(timeseries["vehicle_ids"]):
+        truth = {t: json.loads(d) for t, d in series[f"zuav/{world}/uav/{vid}/truth"]}
+        compared = 0
+        for j, t in enumerate(timeseries["t"]):
+            row = truth.get(int(round(t * 1e9)))
+            if row is not None:
+                assert row["pos_enu"] == timeseries["truth_pos"][j, i].tolist(), (vid, t)
+                assert row["vel_enu"] == timeseries["truth_vel"][j, i].tolist(), (vid, t)
+                compared += 1
+        fewest = compared if fewest is None else min(fewest, compared)
+    return fewest or 0
+
+
 def assert_same_recording(a, b):
     """Two recordings hold the same payloads, channel by channel, in the same order."""
     pa, pb = payloads_by_channel(a), payloads_by_channel(b)

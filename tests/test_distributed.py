@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from conftest import assert_same_recording, payloads_by_channel, start_zuav_run, stop_orchestrator
+from conftest import assert_same_recording, assert_truth_equals_batch, payloads_by_channel, start_zuav_run, stop_orchestrator
 from procs import ProcessTree, small_scenario, unique_world
 from zuav.runtime.batch import run_batch
 from zuav.scenario import load_scenario
@@ -47,17 +47,7 @@ def test_distributed_trajectories_equal_the_batch_runtime(demo_runs, tmp_path):
     _, out = demo_runs[0]
     run_batch(load_scenario("scenarios/demo.toml"), tmp_path, quiet=True)
     ts = np.load(tmp_path / "timeseries.npz")
-    series = payloads_by_channel(out / "run.mcap")
-    for i, vid in enumerate(ts["vehicle_ids"]):
-        truth = {t: json.loads(d) for t, d in series[f"zuav/demo/uav/{vid}/truth"]}
-        compared = 0
-        for j, t in enumerate(ts["t"]):
-            t_ns = int(round(t * 1e9))
-            if t_ns in truth:
-                assert truth[t_ns]["pos_enu"] == ts["truth_pos"][j, i].tolist()
-                assert truth[t_ns]["vel_enu"] == ts["truth_vel"][j, i].tolist()
-                compared += 1
-        assert compared >= 450
+    assert assert_truth_equals_batch(out / "run.mcap", ts, "demo") >= 450
 
 
 def test_two_routers_with_agents_split_between_them_give_the_same_recording(procs, tmp_path, demo_runs):

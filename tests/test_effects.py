@@ -78,7 +78,9 @@ def test_jammer_power_at_the_antenna_lowers_cn0_inflates_eph_and_the_innovation_
     eff.gnss_jam_power_dbm[:] = -95.0
     for _ in range(100):
         st.step(eff)
-    g = st.readings.get("gnss") or st.gnss.solve(st.state[:, 0:3], st.state[:, 6:9], eff.gnss_jam_power_dbm)
+    while "gnss" not in st.readings:
+        st.step(eff)
+    g = st.readings["gnss"]
     assert 0 < g.satellites_used[0] < 12
     assert g.eph_m[0] > 0.5
     assert st.ekf.innov_var[0, C_GNSS_POS] > clean_var
@@ -160,8 +162,8 @@ def test_sound_at_the_gyros_resonance_injects_an_aliased_tone_and_off_resonance_
         gyro.append(st.readings["imu"].gyro[0, 0] - st.imu.gyro_bias[0, 0] - st.mean_rates[0, 0])
     spectrum = np.abs(np.fft.rfft(np.array(gyro) - np.mean(gyro)))
     freqs = np.fft.rfftfreq(len(gyro), st.dt)
-    assert abs(freqs[np.argmax(spectrum)] - f_alias % (1 / st.dt)) < 1.0 or abs(
-        freqs[np.argmax(spectrum)] - (1 / st.dt - f_alias % (1 / st.dt))) < 1.0
+    # the tone the IMU's sampling produced, seen again at the stack's 250 Hz
+    assert freqs[np.argmax(spectrum)] == pytest.approx(aliased_hz(f_alias, 1 / st.dt), abs=1.0)
     far = effects_at([Emission("s", "acoustic", "tone", tone.pos_enu, spl_1m_db=120.0, freq_hz=5000.0)],
                      st.state[:, 0:3])
     assert acoustic_gyro_amplitude(p, far.imu_acoustic_spl_db, far.imu_acoustic_freq_hz)[0] < 0.05
@@ -235,7 +237,7 @@ def test_batch_emitters_act_only_within_their_time_and_range():
 
 
 def test_emissions_reach_a_uav_agent_from_air_messages_and_give_the_batch_truth(tmp_path):
-    from conftest import payloads_by_channel, zuav_run
+    from conftest import assert_truth_equals_batch, payloads_by_channel, zuav_run
     from procs import unique_world
 
     world = unique_world("fx")
@@ -250,13 +252,6 @@ def test_emissions_reach_a_uav_agent_from_air_messages_and_give_the_batch_truth(
     assert len(series[f"zuav/{world}/air/rf/ppd"]) == int(8.0 * 25)
     gnss1 = [json.loads(d) for _, d in series[f"zuav/{world}/uav/1/sensor/gnss"]]
     assert min(g["satellites_used"] for g in gnss1 if g["t"] > 3.5) < 12  # the jammer acted through the bus
-    for i, vid in enumerate(ts["vehicle_ids"]):
-        truth = {t: json.loads(d) for t, d in series[f"zuav/{world}/uav/{vid}/truth"]}
-        compared = 0
-        for j, t in enumerate(ts["t"]):
-            t_ns = int(round(t * 1e9))
-            if t_ns in truth:
-                assert truth[t_ns]["pos_enu"] == ts["truth_pos"][j, i].tolist(), (vid, t)
-                compared += 1
-        assert compared >= 35  # truth every 40 ms, time series every 100 ms: common every 200 ms
+    # truth every 40 ms, time series every 100 ms: common every 200 ms
+    assert assert_truth_equals_batch(tmp_path / "dist" / "run.mcap", ts, world) >= 35
     assert "test_ratio" in ts.files and len(INNOVATION_NAMES) == ts["test_ratio"].shape[2]

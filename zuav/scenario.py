@@ -10,6 +10,9 @@ from typing import Literal
 
 import msgspec
 
+from zuav.models.effects import FAULT_DIMS
+from zuav.models.wind import TURBULENCE_W20_M_S
+
 
 class ScenarioError(ValueError):
     """A scenario file is unreadable or invalid; the message names the file, the field and the problem."""
@@ -83,8 +86,6 @@ class Fault(msgspec.Struct, forbid_unknown_fields=True):
 
 
 def turbulence_w20(scn: "Scenario") -> float:
-    from zuav.models.wind import TURBULENCE_W20_M_S
-
     t = scn.turbulence
     return TURBULENCE_W20_M_S[t] if isinstance(t, str) else float(t)
 
@@ -126,8 +127,6 @@ def _check(scn: Scenario, where: str) -> None:
         fail("timing.physics_hz", f"{t.physics_hz} Hz must be a positive multiple of 50 (sensor rates divide it)")
     if len(scn.wind) != 3:
         fail("wind", f"expected [east, north, up] in m/s, got {len(scn.wind)} values")
-    from zuav.models.wind import TURBULENCE_W20_M_S
-
     if isinstance(scn.turbulence, str) and scn.turbulence not in TURBULENCE_W20_M_S:
         fail("turbulence", f"{scn.turbulence!r}: expected one of {', '.join(TURBULENCE_W20_M_S)} or W20 in m/s")
     if not isinstance(scn.turbulence, str) and not 0.0 <= scn.turbulence <= 40.0:
@@ -157,8 +156,6 @@ def _check(scn: Scenario, where: str) -> None:
 
 
 def _check_attacks(scn: Scenario, fail) -> None:
-    from zuav.models.effects import FAULT_DIMS
-
     names: set[str] = set()
     for i, e in enumerate(scn.emitters):
         here = f"emitters[{i}]"

@@ -9,6 +9,9 @@ received in step k; :class:`BatchWorld` does it in-process, so both runtimes com
 
 from __future__ import annotations
 
+import dataclasses
+
+import msgspec
 import numpy as np
 
 from zuav.attacks.emitters import ScheduledEmitter
@@ -17,13 +20,21 @@ from zuav.models.propagation import Emission, effects_at
 from zuav.scenario import Emitter, Scenario
 
 
+_EMISSION_FIELDS = {f.name for f in dataclasses.fields(Emission)}
+
+
+def _emission(medium: str, values: dict) -> Emission:
+    """An Emission from same-named fields (lists become tuples; fields Emission lacks are dropped)."""
+    kw = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items() if k in _EMISSION_FIELDS}
+    kw.setdefault("kind", "tone")
+    return Emission(medium=medium, **kw)
+
+
 def emission_template(e: Emitter) -> Emission:
-    return Emission(emitter=e.id, medium=e.medium, kind=e.kind, pos_enu=tuple(e.pos), eirp_dbm=e.eirp_dbm,
-                    center_hz=e.center_hz, bandwidth_hz=e.bandwidth_hz,
-                    spoof_pos_offset_enu=tuple(e.spoof_pos_offset_enu),
-                    spoof_vel_offset_enu=tuple(e.spoof_vel_offset_enu), spl_1m_db=e.spl_1m_db, freq_hz=e.freq_hz,
-                    power_w=e.power_w, divergence_rad=e.divergence_rad, pattern_vel_enu=tuple(e.pattern_vel_enu),
-                    radius_m=e.radius_m)
+    values = msgspec.structs.asdict(e)
+    values["emitter"], values["pos_enu"] = values.pop("id"), values.pop("pos")
+    values.pop("medium")
+    return _emission(e.medium, values)
 
 
 def scenario_emitters(scn: Scenario) -> list[ScheduledEmitter]:
@@ -68,34 +79,22 @@ class BatchWorld:
         self._pending = [e.emission(t) for e in self.emitters]
 
 
-# -- the air on the bus: emissions to and from their messages ----------------------------------------
-def emission_from_message(msg) -> Emission:
+# -- the air on the bus: emissions to and from their messages (fields share their names) -------------
+def _air_messages() -> dict[str, type]:
     from zuav.bus import messages as m
 
-    if isinstance(msg, m.RfEmission):
-        return Emission(emitter=msg.emitter, medium="rf", kind=msg.kind, pos_enu=tuple(msg.pos_enu), active=msg.active,
-                        eirp_dbm=msg.eirp_dbm, center_hz=msg.center_hz, bandwidth_hz=msg.bandwidth_hz,
-                        spoof_pos_offset_enu=tuple(msg.spoof_pos_offset_enu),
-                        spoof_vel_offset_enu=tuple(msg.spoof_vel_offset_enu))
-    if isinstance(msg, m.AcousticEmission):
-        return Emission(emitter=msg.emitter, medium="acoustic", kind="tone", pos_enu=tuple(msg.pos_enu),
-                        active=msg.active, spl_1m_db=msg.spl_1m_db, freq_hz=msg.freq_hz)
-    if isinstance(msg, m.OpticalEmission):
-        return Emission(emitter=msg.emitter, medium="optical", kind=msg.kind, pos_enu=tuple(msg.pos_enu),
-                        active=msg.active, power_w=msg.power_w, divergence_rad=msg.divergence_rad,
-                        pattern_vel_enu=tuple(msg.pattern_vel_enu), radius_m=msg.radius_m)
+    return {"rf": m.RfEmission, "acoustic": m.AcousticEmission, "optical": m.OpticalEmission}
+
+
+def emission_from_message(msg) -> Emission:
+    for medium, cls in _air_messages().items():
+        if isinstance(msg, cls):
+            return _emission(medium, msgspec.structs.asdict(msg))
     raise TypeError(f"not an emission message: {type(msg).__name__}")
 
 
 def message_from_emission(e: Emission, t: float):
-    from zuav.bus import messages as m
-
-    common = dict(t=t, emitter=e.emitter, active=e.active, pos_enu=list(e.pos_enu))
-    if e.medium == "rf":
-        return m.RfEmission(**common, kind=e.kind, eirp_dbm=e.eirp_dbm, center_hz=e.center_hz,
-                            bandwidth_hz=e.bandwidth_hz, spoof_pos_offset_enu=list(e.spoof_pos_offset_enu),
-                            spoof_vel_offset_enu=list(e.spoof_vel_offset_enu))
-    if e.medium == "acoustic":
-        return m.AcousticEmission(**common, spl_1m_db=e.spl_1m_db, freq_hz=e.freq_hz)
-    return m.OpticalEmission(**common, kind=e.kind, power_w=e.power_w, divergence_rad=e.divergence_rad,
-                             pattern_vel_enu=list(e.pattern_vel_enu), radius_m=e.radius_m)
+    cls = _air_messages()[e.medium]
+    kw = {f: list(getattr(e, f)) if isinstance(getattr(e, f), tuple) else getattr(e, f)
+          for f in cls.__struct_fields__ if f != "t"}
+    return cls(t=t, **kw)

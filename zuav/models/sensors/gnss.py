@@ -129,29 +129,20 @@ class GnssReceiver:
 
     def measure(self, truth: Truth, effects: Effects) -> GnssFix:
         """One epoch from the true position and velocity and the RF at the antenna."""
+        p = self.params
         pos_enu, vel_enu = truth.pos_enu, truth.vel_enu
-        spoofed = np.zeros(pos_enu.shape[0], dtype=bool)
+        n = pos_enu.shape[0]
+        cn0 = np.broadcast_to(self.cn0_nominal, (n, self.cn0_nominal.size)).copy()
+        spoofed = np.zeros(n, dtype=bool)
         if effects.gnss_spoofed:
             ratio = effects.gnss_spoof_power_dbm - GPS_L1_CA_MIN_POWER_DBM
             spoofed = ratio >= SPOOF_CAPTURE_RATIO_DB
-            if spoofed.any():
+            if spoofed.any():  # the counterfeit solution, at the counterfeit's stronger C/N0
                 pos_enu = pos_enu + np.where(spoofed[:, None], effects.gnss_spoof_pos_offset_enu, 0.0)
                 vel_enu = vel_enu + np.where(spoofed[:, None], effects.gnss_spoof_vel_offset_enu, 0.0)
-        return self.solve(pos_enu, vel_enu, effects.gnss_jam_power_dbm if effects.gnss_jammed else None,
-                          effects, spoofed)
-
-    def solve(self, pos_enu: np.ndarray, vel_enu: np.ndarray, jammer_power_dbm: np.ndarray | None = None,
-              effects: Effects | None = None, spoofed: np.ndarray | None = None) -> GnssFix:
-        """One epoch for the signals' position/velocity. jammer_power_dbm (N,): in-band jammer power
-        received at each antenna, if any."""
-        p = self.params
-        n = pos_enu.shape[0]
-        cn0 = np.broadcast_to(self.cn0_nominal, (n, self.cn0_nominal.size)).copy()
-        if spoofed is not None and spoofed.any():
-            gain = effects.gnss_spoof_power_dbm - GPS_L1_CA_MIN_POWER_DBM
-            cn0 = np.where(spoofed[:, None], cn0 + gain[:, None], cn0)
-        if jammer_power_dbm is not None:
-            jn0 = np.asarray(jammer_power_dbm, float)[:, None] - p.noise_density_dbm_hz
+                cn0 = np.where(spoofed[:, None], cn0 + ratio[:, None], cn0)
+        if effects.gnss_jammed:
+            jn0 = effects.gnss_jam_power_dbm[:, None] - p.noise_density_dbm_hz
             cn0 = effective_cn0_dbhz(cn0, jn0, p.jammer_q)
         self.tracked = (cn0 >= p.track_threshold_dbhz) & (self.tracked | (cn0 >= p.acquire_threshold_dbhz))
         used = self.tracked.sum(axis=1)
@@ -172,7 +163,7 @@ class GnssReceiver:
         noisy[:, 2] += w[:, 2] * safe_v
         vel = vel_enu + w[:, 3:6] * np.where(has_fix, sigma_vel, 0.0)[:, None]
         present = np.ones(n, dtype=bool)
-        fault = effects.fault("gnss") if effects is not None else None
+        fault = effects.fault("gnss")
         if fault is not None or self.faults.tracking:
             values, present = self.faults.apply(fault, np.concatenate([noisy, vel], axis=1), present)
             noisy, vel = values[:, 0:3], values[:, 3:6]
@@ -184,5 +175,5 @@ class GnssReceiver:
             eph_m=np.where(has_fix, sigma_h, big), epv_m=np.where(has_fix, sigma_v, big),
             sacc_m_s=np.where(has_fix, sigma_vel, big), hdop=hdop, vdop=vdop, cn0_dbhz=cn0,
             present=present,
-            spoofed=spoofed if spoofed is not None else np.zeros(n, dtype=bool),
+            spoofed=spoofed,
         )
