@@ -22,6 +22,7 @@ class EmitterAgent(BusAgent):
             raise ScenarioError(f"{scenario.source or scenario.name}: emitters: no emitter with id {emitter_id!r} "
                                 f"(ids: {ids})")
         super().__init__(session, world, "emitter", emitter_id, **kw)
+        self.step_dt = 1.0 / scenario.timing.autopilot_hz
         self.emitter = mine[0]
         self.key = keys.air(world, self.emitter.template.medium, emitter_id)
         self.start()

@@ -72,6 +72,7 @@ class UavAgent(BusAgent):
             raise ScenarioError(f"{scenario.source or scenario.name}: vehicles: no vehicle with id {vehicle_id} "
                                 f"(ids: {ids})")
         super().__init__(session, world, "uav", vehicle_id, **kw)
+        self.step_dt = 1.0 / scenario.timing.autopilot_hz
         warm_up()  # before the clock can see this agent: no kernel compiles inside a step
         self.vid = vehicle_id
         self.stack = VehicleStack(scenario, mine)
@@ -147,15 +148,17 @@ class UavAgent(BusAgent):
             raise RuntimeError(f"out of step: asked to step from t={req.t:.6f} s but this vehicle is at {st.t:.6f} s")
         self._apply_commands()
         n = int(round(req.dt / st.dt))
-        latest: dict[str, object] = {}
+        last: dict[str, tuple[float, object]] = {}
 
         def collect(stack: VehicleStack) -> None:  # the latest delivered sample of each sensor
             for kind, reading in stack.readings.items():
                 if reading.present[0]:
-                    latest[kind] = SENSOR_MESSAGES[kind](reading, stack.t, self.vid)
+                    last[kind] = (stack.t, reading)
 
         effects = self._effects(st.t, req.dt)
         st.run(n, effects, collect)
+        # readings are converted once, after the step (the IMU's arrays hold its last sample until then)
+        latest = {kind: SENSOR_MESSAGES[kind](reading, t, self.vid) for kind, (t, reading) in last.items()}
         self.publish_state(latest)
 
     def publish_state(self, latest: dict) -> None:

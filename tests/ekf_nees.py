@@ -54,3 +54,42 @@ def nees_run(moving: bool, n: int = 20, seconds: float = 40.0, seed: int = 5, pa
 
     st.run(int(seconds * scn.timing.physics_hz), observe=observe)
     return np.array(out)  # (samples, vehicles)
+
+
+BLOCKS = {"position": slice(0, 3), "velocity": slice(3, 6), "attitude": slice(6, 9), "gyro_bias": slice(9, 12),
+          "accel_bias": slice(12, 15)}
+CONDITIONS = ("parked", "hovering", "flying", "wind")
+
+
+def nees_blocks(condition: str, n: int = 24, seconds: float = 30.0, seed: int = 1, params=None):
+    """NEES per error-state block, (samples, vehicles, blocks), every 0.1 s after 5 s.
+
+    condition: parked on the ground, hovering at 8 m, flying a mission, or flying it in 7 m/s of wind
+    with Dryden turbulence. Every vehicle is an independent Monte Carlo run (its own noise streams).
+    """
+    vehicles = []
+    for i in range(n):
+        x, y = 12.0 * (i % 6), 12.0 * (i // 6)
+        mission = [[x + 15, y, 8.0], [x + 15, y + 15, 10.0], [x, y, 8.0]] if condition in ("flying", "wind") else []
+        vehicles.append(Vehicle(id=i + 1, start=[x, y, 0.0], takeoff_time_s=1e9 if condition == "parked" else 2.0,
+                                takeoff_alt_m=8.0, mission=mission))
+    windy = condition == "wind"
+    scn = Scenario(name="nees", duration_s=seconds, vehicles=vehicles, seed=seed,
+                   wind=[7.0, 0.0, 0.0] if windy else [0.0, 0.0, 0.0], turbulence=7.0 if windy else "none")
+    st = VehicleStack(scn, ekf_params=params or matched_ekf_params(1.0 / scn.timing.physics_hz))
+    out = []
+
+    def observe(s):
+        if s.k % 25 == 0 and s.t > 5.0:
+            e = s.ekf
+            err = np.concatenate([
+                s.state[:, 0:3] - e.pos, s.state[:, 6:9] - e.vel, attitude_error(s.rot, e.rot),
+                s.imu.gyro_bias - e.gyro_bias, s.imu.accel_bias - e.accel_bias], axis=1)
+            row = []
+            for b in BLOCKS.values():
+                eb = err[:, b]
+                row.append(np.einsum("ni,nij,nj->n", eb, np.linalg.inv(e.cov[:, b, b]), eb))
+            out.append(np.stack(row, axis=1))
+
+    st.run(int(seconds * scn.timing.physics_hz), observe=observe)
+    return np.array(out)

@@ -255,3 +255,27 @@ def test_emissions_reach_a_uav_agent_from_air_messages_and_give_the_batch_truth(
     # truth every 40 ms, time series every 100 ms: common every 200 ms
     assert assert_truth_equals_batch(tmp_path / "dist" / "run.mcap", ts, world) >= 35
     assert "test_ratio" in ts.files and len(INNOVATION_NAMES) == ts["test_ratio"].shape[2]
+
+
+def test_a_vehicles_fault_does_not_depend_on_the_other_vehicles_faults_in_a_batch():
+    """Batch == single vehicle also under faults: vehicle 2's stuck baro, from its own onset, is the same
+    whether vehicle 1 (in the same batch) had a fault long before or it flies alone."""
+    scn = hover_scenario(2, seed=5, takeoff_time_s=1e9)
+    pair = VehicleStack(scn)
+    alone = VehicleStack(scn, [scn.vehicles[1]])
+    early = Effects.none(2)
+    early.set_fault("baro", 0, "noise", value=5.0)
+    both = Effects.none(2)
+    both.set_fault("baro", 0, "noise", value=5.0)
+    both.set_fault("baro", 1, "stuck")
+    mine = Effects.none(1)
+    mine.set_fault("baro", 0, "stuck")
+    got_pair, got_alone = [], []
+    for k in range(1500):
+        pair.step(early if k < 700 else both)
+        alone.step(None if k < 700 else mine)
+        if "baro" in pair.readings:
+            got_pair.append(pair.readings["baro"].pressure_pa[1])
+            got_alone.append(alone.readings["baro"].pressure_pa[0])
+    assert got_pair == got_alone
+    assert len(set(got_pair[-100:])) == 1  # and it is stuck

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -23,13 +24,31 @@ def _load(path: str, args: argparse.Namespace):
 
 
 def _stop_event() -> threading.Event:
+    """Set on SIGINT/SIGTERM, or when the orchestrator that started this process is gone; from then on
+    the process has SHUTDOWN_GRACE_S to finish."""
     stop = threading.Event()
 
     def handler(signum, frame):
+        if not stop.is_set():
+            _exit_deadline()
         stop.set()
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+    parent = os.environ.get("ZUAV_ORCHESTRATOR_PID")
+    if parent and parent.isdigit():
+        def watch_parent() -> None:
+            while not stop.wait(0.5):
+                if os.getppid() != int(parent):  # re-parented: the orchestrator died, even by SIGKILL
+                    if not stop.is_set():
+                        _exit_deadline()
+                    stop.set()
+                    try:
+                        print("zuav: the orchestrator is gone; stopping", file=sys.stderr, flush=True)
+                    except OSError:  # its end of our output pipe is gone with it
+                        pass
+
+        threading.Thread(target=watch_parent, daemon=True).start()
     return stop
 
 
@@ -124,6 +143,27 @@ def _run_agent(args: argparse.Namespace, make_agent, on_close=None) -> int:
     return 0
 
 
+SHUTDOWN_GRACE_S = 8.0  # [D] time to close the bus and finalise files once told to stop
+
+
+def _exit_deadline() -> None:
+    """Leave by force if a clean shutdown hangs (a publisher blocked on a router that died with the
+    orchestrator, say): a process told to stop is gone within SHUTDOWN_GRACE_S."""
+    def force() -> None:
+        try:
+            print(f"zuav: shutdown took longer than {SHUTDOWN_GRACE_S:.0f} s; exiting", file=sys.stderr, flush=True)
+        except OSError:
+            pass
+        os._exit(EXIT_SHUTDOWN_HUNG)
+
+    t = threading.Timer(SHUTDOWN_GRACE_S, force)
+    t.daemon = True
+    t.start()
+
+
+EXIT_SHUTDOWN_HUNG = 4
+
+
 def cmd_uav(args: argparse.Namespace) -> int:
     from zuav.agents.uav import UavAgent
 
@@ -216,6 +256,32 @@ def cmd_clock(args: argparse.Namespace) -> int:
     finally:
         clock.close()
         session.close()
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    from zuav.recording.repair import RepairError, readable, repair
+
+    src = Path(args.input)
+    if not src.is_file():
+        print(f"zuav recover: {src}: no such file", file=sys.stderr)
+        return 2
+    in_place = args.output is None
+    dst = src.with_name(src.name + ".recovering") if in_place else Path(args.output)
+    try:
+        rep = repair(src, dst)
+    except RepairError as e:
+        print(f"zuav recover: {e}", file=sys.stderr)
+        return 2
+    if in_place:  # keep the damaged original next to the repaired file
+        src.replace(src.with_name(src.name + ".damaged"))
+        dst.replace(src)
+        dst = src
+    state = "was complete" if rep.complete else "was unfinished"
+    print(f"{dst}: {rep.messages} messages on {rep.channels} channels, {rep.schemas} schemas, "
+          f"{rep.attachments} attachments ({args.input} {state}"
+          + (f"; {rep.skipped_chunks} damaged chunks skipped" if rep.skipped_chunks else "") + ")"
+          + ("" if readable(dst) else "; WARNING: the result is still not readable"), flush=True)
+    return 0
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -343,6 +409,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=1.0, help="with --realtime: sim seconds per wall second")
     bus(p)
     p.set_defaults(func=cmd_clock)
+
+    p = sub.add_parser("recover", help="turn an unfinished recording (a killed recorder's) into a standard MCAP file")
+    p.add_argument("input", metavar="IN.mcap")
+    p.add_argument("output", metavar="OUT.mcap", nargs="?", help="default: repair IN in place (IN.damaged kept)")
+    p.set_defaults(func=cmd_recover)
 
     p = sub.add_parser("replay", help="publish a recording back onto the bus")
     p.add_argument("file", metavar="FILE.mcap")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from importlib import resources
@@ -47,6 +48,15 @@ class Vehicle(msgspec.Struct, forbid_unknown_fields=True):
     takeoff_alt_m: float | None = None  # default: the first waypoint's altitude
     mission: list[list[float]] = []
     mission_end: Literal["land", "rtl", "hold"] = "land"
+
+
+class GeofenceSpec(msgspec.Struct, forbid_unknown_fields=True):
+    """``[geofence]``, relative to each vehicle's start (zuav.models.commands.Geofence)."""
+
+    max_horizontal_m: float = 1000.0  # like PX4 GF_MAX_HOR_DIST (PX4's default 0 = off)
+    max_altitude_m: float = 120.0  # like PX4 GF_MAX_VER_DIST; 120 m AGL, the EU/US open-category ceiling
+    min_altitude_m: float = 1.0  # [D]
+    max_waypoints: int = 500  # [D]
 
 
 class Emitter(msgspec.Struct, forbid_unknown_fields=True):
@@ -102,6 +112,7 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True):
     # Dryden turbulence intensity: a name (none, light, moderate, severe: W20 = 0, 15, 30, 45 kt) or
     # W20 itself, the wind speed at 20 ft in m/s (zuav.models.wind)
     turbulence: str | float = "none"
+    geofence: GeofenceSpec = msgspec.field(default_factory=GeofenceSpec)
     emitters: list[Emitter] = []
     faults: list[Fault] = []
     source: str = ""  # where it was loaded from (not a TOML field users set)
@@ -109,16 +120,60 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True):
 
 _NAME = re.compile(r"^[A-Za-z0-9_-]+$")
 
+# Bounds a scenario must stay inside ([D]: what one machine can run, and what is physical)
+MAX_DURATION_S = 86_400.0  # one day of simulated time
+MAX_VEHICLES = 10_000
+MAX_MEMORY_BYTES = 8 * 2**30  # the batch runtime's time series and vehicle state
+BYTES_PER_VEHICLE = 40_000  # the stack's state per vehicle (noise buffers, fault memory, covariance)
+BYTES_PER_SAMPLE = 820  # one vehicle's row of every time-series field
+MAX_COORDINATE_M = 100_000.0  # ENU positions (the local tangent plane is good to ~100 km)
+MAX_WIND_M_S = 50.0
+
+
+def _non_finite(obj, path: str = ""):
+    """The first field (path) of a decoded scenario holding a NaN or an infinity, or None."""
+    if isinstance(obj, float):
+        return None if math.isfinite(obj) else path
+    if isinstance(obj, list):
+        for i, x in enumerate(obj):
+            bad = _non_finite(x, f"{path}[{i}]")
+            if bad is not None:
+                return bad
+    if isinstance(obj, msgspec.Struct):
+        for f in obj.__struct_fields__:
+            bad = _non_finite(getattr(obj, f), f"{path}.{f}" if path else f)
+            if bad is not None:
+                return bad
+    return None
+
+
+def memory_estimate_bytes(scn: "Scenario") -> int:
+    """What the batch runtime will hold for this scenario (state plus the time series)."""
+    samples = int(scn.duration_s * scn.timing.log_hz) + 1
+    return len(scn.vehicles) * (BYTES_PER_VEHICLE + samples * BYTES_PER_SAMPLE)
+
 
 def _check(scn: Scenario, where: str) -> None:
     def fail(field: str, msg: str):
         raise ScenarioError(f"{where}: {field}: {msg}")
 
+    bad = _non_finite(scn)
+    if bad is not None:
+        fail(bad, "must be a finite number (not nan or inf)")
     if not _NAME.match(scn.name):
         fail("name", f"{scn.name!r} must use only letters, digits, '_' and '-' (it becomes a bus key)")
-    if not scn.duration_s > 0:
-        fail("duration_s", f"must be positive, got {scn.duration_s}")
+    if not 0 < scn.duration_s <= MAX_DURATION_S:
+        fail("duration_s", f"must be in (0, {MAX_DURATION_S:.0f}] s, got {scn.duration_s}")
+    o = scn.origin
+    if not -90.0 <= o.lat_deg <= 90.0:
+        fail("origin.lat_deg", f"{o.lat_deg} is not a latitude (-90..90)")
+    if not -180.0 <= o.lon_deg <= 180.0:
+        fail("origin.lon_deg", f"{o.lon_deg} is not a longitude (-180..180)")
+    if not -500.0 <= o.alt_m <= 9000.0:
+        fail("origin.alt_m", f"{o.alt_m} m is outside -500..9000 m (the barometer's standard atmosphere)")
     t = scn.timing
+    if not 50 <= t.physics_hz <= 2000:
+        fail("timing.physics_hz", f"{t.physics_hz} Hz must be in 50..2000")
     for fld in ("autopilot_hz", "log_hz"):
         rate = getattr(t, fld)
         if rate <= 0 or t.physics_hz % rate:
@@ -127,12 +182,28 @@ def _check(scn: Scenario, where: str) -> None:
         fail("timing.physics_hz", f"{t.physics_hz} Hz must be a positive multiple of 50 (sensor rates divide it)")
     if len(scn.wind) != 3:
         fail("wind", f"expected [east, north, up] in m/s, got {len(scn.wind)} values")
+    if math.hypot(*scn.wind) > MAX_WIND_M_S:
+        fail("wind", f"{math.hypot(*scn.wind):.1f} m/s is beyond {MAX_WIND_M_S:.0f} m/s")
+    g = scn.geofence
+    if not 0 < g.max_horizontal_m <= MAX_COORDINATE_M:
+        fail("geofence.max_horizontal_m", f"must be in (0, {MAX_COORDINATE_M:.0f}] m")
+    if not 0 <= g.min_altitude_m < g.max_altitude_m <= 10_000.0:
+        fail("geofence", "needs 0 <= min_altitude_m < max_altitude_m <= 10000 m")
+    if not 1 <= g.max_waypoints <= 100_000:
+        fail("geofence.max_waypoints", "must be in 1..100000")
     if isinstance(scn.turbulence, str) and scn.turbulence not in TURBULENCE_W20_M_S:
         fail("turbulence", f"{scn.turbulence!r}: expected one of {', '.join(TURBULENCE_W20_M_S)} or W20 in m/s")
     if not isinstance(scn.turbulence, str) and not 0.0 <= scn.turbulence <= 40.0:
         fail("turbulence", f"W20 = {scn.turbulence} m/s must be in [0, 40]")
     if not scn.vehicles:
         fail("vehicles", "a scenario needs at least one [[vehicles]] entry")
+    if len(scn.vehicles) > MAX_VEHICLES:
+        fail("vehicles", f"{len(scn.vehicles)} vehicles; at most {MAX_VEHICLES}")
+    need = memory_estimate_bytes(scn)
+    if need > MAX_MEMORY_BYTES:
+        fail("duration_s", f"{len(scn.vehicles)} vehicles for {scn.duration_s:g} s at timing.log_hz = {t.log_hz} "
+                           f"need about {need / 2**30:.1f} GiB (limit {MAX_MEMORY_BYTES / 2**30:.0f} GiB); "
+                           "shorten the run, lower log_hz or split the vehicles")
     seen: set[int] = set()
     for i, v in enumerate(scn.vehicles):
         here = f"vehicles[{i}]"
@@ -145,13 +216,28 @@ def _check(scn: Scenario, where: str) -> None:
             fail(f"{here}.start", f"expected [x, y, z] in metres ENU, got {len(v.start)} values")
         if v.start[2] < 0:
             fail(f"{here}.start", f"z = {v.start[2]} is below the ground (z >= 0)")
+        if max(abs(v.start[0]), abs(v.start[1])) > MAX_COORDINATE_M or v.start[2] > g.max_altitude_m:
+            fail(f"{here}.start", f"{v.start} is outside the world ({MAX_COORDINATE_M:.0f} m, "
+                                  f"geofence.max_altitude_m = {g.max_altitude_m:.0f} m)")
+        if not 0.0 <= v.takeoff_time_s <= 1e12:
+            fail(f"{here}.takeoff_time_s", f"{v.takeoff_time_s} s must be >= 0 (a large value: never)")
+        if not -360.0 <= v.yaw_deg <= 360.0:
+            fail(f"{here}.yaw_deg", f"{v.yaw_deg} must be in -360..360 deg")
+        if len(v.mission) > g.max_waypoints:
+            fail(f"{here}.mission", f"{len(v.mission)} waypoints; at most geofence.max_waypoints = {g.max_waypoints}")
         for j, wp in enumerate(v.mission):
             if len(wp) != 3:
                 fail(f"{here}.mission[{j}]", f"expected [x, y, z] in metres ENU, got {len(wp)} values")
             if wp[2] <= 0:
                 fail(f"{here}.mission[{j}]", f"altitude {wp[2]} m must be above the ground")
-        if v.takeoff_alt_m is not None and v.takeoff_alt_m <= 0:
-            fail(f"{here}.takeoff_alt_m", "must be above the ground")
+            if math.hypot(wp[0] - v.start[0], wp[1] - v.start[1]) > g.max_horizontal_m:
+                fail(f"{here}.mission[{j}]", f"{wp} is beyond the geofence, {g.max_horizontal_m:.0f} m from the start")
+            if not g.min_altitude_m <= wp[2] <= g.max_altitude_m:
+                fail(f"{here}.mission[{j}]", f"altitude {wp[2]} m is outside the geofence "
+                                             f"({g.min_altitude_m:g}..{g.max_altitude_m:g} m)")
+        if v.takeoff_alt_m is not None and not g.min_altitude_m <= v.takeoff_alt_m <= g.max_altitude_m:
+            fail(f"{here}.takeoff_alt_m", f"{v.takeoff_alt_m} m must be above the ground and inside the geofence "
+                                          f"({g.min_altitude_m:g}..{g.max_altitude_m:g} m)")
     _check_attacks(scn, fail)
 
 
@@ -170,6 +256,17 @@ def _check_attacks(scn: Scenario, fail) -> None:
         for fld in ("pos", "spoof_pos_offset_enu", "spoof_vel_offset_enu", "pattern_vel_enu"):
             if len(getattr(e, fld)) != 3:
                 fail(f"{here}.{fld}", f"expected [east, north, up], got {len(getattr(e, fld))} values")
+        if max(abs(x) for x in e.pos) > MAX_COORDINATE_M:
+            fail(f"{here}.pos", f"{e.pos} is outside the world ({MAX_COORDINATE_M:.0f} m)")
+        # the same bounds the air messages carry (zuav.bus.messages), so every scenario emitter can be sent
+        for fld, lo, hi in (("eirp_dbm", -1e9, 90.0), ("spl_1m_db", -1e9, 200.0), ("freq_hz", 0.0, 1e6),
+                            ("power_w", 0.0, 1e5), ("radius_m", 0.0, 1e4), ("center_hz", 1.0, 1e11),
+                            ("bandwidth_hz", 1.0, 1e10), ("divergence_rad", 1e-9, 3.2)):
+            if not lo <= getattr(e, fld) <= hi:
+                fail(f"{here}.{fld}", f"{getattr(e, fld)} must be in [{lo:g}, {hi:g}]")
+        if max(abs(x) for x in e.spoof_pos_offset_enu) > 1e7 or max(
+                abs(x) for x in (*e.spoof_vel_offset_enu, *e.pattern_vel_enu)) > 1e3:
+            fail(f"{here}", "offsets beyond 1e7 m or velocities beyond 1e3 m/s")
         if not e.stop_s > e.start_s:
             fail(f"{here}.stop_s", f"must be after start_s = {e.start_s}")
     ids = {v.id for v in scn.vehicles}

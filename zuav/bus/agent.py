@@ -59,6 +59,8 @@ class BusAgent:
         self._last_k = -1
         self._decls: list = []
         self._token = None
+        # the world's lockstep step; a request with another dt is refused (nobody may jump an agent)
+        self.step_dt: float | None = None
 
     # -- publishing ----------------------------------------------------------------------------
     def _publisher(self, key: str, encoding: str) -> zenoh.Publisher:
@@ -127,7 +129,7 @@ class BusAgent:
             while True:
                 short = [k for k, s in need.items() if self._received.get(k, -1) < s]
                 left = deadline - time.monotonic()
-                if not short or left <= 0:
+                if not short or left <= 0 or self.stopped.is_set():  # closing: do not hold the step up
                     return short
                 self._cond.wait(min(left, 0.5))
 
@@ -161,7 +163,11 @@ class BusAgent:
                 return
             error = ""
             with self._step_lock:
-                if req.phase == "step" and req.k == self._last_k:
+                bad = self._invalid_step(req)
+                if bad:
+                    self.rejections.reject(str(query.key_expr), bad)
+                    error = bad
+                elif req.phase == "step" and req.k == self._last_k:
                     pass  # the same request again: already done, answer as before
                 elif req.phase == "step" and self._last_k >= 0 and req.k != self._last_k + 1:
                     error = (f"out of step: asked for step {req.k} but the last step here was {self._last_k} "
@@ -175,15 +181,29 @@ class BusAgent:
                         self._last_k = req.k
             self._reply(query, StepReply(agent=self.name, k=req.k, published=dict(self._seq), error=error))
 
+    def _invalid_step(self, req: StepRequest) -> str:
+        """Why a step request does not fit this world's step ("" if it does)."""
+        if req.phase == "step" and self.step_dt is not None and abs(req.dt - self.step_dt) > 1e-9:
+            return f"refused step {req.k}: dt = {req.dt} s, but this world steps by {self.step_dt} s"
+        return ""
+
     def _on_tick(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
         try:
             req = codec.decode(sample.payload.to_bytes(), StepRequest)
         except codec.DecodeError as e:
-            self.rejections.reject(str(sample.key_expr), str(e))
+            self.rejections.reject(key, str(e))
+            return
+        bad = self._invalid_step(req)
+        if bad:
+            self.rejections.reject(key, bad)
             return
         with self._step_lock:
             if req.phase == "step" and req.k > self._last_k:
-                self.on_step(req)
+                try:
+                    self.on_step(req)
+                except Exception as e:  # a tick that fails is reported; the next one is stepped
+                    self.rejections.reject(key, f"step {req.k} failed: {type(e).__name__}: {e}")
                 self._last_k = req.k
 
     def on_step(self, req: StepRequest) -> None:  # pragma: no cover - every agent overrides it
@@ -191,6 +211,9 @@ class BusAgent:
 
     # -- lifetime --------------------------------------------------------------------------------
     def close(self) -> None:
+        self.stopped.set()
+        with self._cond:
+            self._cond.notify_all()  # a step waiting for messages gives up now
         for d in self._decls:
             try:
                 d.undeclare()

@@ -301,7 +301,7 @@ class Autopilot:
         row (or a leg overdue by leg_timeout_s) the vehicle gives up and lands where it is.
         """
         p = self.params
-        if saturated is not None:
+        if saturated is not None and (saturated.any() or self.saturated_for.any()):
             # held back *and* making no headway toward the target (flying upwind at the tilt limit is fine)
             to_target = self.target[:, 0:2] - est_pos[:, 0:2]
             dist = np.maximum(np.linalg.norm(to_target, axis=1), 1e-6)

@@ -164,10 +164,10 @@ def euler_to_quat(roll, pitch, yaw, q):
 
 
 @numba.njit(cache=True)
-def _derivative(x, m, tcmd, wind, p, dx, dm):
+def _derivative(x, m, tcmd, wind, p, dx, dm, rot):
     """Time derivative of the integration state x (13: position, quaternion [w x y z], velocity,
-    body rates) and rotor thrusts m (4) for one vehicle, with ground contact at the feet."""
-    rot = np.empty((3, 3))
+    body rates) and rotor thrusts m (4) for one vehicle, with ground contact at the feet. rot (3, 3)
+    is scratch space."""
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]
     quat_to_rotation(x[3:7], rot)
     f = 0.0
@@ -287,22 +287,22 @@ def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_
         for i in range(4):
             c = thrust_cmd[v, i]
             tcmd[i] = 0.0 if c < 0.0 else (tmax if c > tmax else c)
-        _derivative(x, m, tcmd, w, params, k1, m1)
+        _derivative(x, m, tcmd, w, params, k1, m1, rot)
         for i in range(nx):
             xt[i] = x[i] + 0.5 * dt * k1[i]
         for i in range(4):
             mt[i] = m[i] + 0.5 * dt * m1[i]
-        _derivative(xt, mt, tcmd, w, params, k2, m2)
+        _derivative(xt, mt, tcmd, w, params, k2, m2, rot)
         for i in range(nx):
             xt[i] = x[i] + 0.5 * dt * k2[i]
         for i in range(4):
             mt[i] = m[i] + 0.5 * dt * m2[i]
-        _derivative(xt, mt, tcmd, w, params, k3, m3)
+        _derivative(xt, mt, tcmd, w, params, k3, m3, rot)
         for i in range(nx):
             xt[i] = x[i] + dt * k3[i]
         for i in range(4):
             mt[i] = m[i] + dt * m3[i]
-        _derivative(xt, mt, tcmd, w, params, k4, m4)
+        _derivative(xt, mt, tcmd, w, params, k4, m4, rot)
         for i in range(nx):
             x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         for i in range(4):

@@ -72,6 +72,16 @@ class Effects:
     faults: dict[str, SensorFault] = field(default_factory=dict)
 
     @staticmethod
+    def clean(n: int) -> "Effects":
+        """A read-only Effects.none(n) whose checks cost nothing: a stack's default input."""
+        eff = _Clean.__new__(_Clean)
+        eff.__dict__.update(Effects.none(n).__dict__)
+        for v in eff.__dict__.values():
+            if isinstance(v, np.ndarray):
+                v.flags.writeable = False
+        return eff
+
+    @staticmethod
     def none(n: int) -> "Effects":
         return Effects(
             n=n,
@@ -129,32 +139,58 @@ class Effects:
         return bool((self.flow_laser_irradiance_w_m2 > 0).any() or self.flow_pattern_vel_enu.any())
 
 
+class _Clean(Effects):
+    """No effect reaches any sensor (see Effects.clean); set_fault is refused."""
+
+    gnss_jammed = gnss_spoofed = acoustic = optical = False
+
+    def fault(self, sensor: str) -> None:
+        return None
+
+    def set_fault(self, *args, **kw) -> None:
+        raise ValueError("this is a clean (read-only) effects input; use Effects.none(n) and set faults on it")
+
+
 class FaultState:
     """What faults remember between samples of one sensor (the stuck value, the delay line) and the
     random streams of noise and intermittent faults, one generator per vehicle so a vehicle draws
-    the same numbers alone or in a batch."""
+    the same numbers alone or in a batch.
+
+    Each vehicle's memory starts when it is first tracked: from the start for vehicles a scenario
+    schedules faults for (``tracking``), else with the vehicle's first fault (a stuck fault then holds the
+    value at its onset, a delay line fills from its onset). Per vehicle, so a vehicle's faults do not
+    depend on the others in a batch.
+    """
 
     def __init__(self, n: int, dim: int, generators: list[np.random.Generator], max_delay: int = 64,
-                 tracking: bool = True) -> None:
+                 tracking: bool | np.ndarray = True) -> None:
         self.dim = dim
-        # keep the delay line and last value while no fault is active (off for the IMU's 250 Hz: its
-        # stuck fault then holds the value at the fault's onset, its delay line fills from the onset)
-        self.tracking = tracking
+        self.tracked = np.broadcast_to(np.asarray(tracking, dtype=bool), (n,)).copy()
         self.gens = generators
         self.last = np.zeros((n, dim))
         self.have_last = np.zeros(n, dtype=bool)
         self.history = np.zeros((max_delay + 1, n, dim))
+        self.samples = np.zeros(n, dtype=np.int64)  # samples held in the delay line, per vehicle
         self.count = 0
+
+    @property
+    def tracking(self) -> bool:
+        """Is any vehicle's memory being kept (so a sensor must pass its samples through apply)?"""
+        return bool(self.tracked.any())
 
     def apply(self, fault: SensorFault | None, values: np.ndarray, present: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Faulted (values (N, dim), present (N,)) of one sample; with no fault, the inputs unchanged."""
+        if fault is not None:
+            np.logical_or(self.tracked, fault.mode != FAULT_NONE, out=self.tracked)
         hist = self.history
         slot = self.count % hist.shape[0]
         self.count += 1
         hist[slot] = values
+        self.samples += self.tracked
         if fault is None:
-            self.last[present] = values[present]
-            self.have_last |= present
+            keep = present & self.tracked
+            np.copyto(self.last, values, where=keep[:, None])
+            np.logical_or(self.have_last, keep, out=self.have_last)
             return values, present
         values = values.copy()
         present = present.copy()
@@ -173,12 +209,12 @@ class FaultState:
             elif mode == FAULT_NOISE:
                 values[v] += fault.value[v] * self.gens[v].standard_normal(self.dim)
             elif mode == FAULT_DELAY:
-                d = int(min(max(fault.delay_samples[v], 0), hist.shape[0] - 1, self.count - 1))
+                d = int(min(max(fault.delay_samples[v], 0), hist.shape[0] - 1, self.samples[v] - 1))
                 values[v] = hist[(slot - d) % hist.shape[0], v]
             elif mode == FAULT_INTERMITTENT:
                 if self.gens[v].random() < fault.drop_probability[v]:
                     present[v] = False
-        keep = present & (fault.mode != FAULT_STUCK)
+        keep = present & (fault.mode != FAULT_STUCK) & self.tracked
         self.last[keep] = values[keep]
         self.have_last |= keep
         return values, present

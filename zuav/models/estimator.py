@@ -26,6 +26,9 @@ INNOVATION_NAMES = (
     "gnss_pos_e", "gnss_pos_n", "gnss_pos_u", "gnss_vel_e", "gnss_vel_n", "gnss_vel_u",
     "baro_hgt", "mag_x", "mag_y", "mag_z", "range_hgt", "flow_x", "flow_y",
 )
+# The error state, in the covariance's order
+ERROR_STATE_NAMES = ("pos_e", "pos_n", "pos_u", "vel_e", "vel_n", "vel_u", "att_e", "att_n", "att_u",
+                     "gyro_bias_x", "gyro_bias_y", "gyro_bias_z", "accel_bias_x", "accel_bias_y", "accel_bias_z")
 C_GNSS_POS, C_GNSS_VEL, C_BARO, C_MAG, C_RANGE, C_FLOW = 0, 3, 6, 7, 10, 11
 N_INNOV = len(INNOVATION_NAMES)
 

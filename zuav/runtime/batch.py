@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from zuav.models.autopilot import MODE_NAMES
-from zuav.models.estimator import INNOVATION_NAMES
+from zuav.models.estimator import ERROR_STATE_NAMES, INNOVATION_NAMES
 from zuav.runtime.metrics import format_table, vehicle_summaries
 from zuav.runtime.stack import VehicleStack
 from zuav.runtime.world import BatchWorld
@@ -23,6 +23,10 @@ class TimeSeries:
     FIELDS = {
         "truth_pos": 3, "truth_euler": 3, "truth_vel": 3, "truth_rates": 3, "est_pos": 3, "est_vel": 3,
         "est_euler": 3, "plan_pos": 3, "plan_vel": 3, "rotor_thrust": 4, "test_ratio": len(INNOVATION_NAMES),
+        # what a user needs to check the EKF's consistency from the file: the covariance diagonal of the
+        # 15 error states (position, velocity, attitude, gyro bias, accel bias) and the last innovations
+        "est_cov_diag": 15, "innovation": len(INNOVATION_NAMES), "innovation_var": len(INNOVATION_NAMES),
+        "truth_gyro_bias": 3, "truth_accel_bias": 3, "est_gyro_bias": 3, "est_accel_bias": 3, "wind": 3,
     }
 
     def __init__(self, n_samples: int, n: int) -> None:
@@ -51,6 +55,14 @@ class TimeSeries:
         d["plan_vel"][j] = ap.v_ref
         d["rotor_thrust"][j] = st.motors
         d["test_ratio"][j] = e.test_ratio
+        d["est_cov_diag"][j] = np.diagonal(e.cov, axis1=1, axis2=2)
+        d["innovation"][j] = e.innov
+        d["innovation_var"][j] = e.innov_var
+        d["truth_gyro_bias"][j] = st.imu.gyro_bias
+        d["truth_accel_bias"][j] = st.imu.accel_bias
+        d["est_gyro_bias"][j] = e.gyro_bias
+        d["est_accel_bias"][j] = e.accel_bias
+        d["wind"][j] = st.wind
         self.mode[j] = ap.mode
         self.landed[j] = st.landed
         self.est_eph[j] = e.pos_sigma_h
@@ -61,6 +73,7 @@ class TimeSeries:
         np.savez_compressed(
             path, t=self.t[:c], vehicle_ids=np.asarray(ids), mode=self.mode[:c], landed=self.landed[:c],
             est_eph=self.est_eph[:c], mode_names=np.array(MODE_NAMES), innovation_names=np.array(INNOVATION_NAMES),
+            error_state_names=np.array(ERROR_STATE_NAMES),
             **{k: v[:c] for k, v in self.data.items()},
         )
 

@@ -30,6 +30,7 @@ class ClockResult:
     sim_time_s: float
     step_wall_s: float
     dropped: list[str] = field(default_factory=list)
+    dropped_at: dict[str, float] = field(default_factory=dict)  # agent -> sim time it was dropped
 
 
 class Clock:
@@ -45,6 +46,7 @@ class Clock:
         self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
         self.alive: set[str] = set()
         self.gone: set[str] = set()
+        self.dropped_at: dict[str, float] = {}
         self._cond = threading.Condition()
         self._live_sub = session.liveliness().declare_subscriber(keys.alive_all(world), self._on_alive, history=True)
         self._status_pub = session.declare_publisher(keys.clock_status(world),
@@ -122,6 +124,7 @@ class Clock:
             self.event("run_aborted", detail)
             raise ClockError(detail)
         self.expected.remove(agent)
+        self.dropped_at[agent] = self.t
         self.event("agent_dropped", detail)
         self.log(f"clock: dropped {detail}")
 
@@ -159,7 +162,8 @@ class Clock:
         self.event("run_finished", f"{steps} steps")
         self.step_once("flush", watermarks)
         self._status("finished", duration_s, force=True)
-        return ClockResult(steps, steps * self.dt, step_wall, sorted(dropped_before - set(self.expected)))
+        return ClockResult(steps, steps * self.dt, step_wall, sorted(dropped_before - set(self.expected)),
+                           dict(self.dropped_at))
 
     def run_realtime(self, duration_s: float | None, speed: float = 1.0, stop: threading.Event | None = None) -> None:
         """Publish ticks at wall-clock rate (scaled by speed) until duration_s or stop."""
@@ -190,4 +194,5 @@ class Clock:
 def result_line(res: ClockResult) -> str:
     """The clock's last stdout line, read by `zuav run`."""
     return json.dumps({"clock": "done", "steps": res.steps, "sim_time_s": res.sim_time_s,
-                       "step_wall_s": round(res.step_wall_s, 6), "dropped": res.dropped})
+                       "step_wall_s": round(res.step_wall_s, 6), "dropped": res.dropped,
+                       "dropped_at": {a: round(t, 6) for a, t in res.dropped_at.items()}})

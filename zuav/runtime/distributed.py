@@ -19,6 +19,7 @@ from mcap.reader import make_reader
 from zuav.bus import codec, keys
 from zuav.bus import messages as m
 from zuav.bus.session import free_tcp_port, open_session, wait_for_tcp
+from zuav.recording.repair import readable, repair
 from zuav.runtime.metrics import format_table
 from zuav.runtime.supervisor import Supervisor, describe_exit
 from zuav.scenario import Scenario
@@ -26,6 +27,13 @@ from zuav.scenario import Scenario
 
 class RunFailed(RuntimeError):
     pass
+
+
+# exit codes of `zuav run` / `zuav up`
+EXIT_OK = 0  # every mission complete
+EXIT_INCOMPLETE = 1  # the run finished, but not every vehicle completed its mission
+EXIT_FAILED = 3  # an agent crashed or stopped answering (policy abort), or the run could not start
+EXIT_INTERRUPTED = 130  # Ctrl-C / SIGTERM
 
 
 def warm_up_compiled_kernels(scn: Scenario | None = None) -> None:
@@ -92,6 +100,7 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
     emitters = [f"emitter/{e.id}" for e in scn.emitters]
     order = ["clock", *emitters, *uavs, "recorder", "router"]
     session = None
+    lost: set[str] = set()  # agents that died under --policy drop
     try:
         sup.start("router", ["router", "--listen", ep])
         if not wait_for_tcp(host.strip("[]"), int(port), 15.0):
@@ -129,6 +138,12 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
                     failure = "; ".join([*crashed, reason])
                 break
             crashed = [n for n in done if n != "clock"]
+            if policy == "drop":  # a vehicle or emitter that dies is the clock's to drop; the run goes on
+                for n in crashed:
+                    if n not in lost and (n.startswith("uav/") or n.startswith("emitter/")):
+                        lost.add(n)
+                        sup.say(f"[zuav] {n} {describe_exit(done[n])}; --policy drop: the run goes on without it")
+                crashed = [n for n in crashed if n not in lost]
             if crashed:
                 failure = "; ".join(f"{n} {describe_exit(done[n])}" for n in crashed)
                 break
@@ -151,6 +166,12 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
     summary: dict = {"scenario": scn.name, "source": scn_path, "runtime": "distributed", "seed": seed if seed is not None else scn.seed,
                      "ideal_sensors": ideal or scn.sensors.ideal, "vehicles": []}
     if record and mcap_path.exists():
+        if not readable(mcap_path):  # the recorder died: make its file a standard one, then read it
+            damaged = mcap_path.with_name(mcap_path.name + ".damaged")
+            mcap_path.replace(damaged)
+            rep = repair(damaged, mcap_path)
+            summary["recording_recovered"] = {"messages": rep.messages, "damaged_copy": str(damaged)}
+            sup.say(f"[zuav] the recording was unfinished; recovered {rep.messages} messages into {mcap_path}")
         try:
             summary["vehicles"] = summaries_from_recording(mcap_path)
         except Exception as e:
@@ -162,6 +183,9 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
         "realtime_factor": round(sim / step_wall, 2) if step_wall else 0.0,
         "processes": {n: c for n, c in codes.items()},
     })
+    if lost or clock_result.get("dropped"):
+        summary["dropped"] = {a: clock_result.get("dropped_at", {}).get(a) for a in
+                              sorted(lost | set(clock_result.get("dropped", [])))}
     if failure:
         summary["failure"] = failure
     if interrupted:
@@ -171,17 +195,20 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
         sup.say(format_table(summary["vehicles"]))
     if interrupted:
         sup.say(f"[zuav] interrupted; recording kept at {mcap_path}")
-        return 130, summary
+        return EXIT_INTERRUPTED, summary
     if failure:
         sup.say(f"[zuav] run failed: {failure}")
-        return 3, summary
-    bad = [n for n, c in codes.items() if c not in (0, None)]
+        return EXIT_FAILED, summary
+    bad = [n for n, c in codes.items() if c not in (0, None) and n not in lost]
     if bad:
         summary["failure"] = "; ".join(f"{n} {describe_exit(codes[n])}" for n in bad)
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         sup.say(f"[zuav] run failed: {summary['failure']}")
-        return 3, summary
+        return EXIT_FAILED, summary
+    for agent, t in summary.get("dropped", {}).items():
+        sup.say(f"[zuav] {agent} was dropped at t = {t} s")
     sup.say(f"[zuav] sim {sim:.1f} s, stepping {step_wall:.2f} s ({summary['realtime_factor']:.1f}x real time), "
             f"{summary['wall_time_s']:.1f} s in all")
     complete = all(v["mission_complete"] for v in summary["vehicles"] if v["waypoints"])
-    return (0 if complete and len(summary["vehicles"]) == len(scn.vehicles) else 1), summary
+    expected = len(scn.vehicles) - sum(a.startswith("uav/") for a in summary.get("dropped", {}))
+    return (EXIT_OK if complete and len(summary["vehicles"]) == expected else EXIT_INCOMPLETE), summary

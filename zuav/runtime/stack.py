@@ -40,17 +40,20 @@ def _divider(physics_hz: int, rate_hz: float | None) -> int:
     return 1 if rate_hz is None else max(1, int(round(physics_hz / rate_hz)))
 
 
-def _fault_state(scenario: Scenario, ids, sensor: str, tracking: bool = True) -> FaultState:
+def _fault_state(scenario: Scenario, ids, sensor: str) -> FaultState:
+    """Fault bookkeeping of one sensor. Its history (for stuck and delay faults) is kept from the start
+    only for sensors the scenario schedules faults on; otherwise it starts when a fault first arrives."""
     gens = [nz.vehicle_generator(scenario.seed, vid, nz.STREAM_FAULTS + 16 * SENSOR_ORDER.index(sensor))
             for vid in ids]
-    return FaultState(len(ids), FAULT_DIMS[sensor], gens, tracking=tracking)
+    scheduled = {f.vehicle for f in scenario.faults if f.sensor == sensor}
+    return FaultState(len(ids), FAULT_DIMS[sensor], gens, tracking=np.array([vid in scheduled for vid in ids]))
 
 
 # -- the sensor table: one builder per sensor, in the order they sample ------------------------------
 def _imu(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
     p = ImuParams.ideal() if scn.sensors.ideal else ImuParams()
     return Imu(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_IMU, 12), nz.turn_on_draw(scn.seed, ids, nz.STREAM_IMU_TURN_ON, 6),
-               _fault_state(scn, ids, "imu", tracking=False))
+               _fault_state(scn, ids, "imu"))
 
 
 def _gnss(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
@@ -130,7 +133,8 @@ class VehicleStack:
         self.field_enu = self.mag.field_enu
         self.div_autopilot = _divider(hz, scenario.timing.autopilot_hz)
         self.readings: dict[str, object] = {}  # what the sensors delivered in the current step
-        self.effects = Effects.none(n)  # what reaches the sensors; a runtime sets it each step
+        self.clean_effects = Effects.clean(n)
+        self.effects = self.clean_effects  # what reaches the sensors; a runtime sets it each step
         self._imu_gyro = np.zeros((n, 3))  # the last IMU sample delivered (held while the IMU is off)
         self._imu_accel = np.zeros((n, 3))
         self._imu_accel[:, 2] = self.params.gravity
@@ -173,8 +177,12 @@ class VehicleStack:
         ekf, t = self.ekf, self.t
         imu = readings.get("imu")
         if imu is not None:
-            np.copyto(self._imu_gyro, imu.gyro, where=imu.present[:, None])
-            np.copyto(self._imu_accel, imu.accel, where=imu.present[:, None])
+            if imu.present.all():
+                self._imu_gyro[:] = imu.gyro
+                self._imu_accel[:] = imu.accel
+            else:  # an IMU that delivered nothing: the filter predicts on its last sample
+                np.copyto(self._imu_gyro, imu.gyro, where=imu.present[:, None])
+                np.copyto(self._imu_accel, imu.accel, where=imu.present[:, None])
         if self.k > 0:
             ekf.predict(self._imu_gyro, self._imu_accel, self.dt)
         g, baro, mag = readings.get("gnss"), readings.get("baro"), readings.get("mag")

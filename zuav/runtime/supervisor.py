@@ -9,6 +9,24 @@ import sys
 import threading
 
 
+# A child started by an orchestrator knows its pid from here and stops when it is gone (zuav.cli watches).
+ORCHESTRATOR_ENV = "ZUAV_ORCHESTRATOR_PID"
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the parent dies, even by SIGKILL (Linux prctl
+    PR_SET_PDEATHSIG; it fires when the *thread* that forked exits, so the orchestrator starts children
+    from its main thread; the child's own parent watch covers the rest)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+
+
 class Supervisor:
     def __init__(self, out=None, on_line=None) -> None:
         self.out = out or sys.stdout
@@ -19,10 +37,10 @@ class Supervisor:
         self.tty = hasattr(self.out, "isatty") and self.out.isatty()
 
     def start(self, name: str, args: list[str]) -> subprocess.Popen:
-        env = os.environ | {"PYTHONUNBUFFERED": "1"}
+        env = os.environ | {"PYTHONUNBUFFERED": "1", ORCHESTRATOR_ENV: str(os.getpid())}
         p = subprocess.Popen([sys.executable, "-m", "zuav.cli", *args], stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
-                             text=True, bufsize=1, env=env)
+                             text=True, bufsize=1, env=env, preexec_fn=_die_with_parent)
         self.procs[name] = p
         threading.Thread(target=self._pump, args=(name, p), daemon=True).start()
         return p

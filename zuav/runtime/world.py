@@ -52,12 +52,12 @@ def fault_effects(scn: Scenario, ids: list[int], t: float) -> Effects:
 
 
 def vehicle_effects(scn: Scenario, ids: list[int], t: float, pos_enu: np.ndarray,
-                    emissions: list[Emission]) -> Effects:
+                    emissions: list[Emission]) -> Effects | None:
     """Everything that reaches the vehicles in the step starting at t: last step's emissions at their
-    positions now, and the scenario's faults."""
+    positions now, and the scenario's faults (None: nothing does)."""
     base = fault_effects(scn, ids, t) if scn.faults else None
     if not emissions:
-        return base if base is not None else Effects.none(len(ids))
+        return base
     return effects_at(emissions, pos_enu, base)
 
 
@@ -75,7 +75,8 @@ class BatchWorld:
         if not self.active:
             return
         t = stack.t
-        stack.effects = vehicle_effects(self.scn, stack.ids, t, stack.state[:, 0:3], self._pending)
+        eff = vehicle_effects(self.scn, stack.ids, t, stack.state[:, 0:3], self._pending)
+        stack.effects = eff if eff is not None else stack.clean_effects
         self._pending = [e.emission(t) for e in self.emitters]
 
 
