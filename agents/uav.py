@@ -61,6 +61,8 @@ SENSOR_MESSAGES = {
 
 # emissions older than this are off the air (an emitter that stopped publishing)
 EMISSION_TTL_S = 1.0
+# real time: at most this much simulated time is computed for one tick when catching up [D]
+MAX_CATCH_UP_S = 1.0
 
 
 class UavAgent(BusAgent):
@@ -96,6 +98,20 @@ class UavAgent(BusAgent):
         for medium in ("rf", "acoustic", "optical"):
             self.subscribe(keys.air_all(w, medium), self._on_air)
         self.start()
+
+    @property
+    def sim_time(self) -> float:
+        return self.stack.t
+
+    def _join_late(self, t: float) -> None:
+        """Enter a world that is already running at t: the vehicle starts there, parked at its start
+        until commanded (its scenario take-off time has passed), and says so in an event."""
+        st = self.stack
+        st.k = int(round(t / st.dt))
+        ap = st.autopilot
+        if ap.takeoff_time[0] <= t:
+            ap.takeoff_time[0] = np.inf
+        ap.events.append(Event(t, 0, "joined", f"joined the running world at t={t:.3f} s; parked until commanded"))
 
     def _on_cmd(self, rx) -> None:
         self._commands.append(rx.msg)
@@ -144,10 +160,23 @@ class UavAgent(BusAgent):
             return
         if req.phase == "flush":
             return
-        if abs(req.t - st.t) > 1e-9:
+        if self.steps == 0 and req.t > st.t + 1e-9:
+            self._join_late(req.t)
+        n = int(round(req.dt / st.dt))
+        if self.realtime:
+            # real time: step up to the tick's end even if ticks were missed (catch up, and say so)
+            n = int(round((req.t + req.dt - st.t) / st.dt))
+            if n <= 0:
+                return  # already there (a tick that arrived late)
+            behind = n * st.dt - req.dt
+            lag_limit = MAX_CATCH_UP_S / st.dt
+            if n > lag_limit:  # too far behind to catch up in one tick: go on over the next ones
+                n = int(lag_limit)
+            self.state = "lagging" if behind > 1e-9 else "stepping"
+            self.state_detail = f"{behind:.2f} s behind the clock" if behind > 1e-9 else ""
+        elif abs(req.t - st.t) > 1e-9:
             raise RuntimeError(f"out of step: asked to step from t={req.t:.6f} s but this vehicle is at {st.t:.6f} s")
         self._apply_commands()
-        n = int(round(req.dt / st.dt))
         last: dict[str, tuple[float, object]] = {}
 
         def collect(stack: VehicleStack) -> None:  # the latest delivered sample of each sensor

@@ -90,3 +90,15 @@ def test_gnss_loss_makes_the_estimate_unusable_then_failsafe_holds_and_lands():
     assert st.autopilot.mode[0] == LAND
     run_until(st, t_fs + 60.0)
     assert st.autopilot.mode[0] == ON_GROUND and st.landed[0]
+
+
+def test_commands_and_end_actions_dispatch_through_complete_tables_shared_with_the_bus():
+    from zuav.bus import codec
+    from zuav.bus import messages as m
+    from zuav.models import autopilot as ap
+    from zuav.models.modes import COMMAND_KINDS, END_ACTION_NAMES
+
+    assert tuple(ap._COMMAND_TABLE) == COMMAND_KINDS
+    assert sorted(ap._END_ACTION_TABLE) == list(range(len(END_ACTION_NAMES)))
+    schema = codec.json_schema(m.Command)["properties"]["kind"]
+    assert sorted(schema["enum"]) == sorted(COMMAND_KINDS)

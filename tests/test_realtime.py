@@ -85,7 +85,7 @@ def test_the_deployed_router_config_loads_and_agents_join_it(procs, tmp_path):
     uav = procs.start("uav", "uav", "--id", "9", "--world", "cfg", "--config", str(client))
     assert uav.wait_for_line("uav/9 joined world cfg", 30), uav.output
     res = cli("status", "--world", "cfg", "--config", str(client))
-    assert res.stdout.split() == ["uav/9"]
+    assert res.stdout.split()[:2] == ["uav/9", "joining"]  # alive, not stepped yet (no clock in this world)
 
 
 def test_a_uav_id_missing_from_the_scenario_is_a_clear_error(procs, tmp_path):
@@ -93,3 +93,71 @@ def test_a_uav_id_missing_from_the_scenario_is_a_clear_error(procs, tmp_path):
     res = cli("uav", "--id", "9", "--scenario", "scenarios/demo.toml", "--connect", ep)
     assert res.returncode == 2
     assert "scenarios/demo.toml: vehicles: no vehicle with id 9 (ids: 1, 2, 3, 4)" in res.stderr
+
+
+def test_a_uav_started_by_hand_joins_a_running_world_takes_off_and_flies_where_it_is_told(tmp_path):
+    """issue #7: `zuav uav --id 5 --world W` beside `zuav up` used to fail every tick ("out of step")."""
+    from zuav.bus import codec, keys
+    from zuav.bus import messages as m
+    from zuav.bus.session import open_session
+
+    world = unique_world("join")
+    scn = small_scenario(tmp_path / "j.toml", world, vehicles=1, duration=9999.0)
+    port = free_tcp_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    p = subprocess.Popen([sys.executable, "-m", "zuav.cli", "up", scn, "--listen", ep, "--no-record"],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         env=os.environ | {"PYTHONUNBUFFERED": "1"})
+    p.tree = ProcessTree(p.pid)
+    lines = []
+    threading.Thread(target=lambda: [lines.append(x) for x in p.stdout], daemon=True).start()
+    late = None
+    session = None
+    try:
+        assert wait_for_tcp("127.0.0.1", port, 30)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and "uav/1  stepping" not in cli("status", "--world", world, "--connect", ep).stdout:
+            time.sleep(0.3)
+        late = subprocess.Popen([sys.executable, "-m", "zuav.cli", "uav", "--id", "5", "--world", world, "--connect", ep],
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                                env=os.environ | {"PYTHONUNBUFFERED": "1"})
+        session = open_session([ep])
+        truth, events = [], []
+        session.declare_subscriber(keys.truth(world, 5), lambda s: truth.append(json.loads(s.payload.to_bytes())))
+        session.declare_subscriber(keys.event(world, "uav/5"), lambda s: events.append(json.loads(s.payload.to_bytes())))
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not truth:
+            time.sleep(0.1)
+        assert truth, "the late UAV never stepped"
+        assert truth[0]["t"] > 1.0  # it entered at the world's time, not at 0
+        status = cli("status", "--world", world, "--connect", ep).stdout
+        assert "uav/5  stepping" in status, status
+        cmd = keys.cmd(world, 5)
+        enc = codec.encoding_of(m.Command)
+        import zenoh
+
+        session.put(cmd, codec.encode(m.Command(kind="takeoff", altitude=6.0)), encoding=zenoh.Encoding(enc))
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not (truth and truth[-1]["pos_enu"][2] > 5.0):
+            time.sleep(0.2)
+        assert truth[-1]["pos_enu"][2] > 5.0, truth[-1]
+        goal = [8.0, 4.0, 6.0]
+        session.put(cmd, codec.encode(m.Command(kind="goto", target_enu=goal)), encoding=zenoh.Encoding(enc))
+        deadline = time.monotonic() + 40
+        near = lambda: sum((a - b) ** 2 for a, b in zip(truth[-1]["pos_enu"], goal)) ** 0.5 < 1.0  # noqa: E731
+        while time.monotonic() < deadline and not near():
+            time.sleep(0.2)
+        assert near(), truth[-1]
+        assert any(e["kind"] == "joined" for e in events)
+    finally:
+        if session is not None:
+            session.close()
+        if late is not None:
+            os.killpg(late.pid, signal.SIGTERM)
+            late.wait(20)
+        p.send_signal(signal.SIGINT)
+        try:
+            p.wait(60)
+        finally:
+            stop_orchestrator(p)
+    assert p.survivors == []

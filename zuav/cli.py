@@ -313,18 +313,18 @@ def cmd_echo(args: argparse.Namespace) -> int:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from zuav.bus.tools import status
+    from zuav.bus.tools import status_lines
 
     session = _session(args)
     try:
-        agents = status(session, args.world, args.timeout)
+        lines = status_lines(session, args.world, args.timeout)
     finally:
         session.close()
-    if not agents:
+    if not lines:
         print(f"no live agents in world {args.world}")
         return 1
-    for a in agents:
-        print(a)
+    for line in lines:
+        print(line)
     return 0
 
 

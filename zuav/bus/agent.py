@@ -19,7 +19,7 @@ import msgspec
 import zenoh
 
 from zuav.bus import codec, keys
-from zuav.bus.messages import StepReply, StepRequest
+from zuav.bus.messages import AgentState, StepReply, StepRequest
 
 
 
@@ -61,6 +61,10 @@ class BusAgent:
         self._token = None
         # the world's lockstep step; a request with another dt is refused (nobody may jump an agent)
         self.step_dt: float | None = None
+        self.state = "joining"  # joining, stepping, lagging, failed (zuav status shows it)
+        self.state_detail = ""
+        self.steps = 0
+        self.realtime = False  # the step being computed came from a real-time tick (may catch up)
 
     # -- publishing ----------------------------------------------------------------------------
     def _publisher(self, key: str, encoding: str) -> zenoh.Publisher:
@@ -140,8 +144,29 @@ class BusAgent:
         self._decls.append(self.session.declare_queryable(keys.step(self.world, self.kind, self.ident),
                                                           self._on_query))
         self._decls.append(self.session.declare_subscriber(keys.clock_tick(self.world), self._on_tick))
+        self._decls.append(self.session.declare_queryable(keys.state(self.world, self.kind, self.ident),
+                                                          self._on_state_query))
         # last: whoever sees this agent alive may step it at once
         self._token = self.session.liveliness().declare_token(keys.alive(self.world, self.kind, self.ident))
+
+    @property
+    def sim_time(self) -> float:
+        """This agent's simulation time (agents with a clock of their own override it)."""
+        return 0.0
+
+    def _on_state_query(self, query: zenoh.Query) -> None:
+        with query:
+            msg = AgentState(agent=self.name, state=self.state, t=self.sim_time, steps=self.steps,
+                             detail=self.state_detail, rejected_messages=self.rejections.total)
+            query.reply(keys.state(self.world, self.kind, self.ident), codec.encode(msg),
+                        encoding=zenoh.Encoding(codec.encoding_of(AgentState)))
+
+    def _stepped(self, error: str) -> None:
+        self.steps += error == ""
+        if error:
+            self.state, self.state_detail = "failed", error
+        elif self.state in ("joining", "failed"):
+            self.state, self.state_detail = "stepping", ""
 
     def _reply(self, query: zenoh.Query, reply: StepReply) -> None:
         query.reply(keys.step(self.world, self.kind, self.ident), codec.encode(reply),
@@ -173,12 +198,14 @@ class BusAgent:
                     error = (f"out of step: asked for step {req.k} but the last step here was {self._last_k} "
                              "(is another clock running on this world?)")
                 else:
+                    self.realtime = False
                     try:
                         self.on_step(req)
                     except Exception as e:
                         error = f"step {req.k} failed: {type(e).__name__}: {e}"
                     if req.phase == "step":
                         self._last_k = req.k
+                        self._stepped(error)
             self._reply(query, StepReply(agent=self.name, k=req.k, published=dict(self._seq), error=error))
 
     def _invalid_step(self, req: StepRequest) -> str:
@@ -200,11 +227,15 @@ class BusAgent:
             return
         with self._step_lock:
             if req.phase == "step" and req.k > self._last_k:
+                self.realtime = True
+                error = ""
                 try:
                     self.on_step(req)
                 except Exception as e:  # a tick that fails is reported; the next one is stepped
-                    self.rejections.reject(key, f"step {req.k} failed: {type(e).__name__}: {e}")
+                    error = f"step {req.k} failed: {type(e).__name__}: {e}"
+                    self.rejections.reject(key, error)
                 self._last_k = req.k
+                self._stepped(error)
 
     def on_step(self, req: StepRequest) -> None:  # pragma: no cover - every agent overrides it
         raise NotImplementedError

@@ -49,6 +49,7 @@ ROWS: tuple[KeyRow, ...] = (
     KeyRow("clock/status", m.ClockStatus, "clock", doc="progress (not recorded)"),
     KeyRow("step/*/*", m.StepRequest, "clock", doc="queryable: advance this agent one step"),
     KeyRow("alive/*/*", None, "any", raw="liveliness", doc="liveliness token"),
+    KeyRow("state/*/*", m.AgentState, "any", doc="queryable: the agent's own state (zuav status)"),
 )
 
 

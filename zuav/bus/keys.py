@@ -114,6 +114,15 @@ def alive(w: str, kind: str, ident) -> str:
     return f"{world(w)}/alive/{_chunk(kind, 'agent kind')}/{_chunk(ident, 'agent id')}"
 
 
+def state(w: str, kind: str, ident) -> str:
+    """Queryable: an agent's own state (joining, stepping, lagging, failed)."""
+    return f"{world(w)}/state/{_chunk(kind, 'agent kind')}/{_chunk(ident, 'agent id')}"
+
+
+def state_all(w: str) -> str:
+    return f"{world(w)}/state/**"
+
+
 def alive_all(w: str) -> str:
     return f"{world(w)}/alive/**"
 

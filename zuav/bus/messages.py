@@ -10,6 +10,8 @@ from typing import Annotated, Literal
 
 import msgspec
 
+from zuav.models.modes import COMMAND_KINDS
+
 Vec2 = Annotated[list[float], msgspec.Meta(min_length=2, max_length=2)]
 Vec3 = Annotated[list[float], msgspec.Meta(min_length=3, max_length=3)]
 Vec4 = Annotated[list[float], msgspec.Meta(min_length=4, max_length=4)]
@@ -142,7 +144,7 @@ class FlowSample(Message):
     quality: Annotated[int, msgspec.Meta(ge=0, le=255)]
 
 
-CommandKind = Literal["takeoff", "goto", "mission", "hold", "land", "rtl"]
+CommandKind = Literal[COMMAND_KINDS]  # the autopilot's own list (zuav.models.modes)
 
 
 class Command(Message):
@@ -233,6 +235,17 @@ class StepRequest(Message):
     dt: Annotated[float, msgspec.Meta(gt=0.0)]
     phase: Literal["step", "finish", "flush"] = "step"
     watermarks: dict[str, int] = {}
+
+
+class AgentState(Message):
+    """What an agent says of itself on its ``state`` queryable (``zuav status``)."""
+
+    agent: str
+    state: Literal["joining", "stepping", "lagging", "failed", "stopping"]
+    t: float  # its simulation time
+    steps: int  # steps it has computed
+    detail: str = ""
+    rejected_messages: int = 0
 
 
 class StepReply(Message):
@@ -364,7 +377,7 @@ class SceneUpdate(msgspec.Struct, kw_only=True):
 BUS_TYPES: tuple[type, ...] = (
     UavTruth, UavEstimate, UavSetpoint, UavPlan, ImuSample, GnssSample, BaroSample, MagSample, RangeSample,
     FlowSample, Command, Event, UavSummary, StepRequest, StepReply, ClockStatus, RfEmission, AcousticEmission,
-    OpticalEmission,
+    OpticalEmission, AgentState,
 )
 FOXGLOVE_TYPES: dict[str, type] = {"foxglove.PoseInFrame": PoseInFrame, "foxglove.LocationFix": LocationFix,
                                    "foxglove.SceneUpdate": SceneUpdate}

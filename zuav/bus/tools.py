@@ -9,6 +9,7 @@ import threading
 import zenoh
 
 from zuav.bus import codec, keys
+from zuav.bus import messages as m
 from zuav.bus.session import BusError, make_config
 
 
@@ -59,6 +60,36 @@ def echo(session: zenoh.Session, expr: str, count: int | None, stop: threading.E
     sub = session.declare_subscriber(expr, on_sample)
     stop.wait()
     sub.undeclare()
+
+
+def agent_states(session: zenoh.Session, world: str, timeout_s: float = 2.0) -> dict[str, m.AgentState]:
+    """What each agent that answers says of itself (validated; garbage is skipped)."""
+    out = {}
+    for r in session.get(keys.state_all(world), timeout=timeout_s):
+        if r.ok is None:
+            continue
+        try:
+            st = codec.decode(r.ok.payload.to_bytes(), m.AgentState)
+        except codec.DecodeError:
+            continue
+        out[st.agent] = st
+    return out
+
+
+def status_lines(session: zenoh.Session, world: str, timeout_s: float = 2.0) -> list[str]:
+    """One line per live agent: its name, its state and its simulation time (``zuav status``)."""
+    alive = status(session, world, timeout_s)
+    states = agent_states(session, world, timeout_s)
+    lines = []
+    for a in alive:
+        st = states.get(a)
+        if st is None:
+            lines.append(f"{a}  alive")
+        else:
+            extra = f"  ({st.detail})" if st.detail else ""
+            rej = f"  {st.rejected_messages} rejected" if st.rejected_messages else ""
+            lines.append(f"{a}  {st.state}  t={st.t:.2f} s  steps={st.steps}{rej}{extra}")
+    return lines
 
 
 def status(session: zenoh.Session, world: str, timeout_s: float = 2.0) -> list[str]:

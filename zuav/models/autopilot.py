@@ -21,11 +21,10 @@ import numpy as np
 
 from zuav.models import planner
 
-ON_GROUND, TAKEOFF, HOLD, MISSION, LAND, RTL = range(6)
-MODE_NAMES = ("on_ground", "takeoff", "hold", "mission", "land", "rtl")
-THEN_HOLD, THEN_LAND, THEN_MISSION, THEN_RTL = range(4)
-END_ACTIONS = {"land": THEN_LAND, "rtl": THEN_RTL, "hold": THEN_HOLD}
-COMMANDS = ("takeoff", "goto", "mission", "hold", "land", "rtl")
+from zuav.models.modes import (COMMAND_KINDS, END_ACTIONS, GROUND_COMMANDS, HOLD, LAND, MISSION, MODE_NAMES,  # noqa: F401
+                               ON_GROUND, RTL, TAKEOFF, THEN_HOLD, THEN_LAND, THEN_MISSION, THEN_RTL)
+
+COMMANDS = COMMAND_KINDS
 
 
 @dataclass(frozen=True)
@@ -146,35 +145,56 @@ class Autopilot:
 
     def command(self, i: int, t: float, kind: str, target=None, altitude: float | None = None,
                 waypoints=None) -> None:
-        """High-level commands (what the bus 'cmd' key and ground stations send)."""
-        if kind not in COMMANDS:
-            raise ValueError(f"unknown command {kind!r}; expected one of {', '.join(COMMANDS)}")
-        if kind == "takeoff":
-            if not self.armed[i]:
-                self.takeoff_alt[i] = altitude if altitude is not None else self.takeoff_alt[i]
-                self.takeoff_time[i] = t
-                self.mission_active[i] = False
-            return
-        if not self.armed[i] and kind != "mission":
+        """High-level commands (what the bus 'cmd' key and ground stations send), dispatched through
+        the table below; their arguments are checked before this (zuav.models.commands)."""
+        handler = _COMMAND_TABLE.get(kind)
+        if handler is None:
+            raise ValueError(f"unknown command {kind!r}; expected one of {', '.join(COMMAND_KINDS)}")
+        if not self.armed[i] and kind not in GROUND_COMMANDS:
             self.events.append(Event(t, i, "command_rejected", f"{kind}: vehicle is on the ground"))
             return
-        if kind == "goto":
-            self._start_task(i, t, [np.asarray(target, float)], THEN_HOLD, HOLD, "goto")
-        elif kind == "hold":
-            self._stop(i, t)
-            self._set_mode(i, HOLD, t, "command")
-        elif kind == "land":
-            self._land(i, t)
-        elif kind == "rtl":
-            self._rtl(i, t)
-        elif kind == "mission":
-            if waypoints is not None:
-                self.missions[i] = np.asarray(waypoints, float).reshape(-1, 3)
-            if self.armed[i]:
-                self._start_mission(i, t)
-            else:
-                self.takeoff_time[i] = min(self.takeoff_time[i], t)
+        handler(self, i, t, target=target, altitude=altitude, waypoints=waypoints)
         self._plan_pending(t)
+
+    def _cmd_takeoff(self, i, t, altitude=None, **_):
+        if not self.armed[i]:
+            self.takeoff_alt[i] = altitude if altitude is not None else self.takeoff_alt[i]
+            self.takeoff_time[i] = t
+            self.mission_active[i] = False
+
+    def _cmd_goto(self, i, t, target=None, **_):
+        self._start_task(i, t, [np.asarray(target, float)], THEN_HOLD, HOLD, "goto")
+
+    def _cmd_hold(self, i, t, **_):
+        self._stop(i, t)
+        self._set_mode(i, HOLD, t, "command")
+
+    def _cmd_land(self, i, t, **_):
+        self._land(i, t)
+
+    def _cmd_rtl(self, i, t, **_):
+        self._rtl(i, t)
+
+    def _cmd_mission(self, i, t, waypoints=None, **_):
+        if waypoints is not None:
+            self.missions[i] = np.asarray(waypoints, float).reshape(-1, 3)
+        if self.armed[i]:
+            self._start_mission(i, t)
+        else:
+            self.takeoff_time[i] = min(self.takeoff_time[i], t)
+
+    # what a finished task does next, per THEN_* action
+    def _then_hold(self, i, t):
+        self._set_mode(i, HOLD, t)
+
+    def _then_land(self, i, t):
+        self._land(i, t)
+
+    def _then_mission(self, i, t):
+        self._start_mission(i, t)
+
+    def _then_rtl(self, i, t):
+        self._rtl(i, t)
 
     # -- tasks ----------------------------------------------------------------------------------
     def _start_task(self, i, t, points, then, mode, detail=""):
@@ -367,14 +387,8 @@ class Autopilot:
             if self.mode[i] == LAND:
                 self.touchdown[i] = True
                 self.post_vel[i] = (0.0, 0.0, -p.touchdown_speed)
-            elif then == THEN_MISSION:
-                self._start_mission(i, t)
-            elif then == THEN_LAND:
-                self._land(i, t)
-            elif then == THEN_RTL:
-                self._rtl(i, t)
             else:
-                self._set_mode(i, HOLD, t)
+                _END_ACTION_TABLE[then](self, i, t)
         # land detector: touching down, slow vertically, collective well below hover, for a while
         contact = self.armed & self.touchdown & (np.abs(est_vel[:, 2]) < p.land_max_vz) \
             & (collective_cmd < p.land_thrust_ratio * self.hover_thrust)
@@ -397,3 +411,10 @@ class Autopilot:
     def tracking(self) -> np.ndarray:
         """Vehicles whose true position is meant to follow the plan now (airborne, not touching down)."""
         return self.armed & ~self.touchdown
+
+
+# One table per dispatch, in the order of zuav.models.modes (a test keeps them complete)
+_COMMAND_TABLE = {"takeoff": Autopilot._cmd_takeoff, "goto": Autopilot._cmd_goto, "mission": Autopilot._cmd_mission,
+                  "hold": Autopilot._cmd_hold, "land": Autopilot._cmd_land, "rtl": Autopilot._cmd_rtl}
+_END_ACTION_TABLE = {THEN_HOLD: Autopilot._then_hold, THEN_LAND: Autopilot._then_land,
+                     THEN_MISSION: Autopilot._then_mission, THEN_RTL: Autopilot._then_rtl}

@@ -24,6 +24,9 @@ class ClockError(RuntimeError):
     """The run cannot go on; the message names the agent and the time."""
 
 
+REALTIME_OVERRUN_S = 0.5  # [D] real-time ticks this far behind the wall clock are reported
+
+
 @dataclass
 class ClockResult:
     steps: int
@@ -141,6 +144,14 @@ class Clock:
                 self._lose(agent, f"failed: {rep.error}")
             else:
                 watermarks.update(rep.published)
+        # an agent that joined the running world answered: admit it at this step boundary, and say so
+        # (the recording then tells where it entered, so the run can be reproduced from it)
+        for agent, rep in sorted(replies.items()):
+            if agent not in self.expected and agent != "clock/0" and not rep.error and phase == "step":
+                self.expected.append(agent)
+                watermarks.update(rep.published)
+                self.event("agent_admitted", f"{agent} at t={self.t:.3f} s (step {self.k})")
+                self.log(f"clock: admitted {agent} at t={self.t:.3f} s (step {self.k})")
 
     def run_lockstep(self, duration_s: float) -> ClockResult:
         """Step every expected agent to duration_s, then the finish and flush phases."""
@@ -171,17 +182,27 @@ class Clock:
         t0 = time.monotonic()
         k = 0
         seq = -1
+        behind = False
         while not stop.is_set() and (duration_s is None or k * self.dt < duration_s):
             self.k, self.t = k, k * self.dt
             seq += 1
             self._tick_pub.put(codec.encode(m.StepRequest(k=k, t=self.t, dt=self.dt)),
                                attachment=codec.pack_stamp(seq, self.t, "clock"))
             self._rtf = speed
-            self._status("realtime", duration_s or 0.0)
+            self._status("overrun" if behind else "realtime", duration_s or 0.0)
             k += 1
             delay = t0 + k * self.dt / speed - time.monotonic()
             if delay > 0:
                 stop.wait(delay)
+            # watchdog: the tick loop itself fell behind the wall clock (an overloaded machine)
+            lag = -delay * speed
+            if lag > REALTIME_OVERRUN_S and not behind:
+                behind = True
+                self.event("clock_overrun", f"ticks {lag:.2f} s behind the wall clock at t={self.t:.2f} s")
+                self.log(f"clock: real time overrun, {lag:.2f} s behind at t={self.t:.2f} s")
+            elif lag < 0.5 * REALTIME_OVERRUN_S and behind:
+                behind = False
+                self.event("clock_caught_up", f"at t={self.t:.2f} s")
 
     def close(self) -> None:
         for d in (self._token, self._live_sub, self._status_pub, self._event_pub, self._querier, self._tick_pub):
