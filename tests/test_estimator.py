@@ -93,3 +93,30 @@ def test_slow_gnss_drift_passes_the_gate_and_drags_the_vehicle():
             worst = max(worst, float(st.ekf.test_ratio[0, C_GNSS_POS]))
     assert worst < 1.0 and st.ekf.gnss_pos_resets[0] == 0
     assert st.state[0, 0] == pytest.approx(-rate * 30.0, abs=1.5)
+
+
+def test_ekf_blocks_are_consistent_over_seeds_parked_hovering_flying_and_in_wind(capsys):
+    """Issue #6: position, velocity, attitude and each bias block, 3 scenario seeds x 24 vehicles
+    (72 Monte Carlo runs) per condition. Reports ANEES and the fraction of epochs inside the 95 % chi^2
+    band of 24 runs; asserts no block is far off its 3 degrees of freedom anywhere, and none diverges."""
+    from ekf_nees import BLOCKS, CONDITIONS, nees_blocks
+
+    m_runs, dof = 24, 3
+    lo, hi = chi2_bounds(dof, m_runs)
+    table, overall = [], {b: [] for b in BLOCKS}
+    for cond in CONDITIONS:
+        per_block = {b: [] for b in BLOCKS}
+        for seed in (1, 2, 3):
+            anees = nees_blocks(cond, n=m_runs, seed=seed).mean(axis=1)  # (epochs, blocks)
+            for j, b in enumerate(BLOCKS):
+                per_block[b].append(anees[:, j])
+        for b, series in per_block.items():
+            a = np.concatenate(series)
+            overall[b].append(a)
+            table.append(f"{cond:9s} {b:11s} ANEES {a.mean():5.2f}  inside {np.mean((a > lo) & (a < hi)):4.2f}")
+            assert 0.6 * dof < a.mean() < 1.7 * dof, table[-1]
+            assert a.max() < 3.0 * dof, table[-1]  # no divergence at take-off, in manoeuvres, in gusts
+    for b, series in overall.items():
+        assert 0.8 * dof < np.concatenate(series).mean() < 1.35 * dof, b
+    with capsys.disabled():
+        print(f"\nEKF block consistency, 95 % band for {m_runs} runs [{lo:.2f}, {hi:.2f}]:\n" + "\n".join(table))

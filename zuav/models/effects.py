@@ -166,6 +166,7 @@ class FaultState:
                  tracking: bool | np.ndarray = True) -> None:
         self.dim = dim
         self.tracked = np.broadcast_to(np.asarray(tracking, dtype=bool), (n,)).copy()
+        self.tracking = bool(self.tracked.any())  # must a sensor pass its samples through apply?
         self.gens = generators
         self.last = np.zeros((n, dim))
         self.have_last = np.zeros(n, dtype=bool)
@@ -173,15 +174,11 @@ class FaultState:
         self.samples = np.zeros(n, dtype=np.int64)  # samples held in the delay line, per vehicle
         self.count = 0
 
-    @property
-    def tracking(self) -> bool:
-        """Is any vehicle's memory being kept (so a sensor must pass its samples through apply)?"""
-        return bool(self.tracked.any())
-
     def apply(self, fault: SensorFault | None, values: np.ndarray, present: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Faulted (values (N, dim), present (N,)) of one sample; with no fault, the inputs unchanged."""
         if fault is not None:
             np.logical_or(self.tracked, fault.mode != FAULT_NONE, out=self.tracked)
+            self.tracking = True
         hist = self.history
         slot = self.count % hist.shape[0]
         self.count += 1

@@ -177,7 +177,7 @@ class VehicleStack:
         ekf, t = self.ekf, self.t
         imu = readings.get("imu")
         if imu is not None:
-            if imu.present.all():
+            if imu.present is self.imu.all_present or imu.present.all():
                 self._imu_gyro[:] = imu.gyro
                 self._imu_accel[:] = imu.accel
             else:  # an IMU that delivered nothing: the filter predicts on its last sample

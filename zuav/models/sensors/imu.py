@@ -103,11 +103,11 @@ class Imu:
         self.accel_bias = self.accel_turn_on.copy()
         self.gyro = np.zeros((n, 3))
         self.accel = np.zeros((n, 3))
-        self._present = np.ones(n, dtype=bool)
+        self.all_present = np.ones(n, dtype=bool)  # the present mask of a reading nothing interfered with
 
     def measure(self, truth: Truth, effects: Effects) -> ImuReading:
         self.sample(truth.mean_rates_flu, truth.specific_force_flu, truth.dt)
-        gyro, accel, present = self.gyro, self.accel, self._present
+        gyro, accel, present = self.gyro, self.accel, self.all_present
         if effects.acoustic:
             p = self.params
             amp = acoustic_gyro_amplitude(p, effects.imu_acoustic_spl_db, effects.imu_acoustic_freq_hz)
