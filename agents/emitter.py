@@ -31,3 +31,25 @@ class EmitterAgent(BusAgent):
         if req.phase != "step":
             return
         self.publish(self.key, message_from_emission(self.emitter.emission(req.t), req.t), req.t)
+
+
+def run(args) -> int:
+    """``zuav emitter`` / ``python -m zuav.agents.emitter``."""
+    from zuav.runtime.agentproc import serve
+
+    def make(session, world, scn):
+        if scn is None:
+            raise ScenarioError("zuav emitter needs --scenario: the emitter is one of its [[emitters]]")
+        agent = EmitterAgent(session, world, args.id, scn)
+        print(f"{agent.name} joined world {world}", flush=True)
+        return agent
+
+    return serve(args, make)
+
+
+if __name__ == "__main__":
+    import sys
+
+    from zuav.runtime.agentproc import agent_main
+
+    sys.exit(agent_main("emitter"))

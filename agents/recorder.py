@@ -37,3 +37,31 @@ class RecorderAgent(BusAgent):
     def close(self) -> None:
         super().close()
         self.writer.close()
+
+
+def run(args) -> int:
+    """``zuav record`` / ``python -m zuav.agents.recorder``."""
+    from pathlib import Path
+
+    from zuav.runtime.agentproc import serve
+
+    def make(session, world, scn):
+        text = Path(args.scenario).read_text() if args.scenario else None
+        agent = RecorderAgent(session, world, args.out, scenario_text=text)
+        print(f"recording world {world} to {args.out}", flush=True)
+        return agent
+
+    def done(agent):
+        w = agent.writer
+        print(f"recorded {w.count} messages on {len(w.by_key)} keys to {args.out}"
+              + (f"; dropped {agent.rejections.total} malformed" if agent.rejections.total else ""), flush=True)
+
+    return serve(args, make, done)
+
+
+if __name__ == "__main__":
+    import sys
+
+    from zuav.runtime.agentproc import agent_main
+
+    sys.exit(agent_main("record"))

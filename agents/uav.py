@@ -234,3 +234,23 @@ class UavAgent(BusAgent):
     def publish_summary(self) -> None:
         self.publish(keys.summary(self.world, self.vid), self.summary(), self.stack.t)
         self.finished.set()
+
+
+def run(args) -> int:
+    """``zuav uav`` / ``python -m zuav.agents.uav``."""
+    from zuav.runtime.agentproc import serve
+
+    def make(session, world, scn):
+        agent = UavAgent(session, world, args.id, scn)
+        print(f"{agent.name} joined world {world}", flush=True)
+        return agent
+
+    return serve(args, make)
+
+
+if __name__ == "__main__":
+    import sys
+
+    from zuav.runtime.agentproc import agent_main
+
+    sys.exit(agent_main("uav"))

@@ -81,7 +81,7 @@ def _killed_uav_checks(p, lines, scn, out):
     # the world has stepped a while: the recording is growing past a few hundred messages
     while not (rec.exists() and rec.stat().st_size > 100_000) and time.monotonic() < deadline:
         time.sleep(0.1)
-    pids = p.tree.find(f"zuav.cli uav --id 2 --scenario {scn}")
+    pids = p.tree.find("zuav.agents.uav --id 2 ")
     assert pids, "".join(lines)
     os.kill(pids[0], signal.SIGKILL)
     assert p.wait(60) == 3

@@ -27,7 +27,7 @@ def test_sigkilled_zuav_run_leaves_no_process_behind(tmp_path):
     scn = small_scenario(tmp_path / "k.toml", unique_world("orph"), vehicles=2, duration=5000.0)
     p, lines = start_zuav_run(scn, tmp_path / "out", joined=2)
     try:
-        assert len(p.tree.find("zuav.cli")) >= 5, "".join(lines)  # router, clock, 2 UAVs, recorder
+        assert len(p.tree.find("zuav.agents.")) >= 5, "".join(lines)  # router, clock, 2 UAVs, recorder
         p.kill()  # SIGKILL: no chance to stop its children itself
         p.wait(10)
         assert wait_until(lambda: not p.tree.alive(), 10.0), p.tree.alive()
@@ -75,7 +75,7 @@ def test_policy_drop_finishes_the_run_without_the_dead_vehicle_and_says_when(tmp
         assert wait_until(lambda: sum("joined world" in x for x in lines) >= 2, 60), "".join(lines)
         rec = out / "run.mcap"
         assert wait_until(lambda: rec.exists() and rec.stat().st_size > 50_000, 60)
-        victim = p.tree.find(f"zuav.cli uav --id 2 --scenario {scn}")
+        victim = p.tree.find("zuav.agents.uav --id 2 ")
         assert victim, "".join(lines)
         os.kill(victim[0], signal.SIGKILL)
         rc = p.wait(120)

@@ -103,7 +103,7 @@ def test_zuav_run_recovers_the_recording_by_itself_when_its_recorder_dies(tmp_pa
         deadline = time.monotonic() + 60
         while not (rec.exists() and rec.stat().st_size > 100_000) and time.monotonic() < deadline:
             time.sleep(0.1)
-        recorder = p.tree.find("zuav.cli record")
+        recorder = p.tree.find("zuav.agents.recorder")
         assert recorder, "".join(lines)
         os.kill(recorder[0], signal.SIGKILL)
         assert p.wait(60) == 3

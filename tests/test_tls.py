@@ -55,7 +55,7 @@ def test_mtls_admits_project_certificates_and_refuses_others(procs, mtls):
     uav = procs.start("uav", "uav", "--id", "1", "--world", world, "--config", mtls["agents"])
     assert uav.wait_for_line("uav/1 joined world", 30), uav.output
     res = cli("status", "--world", world, "--config", mtls["agents"])
-    assert res.stdout.split() == ["uav/1"], res.stderr
+    assert [line.split()[0] for line in res.stdout.splitlines()] == ["uav/1"], res.stderr
     res = cli("status", "--world", world, "--config", mtls["foreign"])
     assert res.returncode == 2 and "cannot join the Zenoh bus" in res.stderr
 
@@ -70,7 +70,8 @@ def test_an_observer_sees_the_world_but_its_commands_are_dropped(procs, mtls, tm
             for i in (1, 2)]
     for u in uavs:
         assert u.wait_for_line("joined world", 30), u.output
-    assert cli("status", "--world", world, "--config", mtls["observer"]).stdout.split() == ["uav/1", "uav/2"]
+    listed = cli("status", "--world", world, "--config", mtls["observer"]).stdout.splitlines()
+    assert [line.split()[0] for line in listed] == ["uav/1", "uav/2"]
     takeoff = '{"kind": "takeoff", "altitude": 3.0}'
     put = ("import sys, zenoh; from zuav.bus.session import open_session; s = open_session(None, sys.argv[1]); "
            "s.put(sys.argv[2], sys.argv[3], encoding=zenoh.Encoding('application/json;zuav.Command')); "

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -20,6 +19,8 @@ from zuav.bus import codec, keys
 from zuav.bus import messages as m
 from zuav.bus.session import free_tcp_port, open_session, wait_for_tcp
 from zuav.recording.repair import readable, repair
+from zuav.runtime.agentproc import (EXIT_FAILED, EXIT_INCOMPLETE, EXIT_INTERRUPTED, EXIT_OK,  # noqa: F401
+                                    AgentSpec)
 from zuav.runtime.metrics import format_table
 from zuav.runtime.supervisor import Supervisor, describe_exit
 from zuav.scenario import Scenario
@@ -29,11 +30,7 @@ class RunFailed(RuntimeError):
     pass
 
 
-# exit codes of `zuav run` / `zuav up`
-EXIT_OK = 0  # every mission complete
-EXIT_INCOMPLETE = 1  # the run finished, but not every vehicle completed its mission
-EXIT_FAILED = 3  # an agent crashed or stopped answering (policy abort), or the run could not start
-EXIT_INTERRUPTED = 130  # Ctrl-C / SIGTERM
+
 
 
 def warm_up_compiled_kernels(scn: Scenario | None = None) -> None:
@@ -55,13 +52,27 @@ def summaries_from_recording(path: Path) -> list[dict]:
     return [out[k] for k in sorted(out)]
 
 
-def _agent_args(scn_path: str, world: str, ep: str, ideal: bool, seed: int | None) -> list[str]:
-    extra = ["--scenario", scn_path, "--world", world, "--connect", ep]
-    if ideal:
-        extra.append("--ideal")
-    if seed is not None:
-        extra += ["--seed", str(seed)]
-    return extra
+def world_agents(scn: Scenario, scn_path: str, ep: str, *, ideal: bool = False, seed: int | None = None,
+                 policy: str = "abort", step_timeout_s: float = 10.0, record: bool = True, realtime: bool = False,
+                 mcap_path: Path | None = None, result_path: Path | None = None) -> list[AgentSpec]:
+    """Every agent of a scenario's world, in start order: router, recorder, the scenario's own agents
+    (a UAV per vehicle, an emitter per [[emitters]] entry), the clock last."""
+    common = {"scenario": scn_path, "ideal": ideal, "seed": seed}
+    w = scn.name
+    specs = [AgentSpec("router", "0", w, (ep,))]
+    if record:
+        specs.append(AgentSpec("record", "0", w, (ep,), {"out": mcap_path, **common}))
+    specs += [AgentSpec("uav", str(v.id), w, (ep,), common) for v in scn.vehicles]
+    specs += [AgentSpec("emitter", e.id, w, (ep,), common) for e in scn.emitters]
+    clock = {**common, "policy": policy, "step_timeout": step_timeout_s, "result": result_path,
+             "expect": ["recorder/0"] if record else None, "realtime": realtime, "forever": realtime}
+    specs.append(AgentSpec("clock", "0", w, (ep,), clock))
+    return specs
+
+
+def _label(spec: AgentSpec) -> str:
+    """How the orchestrator names an agent in its output."""
+    return {"router": "router", "record": "recorder", "clock": "clock"}.get(spec.kind, spec.name)
 
 
 def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool = False, seed: int | None = None,
@@ -74,17 +85,18 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
     world = scn.name
     out_dir.mkdir(parents=True, exist_ok=True)
     mcap_path = out_dir / "run.mcap"
+    result_path = out_dir / ".clock-result.json"  # the clock's result (its own file, not its output)
+    result_path.unlink(missing_ok=True)
     clock_result: dict = {}
 
-    clock_errors: list[str] = []
+    def on_line(name: str, line: str) -> bool:  # the clock's machine-readable last line is not for people
+        return name == "clock" and line.startswith('{"clock": ')
 
-    def on_line(name: str, line: str) -> bool:
-        if name == "clock" and line.startswith('{"clock": "done"'):
-            clock_result.update(json.loads(line))
-            return True
-        if name == "clock" and line.startswith("zuav clock: "):
-            clock_errors.append(line[len("zuav clock: "):])
-        return False
+    def read_clock_result() -> dict:
+        try:
+            return json.loads(result_path.read_text())
+        except (OSError, ValueError):
+            return {}
 
     sup = Supervisor(out, on_line)
     sup.tty = sup.tty and progress
@@ -96,28 +108,17 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
     host, port = ep.split("/", 1)[1].rsplit(":", 1)
     failure = ""
     interrupted = False
-    uavs = [f"uav/{v.id}" for v in scn.vehicles]
-    emitters = [f"emitter/{e.id}" for e in scn.emitters]
-    order = ["clock", *emitters, *uavs, "recorder", "router"]
+    specs = world_agents(scn, scn_path, ep, ideal=ideal, seed=seed, policy=policy, step_timeout_s=step_timeout_s,
+                         record=record, realtime=realtime, mcap_path=mcap_path, result_path=result_path)
+    # stopped in reverse: the clock first, the router last (so the recorder gets everything)
+    order = [_label(s) for s in reversed(specs)]
     session = None
     lost: set[str] = set()  # agents that died under --policy drop
     try:
-        sup.start("router", ["router", "--listen", ep])
-        if not wait_for_tcp(host.strip("[]"), int(port), 15.0):
-            raise RunFailed(f"router: not listening on {ep} after 15 s")
-        args = _agent_args(scn_path, world, ep, ideal, seed)
-        if record:
-            sup.start("recorder", ["record", "--out", str(mcap_path), *args])
-        for v in scn.vehicles:
-            sup.start(f"uav/{v.id}", ["uav", "--id", str(v.id), *args])
-        for e in scn.emitters:
-            sup.start(f"emitter/{e.id}", ["emitter", "--id", e.id, *args])
-        clock_args = ["clock", *args, "--policy", policy, "--step-timeout", str(step_timeout_s)]
-        if record:
-            clock_args += ["--expect", "recorder/0"]
-        if realtime:
-            clock_args += ["--realtime", "--forever"]
-        sup.start("clock", clock_args)
+        for spec in specs:
+            sup.start(_label(spec), spec.command())
+            if spec.kind == "router" and not wait_for_tcp(host.strip("[]"), int(port), 15.0):
+                raise RunFailed(f"router: not listening on {ep} after 15 s")
         session = open_session([ep])
         status = {}
 
@@ -134,7 +135,7 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
                 if done["clock"] != 0:
                     time.sleep(0.5)  # let a crashed agent's exit and the clock's last words arrive
                     crashed = [f"{n} {describe_exit(c)}" for n, c in sup.exited().items() if n != "clock"]
-                    reason = clock_errors[-1] if clock_errors else f"clock {describe_exit(done['clock'])}"
+                    reason = read_clock_result().get("reason") or f"clock {describe_exit(done['clock'])}"
                     failure = "; ".join([*crashed, reason])
                 break
             crashed = [n for n in done if n != "clock"]
@@ -163,6 +164,8 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
         if session is not None:
             session.close()
         codes = sup.stop_all(order)
+        clock_result = read_clock_result()
+        result_path.unlink(missing_ok=True)
     summary: dict = {"scenario": scn.name, "source": scn_path, "runtime": "distributed", "seed": seed if seed is not None else scn.seed,
                      "ideal_sensors": ideal or scn.sensors.ideal, "vehicles": []}
     if record and mcap_path.exists():

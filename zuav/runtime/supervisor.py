@@ -9,8 +9,8 @@ import sys
 import threading
 
 
-# A child started by an orchestrator knows its pid from here and stops when it is gone (zuav.cli watches).
-ORCHESTRATOR_ENV = "ZUAV_ORCHESTRATOR_PID"
+from zuav.runtime.agentproc import ORCHESTRATOR_ENV  # a child knows its orchestrator by this, and stops without it
+
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
@@ -36,9 +36,10 @@ class Supervisor:
         self._status = ""
         self.tty = hasattr(self.out, "isatty") and self.out.isatty()
 
-    def start(self, name: str, args: list[str]) -> subprocess.Popen:
+    def start(self, name: str, command: list[str]) -> subprocess.Popen:
+        """Start one agent process from its command (zuav.runtime.agentproc.AgentSpec.command())."""
         env = os.environ | {"PYTHONUNBUFFERED": "1", ORCHESTRATOR_ENV: str(os.getpid())}
-        p = subprocess.Popen([sys.executable, "-m", "zuav.cli", *args], stdout=subprocess.PIPE,
+        p = subprocess.Popen(command, stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
                              text=True, bufsize=1, env=env, preexec_fn=_die_with_parent)
         self.procs[name] = p

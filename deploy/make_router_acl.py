@@ -1,0 +1,127 @@
+#!/usr/bin/env python3
+"""Write a mutual-TLS router config whose access control gives every role only what it needs.
+
+    python deploy/make_router_acl.py OUT.json5 --certs DIR [--listen tls/localhost:7470]
+                                     [--uavs 1 2 3 4] [--emitters j1 ...]
+
+One identity per certificate common name (make them with ``deploy/make-certs.sh DIR clock operator
+observer recorder uav-1 ... emitter-j1 ...``):
+
+* ``clock``     steps the world: queries ``step/**``, publishes ticks, status and its events.
+* ``uav-<id>``  publishes only its own keys (``uav/<id>/**``, its events) and the open air (``air/**``);
+                serves its own step and state queryables; hears its commands, the air and the ticks.
+* ``emitter-<id>`` publishes ``air/**`` and its events; serves its own step and state queryables.
+* ``recorder``  watches everything and takes part in lockstep (its own step queryable).
+* ``operator``  watches everything and may command any vehicle (``uav/*/cmd``).
+* ``observer``  watches everything and may ask agents their state; nothing else (no step query, no put).
+
+Zenoh's rules match by *inclusion* of the message's key; a put needs ingress on the sender's subject and
+egress on the receiver's; a step query needs query egress on each agent (../shared/reference/
+zenoh-acl-faults.md §1). The default is deny.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+ALL = ["put", "delete", "liveliness_token"]  # what an agent may receive (egress) on what it watches
+WATCH = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
+
+
+def rule(rid, messages, flows, keys, permission="allow"):
+    return {"id": rid, "permission": permission, "flows": flows, "messages": messages, "key_exprs": keys}
+
+
+def lockstep_agent(prefix: str, kind: str, ident: str) -> list[dict]:
+    """What any agent stepped by the clock needs: its queryables, its token, the clock's queries."""
+    own = [f"zuav/*/step/{kind}/{ident}", f"zuav/*/state/{kind}/{ident}"]
+    return [
+        rule(f"{prefix}-qbl", ["declare_queryable", "reply"], ["ingress"], own),
+        rule(f"{prefix}-qin", ["query"], ["egress"], ["zuav/*/step/**", "zuav/*/state/**"]),
+        rule(f"{prefix}-alive", ["liveliness_token"], ["ingress"], [f"zuav/*/alive/{kind}/{ident}"]),
+        rule(f"{prefix}-ticks", ["declare_subscriber"], ["ingress"], ["zuav/*/clock/tick"]),
+        rule(f"{prefix}-tickrx", ["put"], ["egress"], ["zuav/*/clock/tick"]),
+        # learn who subscribes (publishers route by it), without the right to receive what they hear
+        rule(f"{prefix}-subs", ["declare_subscriber", "declare_queryable"], ["egress"], ["zuav/**"]),
+    ]
+
+
+def watcher(prefix: str) -> list[dict]:
+    return [
+        rule(f"{prefix}-watch", WATCH, ["ingress"], ["zuav/**"]),
+        rule(f"{prefix}-rx", ALL + ["reply"], ["egress"], ["zuav/**"]),
+        rule(f"{prefix}-askstate", ["query"], ["ingress"], ["zuav/*/state/**"]),
+    ]
+
+
+def acl(uavs: list[str], emitters: list[str]) -> dict:
+    roles: dict[str, list[dict]] = {
+        "clock": [
+            rule("clock-step", ["query"], ["ingress"], ["zuav/*/step/**"]),
+            rule("clock-replies", ["reply"], ["egress"], ["zuav/*/step/**"]),
+            rule("clock-pub", ["put"], ["ingress"], ["zuav/*/clock/**", "zuav/*/event/clock"]),
+            rule("clock-alive", ["liveliness_token"], ["ingress"], ["zuav/*/alive/clock/0"]),
+            rule("clock-live", ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"], ["zuav/*/alive/**"]),
+            rule("clock-liverx", ["liveliness_token"], ["egress"], ["zuav/*/alive/**"]),
+        ],
+        "recorder": watcher("recorder") + lockstep_agent("recorder", "recorder", "0"),
+        "operator": watcher("operator") + [rule("operator-cmd", ["put"], ["ingress"], ["zuav/*/uav/*/cmd"])],
+        "observer": watcher("observer"),
+    }
+    for vid in uavs:
+        p = f"uav-{vid}"
+        roles[p] = lockstep_agent(p, "uav", vid) + [
+            rule(f"{p}-pub", ["put", "delete"], ["ingress"], [f"zuav/*/uav/{vid}/**", "zuav/*/air/**",
+                                                            f"zuav/*/event/uav/{vid}"]),
+            rule(f"{p}-nocmd", ["put"], ["ingress"], [f"zuav/*/uav/{vid}/cmd"], "deny"),  # may not command itself
+            rule(f"{p}-sub", ["declare_subscriber"], ["ingress"], [f"zuav/*/uav/{vid}/cmd", "zuav/*/air/**"]),
+            rule(f"{p}-rx", ["put"], ["egress"], [f"zuav/*/uav/{vid}/cmd", "zuav/*/air/**"]),
+        ]
+    for eid in emitters:
+        p = f"emitter-{eid}"
+        roles[p] = lockstep_agent(p, "emitter", eid) + [
+            rule(f"{p}-pub", ["put"], ["ingress"], ["zuav/*/air/**", f"zuav/*/event/emitter/{eid}"]),
+        ]
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": [r for rules in roles.values() for r in rules],
+        "subjects": [{"id": name, "cert_common_names": [name]} for name in roles],
+        "policies": [{"id": f"{name}-policy", "rules": [r["id"] for r in rules], "subjects": [name]}
+                     for name, rules in roles.items()],
+    }
+
+
+def router_config(certs: Path, listen: str, uavs: list[str], emitters: list[str]) -> dict:
+    return {
+        "mode": "router",
+        "listen": {"endpoints": [listen]},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"link": {"tls": {
+            "root_ca_certificate": str(certs / "ca.pem"),
+            "listen_certificate": str(certs / "router.pem"),
+            "listen_private_key": str(certs / "router.key"),
+            "enable_mtls": True,
+        }}},
+        "access_control": acl(uavs, emitters),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("out", metavar="OUT.json5")
+    ap.add_argument("--certs", required=True, metavar="DIR", help="where make-certs.sh put ca.pem and router.pem/key")
+    ap.add_argument("--listen", default="tls/localhost:7470")
+    ap.add_argument("--uavs", nargs="*", default=["1", "2", "3", "4"])
+    ap.add_argument("--emitters", nargs="*", default=[])
+    a = ap.parse_args(argv)
+    conf = router_config(Path(a.certs).resolve(), a.listen, a.uavs, a.emitters)
+    Path(a.out).write_text("// written by deploy/make_router_acl.py; one subject per certificate common name\n"
+                           + json.dumps(conf, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,272 @@
+"""Agent processes: what every agent kind's entry point shares, and the one place that turns an agent
+description into a process.
+
+Each agent kind is a module with a ``run(args) -> int`` (``zuav.agents.uav``, ``.emitter``,
+``.recorder``, ``.clock``, ``.router``), started as ``python -m zuav.agents.<kind> ...``. Its options
+are declared once, here (``AGENT_KINDS``), so ``zuav <kind> ...`` on the command line and a process
+an orchestrator starts from an :class:`AgentSpec` parse the same arguments. The orchestrator
+(``zuav run``/``zuav up``) takes any list of ``AgentSpec`` and never goes through the CLI.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import signal
+import sys
+import threading
+from dataclasses import dataclass, field
+
+from zuav.bus.session import DEFAULT_ENDPOINT, BusError
+from zuav.scenario import ScenarioError, load_scenario
+
+# -- exit codes, named once for every zuav process ----------------------------------------------------
+EXIT_OK = 0
+EXIT_INCOMPLETE = 1  # `zuav run`: the run finished but not every vehicle completed its mission
+EXIT_USAGE = 2  # bad input: scenario, file, arguments, a bus that cannot be joined
+EXIT_FAILED = 3  # `zuav run`: an agent crashed or the run could not start
+EXIT_ABORTED = 4  # the clock ended a run because an agent was lost (policy abort)
+EXIT_SHUTDOWN_HUNG = 5  # told to stop, but could not close cleanly within SHUTDOWN_GRACE_S
+EXIT_INTERRUPTED = 130  # SIGINT / SIGTERM
+EXIT_BROKEN_PIPE = 141
+
+ORCHESTRATOR_ENV = "ZUAV_ORCHESTRATOR_PID"
+SHUTDOWN_GRACE_S = 8.0  # [D] time to close the bus and finalise files once told to stop
+
+
+# -- the process shell ------------------------------------------------------------------------------
+def load(path: str, args: argparse.Namespace):
+    """The scenario file, with --ideal and --seed applied."""
+    scn = load_scenario(path)
+    if getattr(args, "ideal", False):
+        scn.sensors.ideal = True
+    if getattr(args, "seed", None) is not None:
+        scn.seed = args.seed
+    return scn
+
+
+def world_of(args: argparse.Namespace, scn=None) -> str:
+    w = getattr(args, "world", None) or (scn.name if scn is not None else None)
+    if not w:
+        raise ScenarioError("--world is required when no --scenario is given")
+    return w
+
+
+def session_of(args: argparse.Namespace):
+    from zuav.bus.session import open_session
+
+    return open_session(args.connect, args.config)
+
+
+def _exit_deadline() -> None:
+    """Leave by force if a clean shutdown hangs (a publisher blocked on a router that died with the
+    orchestrator, say): a process told to stop is gone within SHUTDOWN_GRACE_S."""
+
+    def force() -> None:
+        try:
+            print(f"zuav: shutdown took longer than {SHUTDOWN_GRACE_S:.0f} s; exiting", file=sys.stderr, flush=True)
+        except OSError:
+            pass
+        os._exit(EXIT_SHUTDOWN_HUNG)
+
+    t = threading.Timer(SHUTDOWN_GRACE_S, force)
+    t.daemon = True
+    t.start()
+
+
+def stop_event() -> threading.Event:
+    """Set on SIGINT/SIGTERM, or when the orchestrator that started this process is gone; from then on
+    the process has SHUTDOWN_GRACE_S to finish."""
+    stop = threading.Event()
+
+    def request_stop() -> None:
+        if not stop.is_set():
+            _exit_deadline()
+        stop.set()
+
+    signal.signal(signal.SIGINT, lambda signum, frame: request_stop())
+    signal.signal(signal.SIGTERM, lambda signum, frame: request_stop())
+    parent = os.environ.get(ORCHESTRATOR_ENV)
+    if parent and parent.isdigit():
+        def watch_parent() -> None:
+            while not stop.wait(0.5):
+                if os.getppid() != int(parent):  # re-parented: the orchestrator died, even by SIGKILL
+                    request_stop()
+                    try:
+                        print("zuav: the orchestrator is gone; stopping", file=sys.stderr, flush=True)
+                    except OSError:  # its end of our output pipe is gone with it
+                        pass
+
+        threading.Thread(target=watch_parent, daemon=True).start()
+    return stop
+
+
+def serve(args: argparse.Namespace, make_agent, on_close=None) -> int:
+    """Join the bus, start one agent, serve until told to stop, then leave cleanly."""
+    scn = load(args.scenario, args) if getattr(args, "scenario", None) else None
+    world = world_of(args, scn)
+    stop = stop_event()
+    session = session_of(args)
+    try:
+        agent = make_agent(session, world, scn)
+    except BaseException:
+        session.close()
+        raise
+    try:
+        stop.wait()
+    finally:
+        agent.close()
+        session.close()
+        if on_close is not None:
+            on_close(agent)
+    return EXIT_OK
+
+
+# -- options, declared once per agent kind ----------------------------------------------------------
+def bus_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help=f"Zenoh router to join (repeatable; default {DEFAULT_ENDPOINT})")
+    p.add_argument("--config", metavar="ZENOH_CONFIG_FILE", help="Zenoh config file (JSON5)")
+
+
+def scenario_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML file")
+    p.add_argument("--world", metavar="W", help="world name (default: the scenario's name)")
+    p.add_argument("--ideal", action="store_true", help="turn every sensor noise and bias off")
+    p.add_argument("--seed", type=int, help="override the scenario's seed")
+
+
+def _uav_options(p):
+    p.add_argument("--id", type=int, required=True)
+    scenario_options(p)
+    bus_options(p)
+
+
+def _emitter_options(p):
+    p.add_argument("--id", required=True, help="the emitter's id in the scenario's [[emitters]]")
+    scenario_options(p)
+    bus_options(p)
+
+
+def _recorder_options(p):
+    p.add_argument("--out", required=True, metavar="FILE.mcap")
+    scenario_options(p)
+    bus_options(p)
+
+
+def _clock_options(p):
+    scenario_options(p)
+    p.add_argument("--expect", action="append", metavar="KIND/ID", help="another agent to wait for (repeatable)")
+    p.add_argument("--policy", choices=("abort", "drop"), default="abort")
+    p.add_argument("--step-timeout", type=float, default=10.0, metavar="S")
+    p.add_argument("--start-timeout", type=float, default=60.0, metavar="S", help="how long to wait for the agents")
+    p.add_argument("--dt", type=float, metavar="S", help="step length (default 1/autopilot_hz)")
+    p.add_argument("--duration", type=float, metavar="S")
+    p.add_argument("--realtime", action="store_true", help="publish ticks at wall-clock rate")
+    p.add_argument("--forever", action="store_true", help="with --realtime: run until stopped")
+    p.add_argument("--speed", type=float, default=1.0, help="with --realtime: sim seconds per wall second")
+    p.add_argument("--result", metavar="FILE.json", help="write the run's result (steps, times, dropped agents) here")
+    bus_options(p)
+
+
+def _router_options(p):
+    p.add_argument("--listen", action="append", metavar="ENDPOINT", help=f"(repeatable; default {DEFAULT_ENDPOINT})")
+    bus_options(p)
+
+
+@dataclass(frozen=True)
+class AgentKind:
+    help: str
+    add_arguments: object
+    module: str
+
+
+AGENT_KINDS: dict[str, AgentKind] = {
+    "router": AgentKind("an embedded Zenoh router", _router_options, "zuav.agents.router"),
+    "uav": AgentKind("one UAV process", _uav_options, "zuav.agents.uav"),
+    "emitter": AgentKind("one emitter of a scenario (jammer, spoofer, sound source, laser)", _emitter_options,
+                         "zuav.agents.emitter"),
+    "record": AgentKind("record every key of a world to MCAP", _recorder_options, "zuav.agents.recorder"),
+    "clock": AgentKind("the lockstep (or real-time) clock of a world", _clock_options, "zuav.agents.clock"),
+}
+
+
+def run_kind(kind: str, args: argparse.Namespace) -> int:
+    """Import the agent kind's module only now (the CLI stays quick for `zuav status`) and run it."""
+    return importlib.import_module(AGENT_KINDS[kind].module).run(args)
+
+
+def parser_for(kind: str, prog: str | None = None) -> argparse.ArgumentParser:
+    k = AGENT_KINDS[kind]
+    p = argparse.ArgumentParser(prog=prog or f"zuav {kind}", description=k.help)
+    k.add_arguments(p)
+    return p
+
+
+def guarded(fn, *args) -> int:
+    """Run a command with the errors a user can act on turned into messages and exit codes."""
+    try:
+        return fn(*args)
+    except (ScenarioError, BusError) as e:
+        print(f"zuav: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("zuav: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:  # output piped into `head` and the like
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
+
+
+def agent_main(kind: str, argv: list[str] | None = None) -> int:
+    """``python -m zuav.agents.<kind>``: the agent's own entry point."""
+    args = parser_for(kind).parse_args(argv)
+    return guarded(run_kind, kind, args)
+
+
+# -- the one place an agent description becomes a process command -----------------------------------
+@dataclass(frozen=True)
+class AgentSpec:
+    """One agent of a world: its kind and id, the world, the routers it joins and its options
+    (``{"scenario": "s.toml", "ideal": True, "expect": ["recorder/0"]}``: flags, values, lists)."""
+
+    kind: str
+    ident: str
+    world: str
+    endpoints: tuple[str, ...] = ()
+    options: dict = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return "recorder/0" if self.kind == "record" else f"{self.kind}/{self.ident}"
+
+    def argv(self) -> list[str]:
+        if self.kind not in AGENT_KINDS:
+            raise ValueError(f"unknown agent kind {self.kind!r}; expected one of {', '.join(AGENT_KINDS)}")
+        out: list[str] = []
+        if self.kind in ("uav", "emitter"):
+            out += ["--id", str(self.ident)]
+        if self.kind != "router":
+            out += ["--world", self.world]
+        for key, value in self.options.items():
+            flag = "--" + key.replace("_", "-")
+            if value is True:
+                out.append(flag)
+            elif value is False or value is None:
+                continue
+            elif isinstance(value, (list, tuple)):
+                for v in value:
+                    out += [flag, str(v)]
+            else:
+                out += [flag, str(value)]
+        for ep in self.endpoints:
+            out += ["--listen" if self.kind == "router" else "--connect", ep]
+        try:  # refuse a description its entry point would not take
+            parser_for(self.kind).parse_args(out)
+        except SystemExit:
+            raise ValueError(f"{self.name}: its entry point refuses the arguments {out}") from None
+        return out
+
+    def command(self) -> list[str]:
+        return [sys.executable, "-m", AGENT_KINDS[self.kind].module, *self.argv()]
