@@ -7,6 +7,7 @@ import numpy as np
 from zuav.models.estimator import EkfParams
 from zuav.models.sensors.gnss import GnssParams
 from zuav.models.sensors.imu import ImuParams
+from zuav.models.sensors.mag import MagParams
 from zuav.models.sensors.rangefinder import FlowParams, RangefinderParams
 from zuav.runtime.stack import VehicleStack
 from zuav.scenario import Scenario, Vehicle
@@ -16,14 +17,20 @@ def matched_ekf_params(dt: float) -> EkfParams:
     """EKF noise equal to the simulated sensors' (PX4's defaults are deliberately conservative)."""
     imu, gnss = ImuParams(), GnssParams()
     period = EkfParams().filter_period_s  # the EKF's noises are per-prediction sigmas at its filter period
+    def phi(tau):  # the receiver's epoch-to-epoch error correlation (0: white)
+        return math.exp(-1.0 / gnss.rate_hz / tau) if tau > 0 else 0.0
+
+    phi_p, phi_v = phi(gnss.pos_error_tau_s), phi(gnss.vel_error_tau_s)
     return EkfParams(
         gyro_noise=imu.gyro_noise_density / math.sqrt(period),
         accel_noise=imu.accel_noise_density / math.sqrt(period),
         gyro_bias_noise=imu.gyro_random_walk / math.sqrt(period),
         accel_bias_noise=imu.accel_random_walk / math.sqrt(period),
         gps_pos_noise=0.0, gps_vel_noise=0.0, gps_vel_vert_scale=1.0,
+        gps_pos_correlation_inflation=math.sqrt((1 + phi_p) / (1 - phi_p)),
+        gps_vel_correlation_inflation=math.sqrt((1 + phi_v) / (1 - phi_v)),
         # baro_noise stays PX4's 3.5 m: it absorbs the barometer's offset, which the filter does not model
-        mag_noise=3.2e-7, range_noise=RangefinderParams().noise_m, flow_noise=FlowParams().noise_rad_s,
+        mag_noise=max(MagParams().noise_t), range_noise=RangefinderParams().noise_m, flow_noise=FlowParams().noise_rad_s,
         init_gyro_bias_sigma=imu.gyro_turn_on_bias_sigma, init_accel_bias_sigma=imu.accel_turn_on_bias_sigma,
         init_tilt_sigma=0.001, init_vel_sigma=0.1,
     )

@@ -191,3 +191,33 @@ class ProcessTree:
                 except ProcessLookupError:
                     pass
         return left
+
+
+def wait_for_sim_time(ep: str, world: str, t_min: float, timeout: float = 60.0) -> float:
+    """Block until the world's clock reports a simulation time of at least t_min (its status key);
+    returns the time seen. A condition to wait on instead of a wall-clock sleep."""
+    from zuav.bus import codec, keys
+    from zuav.bus import messages as m
+    from zuav.bus.session import open_session
+
+    seen = [0.0]
+    done = threading.Event()
+
+    def on_status(sample) -> None:
+        try:
+            st = codec.decode(sample.payload.to_bytes(), m.ClockStatus)
+        except codec.DecodeError:
+            return
+        seen[0] = max(seen[0], st.t)
+        if st.t >= t_min:
+            done.set()
+
+    session = open_session([ep])
+    try:
+        sub = session.declare_subscriber(keys.clock_status(world), on_status)
+        done.wait(timeout)
+        sub.undeclare()
+    finally:
+        session.close()
+    assert seen[0] >= t_min, f"the clock of {world} reached only t={seen[0]:.2f} s in {timeout:.0f} s"
+    return seen[0]

@@ -170,3 +170,30 @@ def test_geodetic_conversions_match_pymap3d():
         assert np.abs(alt - ra).max() < 1e-4
         back = origin.geodetic_to_enu(lat, lon, alt)
         assert np.abs(back - enu).max() < 1e-4
+
+
+def test_gnss_errors_are_gauss_markov_with_px4s_correlation_and_keep_their_reported_sigma():
+    from zuav.models.sensors.gnss import PX4_POS_TAU_S, PX4_VEL_TAU_S
+
+    n, p = 2000, GnssParams(pos_error_tau_s=PX4_POS_TAU_S, vel_error_tau_s=PX4_VEL_TAU_S)
+    rx = GnssReceiver(p, NoiseBank(9, range(1, n + 1), 2, 6), ORIGIN, n, faults(n, "gnss"))
+    errs = []
+    for _ in range(30):
+        fix = rx.measure(truth(n), Effects.none(n))
+        errs.append(ORIGIN.geodetic_to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m)[:, 0])
+    e = np.array(errs)  # (epochs, vehicles)
+    assert e.std() == pytest.approx(fix.eph_m[0], rel=0.05)  # stationary: the reported accuracy holds
+    lag1 = np.mean(e[1:] * e[:-1]) / np.mean(e * e)
+    assert lag1 == pytest.approx(math.exp(-1.0 / p.rate_hz / p.pos_error_tau_s), abs=0.03)  # PX4's 0.76 at 8 Hz
+
+
+def test_barometer_offset_is_drawn_per_vehicle_at_power_on_from_the_datasheet_accuracy():
+    n = 4000
+    p = BaroParams(pressure_noise_pa=0.0)
+    baro = Barometer(p, NoiseBank(2, range(1, n + 1), 3, 2), 489.4, faults(n, "baro"),
+                     turn_on_draw(2, range(1, n + 1), 8, 2))
+    r1 = baro.measure(truth(n), Effects.none(n))
+    r2 = baro.measure(truth(n), Effects.none(n))
+    offset = r1.pressure_pa - isa_pressure(np.array(489.4))
+    assert offset.std() == pytest.approx(p.offset_sigma_pa, rel=0.05)
+    assert np.array_equal(r1.pressure_pa, r2.pressure_pa)  # fixed over the flight (no drift by default)

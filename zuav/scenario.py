@@ -38,6 +38,8 @@ class Sensors(msgspec.Struct, forbid_unknown_fields=True):
     mag_declination_deg: float = 3.2
     mag_inclination_deg: float = 63.7
     mag_intensity_ut: float = 48.3
+    # GNSS errors correlated in time as PX4's sensor_gps_sim (tau 0.46 s position, 0.20 s velocity)
+    gnss_correlated_errors: bool = False
 
 
 class Vehicle(msgspec.Struct, forbid_unknown_fields=True):

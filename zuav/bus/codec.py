@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import msgspec
 
-from zuav.bus import keys
 from zuav.bus import messages as m
 
 _ENCODERS = msgspec.json.Encoder()

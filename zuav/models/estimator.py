@@ -42,6 +42,11 @@ class EkfParams:
     gps_pos_noise: float = 0.5  # m, EKF2_GPS_P_NOISE (floor on the receiver's eph)
     gps_vel_noise: float = 0.3  # m/s, EKF2_GPS_V_NOISE (floor on sacc)
     gps_vel_vert_scale: float = 1.5  # EKF2 inflates the vertical GNSS velocity sigma by 1.5
+    # Receiver errors are correlated in time; fusing them as white noise needs the sigmas inflated by
+    # sqrt((1 + phi) / (1 - phi)), the long-run variance of a first-order Gauss-Markov sequence with
+    # epoch-to-epoch correlation phi. 1.0 (no inflation) is EKF2's behaviour.
+    gps_pos_correlation_inflation: float = 1.0
+    gps_vel_correlation_inflation: float = 1.0
     gps_pos_gate: float = 5.0  # SD, EKF2_GPS_P_GATE
     gps_vel_gate: float = 5.0  # SD, EKF2_GPS_V_GATE
     baro_noise: float = 3.5  # m, EKF2_BARO_NOISE
@@ -213,12 +218,13 @@ class Ekf:
                   sacc: np.ndarray, has_fix: np.ndarray, t: float) -> None:
         """GNSS position and velocity (ENU), with the 7-s reset to GNSS after continuous rejection."""
         p = self.params
-        var_h = np.maximum(eph, p.gps_pos_noise) ** 2
-        var_v = np.maximum(epv, p.gps_pos_noise) ** 2
+        k_pos, k_vel = p.gps_pos_correlation_inflation, p.gps_vel_correlation_inflation
+        var_h = np.maximum(eph * k_pos, p.gps_pos_noise) ** 2
+        var_v = np.maximum(epv * k_pos, p.gps_pos_noise) ** 2
         var_pos = np.stack([var_h, var_h, var_v], axis=1)
         h = self._h(3, ((0, 0, 1.0), (1, 1, 1.0), (2, 2, 1.0)))
         self._fuse(h, pos_enu - self.pos, var_pos, (p.gps_pos_gate,) * 3, (0, 0, 1), has_fix, C_GNSS_POS)
-        var_sh = np.maximum(sacc, p.gps_vel_noise) ** 2
+        var_sh = np.maximum(sacc * k_vel, p.gps_vel_noise) ** 2
         var_vel = np.stack([var_sh, var_sh, var_sh * p.gps_vel_vert_scale ** 2], axis=1)
         h = self._h(3, ((0, 3, 1.0), (1, 4, 1.0), (2, 5, 1.0)))
         self._fuse(h, vel_enu - self.vel, var_vel, (p.gps_vel_gate,) * 3, (0, 0, 1), has_fix, C_GNSS_VEL)

@@ -13,6 +13,7 @@ RK4 advances the truth to t + dt. Runtimes observe the step (``observe``), they 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Callable
 
@@ -26,7 +27,7 @@ from zuav.models.effects import FAULT_DIMS, Effects, FaultState
 from zuav.models.estimator import Ekf, EkfParams
 from zuav.models.frames import GeodeticOrigin, ned_to_enu, rotation_matrices
 from zuav.models.sensors.baro import Barometer, BaroParams
-from zuav.models.sensors.gnss import GnssParams, GnssReceiver
+from zuav.models.sensors.gnss import PX4_POS_TAU_S, PX4_VEL_TAU_S, GnssParams, GnssReceiver
 from zuav.models.sensors.imu import Imu, ImuParams
 from zuav.models.sensors.mag import MagParams, Magnetometer, earth_field_enu
 from zuav.models.sensors.base import Truth
@@ -58,14 +59,16 @@ def _imu(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
 
 def _gnss(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
     p = GnssParams.ideal() if scn.sensors.ideal else GnssParams()
+    if scn.sensors.gnss_correlated_errors:
+        p = dataclasses.replace(p, pos_error_tau_s=PX4_POS_TAU_S, vel_error_tau_s=PX4_VEL_TAU_S)
     return GnssReceiver(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_GNSS, 6, chunk=64), origin, n,
                         _fault_state(scn, ids, "gnss"))
 
 
 def _baro(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
     p = BaroParams.ideal() if scn.sensors.ideal else BaroParams()
-    return Barometer(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_BARO, 1, chunk=64), origin.alt_m,
-                     _fault_state(scn, ids, "baro"))
+    return Barometer(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_BARO, 2, chunk=64), origin.alt_m,
+                     _fault_state(scn, ids, "baro"), nz.turn_on_draw(scn.seed, ids, nz.STREAM_BARO_TURN_ON, 2))
 
 
 def _mag(scn: Scenario, ids, origin: GeodeticOrigin, n: int):

@@ -32,10 +32,16 @@ def isa_altitude(pressure_pa: np.ndarray) -> np.ndarray:
 class BaroParams:
     rate_hz: float = 50.0  # a common MS5611 setting (OSR 4096 conversion takes 9.04 ms, MS5611 datasheet)
     pressure_noise_pa: float = 1.2  # Pa RMS, MS5611 datasheet resolution at OSR 4096 (0.012 mbar), ~0.1 m
+    # A fixed offset from the sensor's absolute error, drawn per vehicle at power-on: MS5611 datasheet
+    # absolute accuracy +-1.5 mbar at 25 C, taken as 3 sigma (PX4 sensor_baro_sim: SIM_BARO_OFF_P, 0 by default)
+    offset_sigma_pa: float = 150.0 / 3.0
+    # Drift of that offset as a random walk; PX4's sensor_baro_sim hard-codes 0 Pa/s, and the MS5611's
+    # long-term stability (1 mbar a year) is nothing over a flight, so 0 by default
+    drift_pa_per_sqrt_s: float = 0.0
 
     @staticmethod
     def ideal() -> "BaroParams":
-        return BaroParams(pressure_noise_pa=0.0)
+        return BaroParams(pressure_noise_pa=0.0, offset_sigma_pa=0.0)
 
 
 @dataclass
@@ -49,8 +55,12 @@ class BaroReading:
 class Barometer:
     name = "baro"
 
-    def __init__(self, params: BaroParams, noise: NoiseBank, origin_alt_m: float, faults: FaultState) -> None:
+    def __init__(self, params: BaroParams, noise: NoiseBank, origin_alt_m: float, faults: FaultState,
+                 turn_on: np.ndarray | None = None) -> None:
         self.params = params
+        # turn_on (N, 2): standard normals drawn once per vehicle (offset, drift stream seed)
+        n_turn_on = turn_on if turn_on is not None else np.zeros((1, 2))
+        self.offset_pa = n_turn_on[:, 0] * params.offset_sigma_pa
         self.rate_hz = params.rate_hz
         self.noise = noise  # dim 1
         self.origin_alt_m = origin_alt_m
@@ -59,7 +69,11 @@ class Barometer:
     def measure(self, truth: Truth, effects: Effects) -> BaroReading:
         """Pressure, temperature and pressure altitude for vehicle heights z above the origin."""
         alt = self.origin_alt_m + truth.pos_enu[:, 2]
-        pressure = isa_pressure(alt) + self.noise.draw()[:, 0] * self.params.pressure_noise_pa
+        w = self.noise.draw()
+        p = self.params
+        if p.drift_pa_per_sqrt_s:
+            self.offset_pa = self.offset_pa + w[:, 1] * p.drift_pa_per_sqrt_s * (1.0 / p.rate_hz) ** 0.5
+        pressure = isa_pressure(alt) + self.offset_pa + w[:, 0] * p.pressure_noise_pa
         present = np.ones(alt.shape[0], dtype=bool)
         fault = effects.fault("baro")
         if fault is not None or self.faults.tracking:

@@ -26,6 +26,8 @@ from zuav.models.noise import NoiseBank
 from zuav.models.propagation import GPS_L1_CA_MIN_POWER_DBM, SPOOF_CAPTURE_RATIO_DB
 from zuav.models.sensors.base import Truth
 
+PX4_POS_TAU_S = -0.125 / math.log(0.76)  # 0.456 s, PX4 sensor_gps_sim position correlation at 8 Hz
+PX4_VEL_TAU_S = -0.125 / math.log(0.54)  # 0.203 s, its velocity correlation
 CHIP_RATE = 1.023e6  # GPS L1 C/A chips per second (IS-GPS-200)
 CHIP_LENGTH_M = 299_792_458.0 / CHIP_RATE  # 293.05 m
 
@@ -43,6 +45,13 @@ class GnssParams:
     sigma_h_m: float = 0.3  # [D] per-axis horizontal noise with all satellites, a u-blox F9-class receiver with SBAS
     sigma_v_m: float = 0.5  # [D] vertical noise, ~1.7x horizontal as VDOP/HDOP in open sky
     sigma_vel_m_s: float = 0.05  # u-blox ZED-F9P datasheet velocity accuracy 0.05 m/s
+    # Correlation time of the errors (first-order Gauss-Markov); 0 = white. PX4 sensor_gps_sim correlates
+    # position n_k = 0.76 n_{k-1} + ... and velocity 0.54 at its 8 Hz, i.e. tau = -0.125 s / ln(phi):
+    # PX4_POS_TAU_S / PX4_VEL_TAU_S, a scenario's `sensors.gnss_correlated_errors = true`. Off by default:
+    # the EKF fuses GNSS as white noise and, with correlated errors, is overconfident in attitude and
+    # accelerometer bias while hovering (docs/architecture.md).
+    pos_error_tau_s: float = 0.0
+    vel_error_tau_s: float = 0.0
     cn0_zenith_dbhz: float = 48.0  # open-sky L1 C/A C/N0 40-50 dB-Hz (Kaplan & Hegarty)
     cn0_horizon_dbhz: float = 35.0  # low-elevation C/N0 (~35 dB-Hz, ibid.)
     track_threshold_dbhz: float = 28.0  # PLL tracking threshold 25-28 dB-Hz (ibid.)
@@ -126,6 +135,22 @@ class GnssReceiver:
         all_tracked = np.ones((1, len(sky)), dtype=bool)
         self.hdop_nominal, self.vdop_nominal = (float(x[0]) for x in dops(self.los_enu, all_tracked))
         self.code_noise_nominal = float(code_noise_m(np.mean(self.cn0_nominal)))
+        self._err: np.ndarray | None = None  # the correlated error state (unit variance)
+
+    def _correlated(self, w: np.ndarray) -> np.ndarray:
+        """Unit-variance Gauss-Markov errors (N, 6) advanced by one epoch from white draws w; the
+        first epoch starts from the stationary distribution."""
+        p = self.params
+        if p.pos_error_tau_s <= 0.0 and p.vel_error_tau_s <= 0.0:
+            return w  # white
+        if self._err is None:
+            self._err = w.copy()
+        else:
+            dt = 1.0 / p.rate_hz
+            phi = np.repeat([math.exp(-dt / p.pos_error_tau_s) if p.pos_error_tau_s > 0 else 0.0,
+                             math.exp(-dt / p.vel_error_tau_s) if p.vel_error_tau_s > 0 else 0.0], 3)
+            self._err = phi * self._err + np.sqrt(1.0 - phi * phi) * w
+        return self._err
 
     def measure(self, truth: Truth, effects: Effects) -> GnssFix:
         """One epoch from the true position and velocity and the RF at the antenna."""
@@ -154,7 +179,7 @@ class GnssReceiver:
         sigma_vel = p.sigma_vel_m_s * code_factor
         fix_type = np.where(used >= 4, 3, np.where(used == 3, 2, 0))
         has_fix = fix_type == 3
-        w = self.noise.draw()
+        w = self._correlated(self.noise.draw())
         noisy = pos_enu.copy()
         safe_h = np.where(has_fix, sigma_h, 0.0)
         safe_v = np.where(has_fix, sigma_v, 0.0)

@@ -15,11 +15,12 @@ from zuav.models.sensors.base import Truth
 @dataclass(frozen=True)
 class MagParams:
     rate_hz: float = 50.0  # LIS3MDL runs up to 80 Hz in ultra-high-performance mode (ST datasheet)
-    noise_t: float = 3.2e-7  # tesla RMS (3.2 mgauss, LIS3MDL datasheet, +-4 gauss, X/Y axes)
+    # white noise per axis, PX4 sensor_mag_sim: 0.02, 0.02, 0.03 gauss (x, y, z)
+    noise_t: tuple[float, float, float] = (2.0e-6, 2.0e-6, 3.0e-6)
 
     @staticmethod
     def ideal() -> "MagParams":
-        return MagParams(noise_t=0.0)
+        return MagParams(noise_t=(0.0, 0.0, 0.0))
 
 
 def earth_field_enu(declination_deg: float, inclination_deg: float, intensity_t: float) -> np.ndarray:
@@ -49,7 +50,7 @@ class Magnetometer:
     def measure(self, truth: Truth, effects: Effects) -> MagReading:
         """Body-frame field [T] (N, 3) for the body-to-world rotations."""
         body = np.einsum("nji,j->ni", truth.rotation, self.field_enu)
-        field_flu = body + self.noise.draw() * self.params.noise_t
+        field_flu = body + self.noise.draw() * np.asarray(self.params.noise_t)
         present = np.ones(body.shape[0], dtype=bool)
         fault = effects.fault("mag")
         if fault is not None or self.faults.tracking:
