@@ -127,3 +127,14 @@ def stop_orchestrator(p, scenario=None) -> list[str]:
         time.sleep(0.1)
     p.survivors = tree.reap()
     return p.survivors
+
+
+def wait_for_recording(out, min_bytes: int = 50_000, timeout: float = 60.0) -> None:
+    """Block until the run's recording holds at least min_bytes (the world has stepped a while)."""
+    import time
+
+    rec = Path(out) / "run.mcap"
+    deadline = time.monotonic() + timeout
+    while not (rec.exists() and rec.stat().st_size >= min_bytes) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert rec.exists() and rec.stat().st_size >= min_bytes, f"{rec} did not grow to {min_bytes} bytes"

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from conftest import assert_same_recording, assert_truth_equals_batch, payloads_by_channel, start_zuav_run, stop_orchestrator
+from conftest import (assert_same_recording, assert_truth_equals_batch, payloads_by_channel, start_zuav_run,
+                      stop_orchestrator, wait_for_recording)
 from procs import ProcessTree, small_scenario, unique_world
 from zuav.runtime.batch import run_batch
 from zuav.scenario import load_scenario
@@ -131,7 +132,7 @@ def test_ctrl_c_during_zuav_run_stops_everything_and_keeps_the_recording(tmp_pat
     out = tmp_path / "out"
     p, lines = start_zuav_run(scn, out, joined=2)
     try:
-        time.sleep(2.0)
+        wait_for_recording(out)
         p.send_signal(signal.SIGINT)
         assert p.wait(60) == 130
     finally:
@@ -149,7 +150,7 @@ def test_sigterm_to_zuav_run_also_stops_everything(tmp_path):
     scn = small_scenario(tmp_path / "t.toml", unique_world("term"), vehicles=1, duration=5000.0)
     p, lines = start_zuav_run(scn, tmp_path / "out", joined=1)
     try:
-        time.sleep(1.0)
+        wait_for_recording(tmp_path / "out")
         p.send_signal(signal.SIGTERM)
         assert p.wait(60) == 130
     finally:
@@ -175,7 +176,7 @@ def test_ctrl_c_works_even_when_sigint_was_inherited_as_ignored(tmp_path):
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not any("joined world" in x for x in lines):
             time.sleep(0.1)
-        time.sleep(1.0)
+        wait_for_recording(tmp_path / "out")
         p.send_signal(signal.SIGINT)
         assert p.wait(60) == 130
     finally:

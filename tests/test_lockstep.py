@@ -6,7 +6,7 @@ import signal
 import pytest
 from mcap.reader import make_reader
 
-from procs import small_scenario, unique_world
+from procs import small_scenario, unique_world, wait_for_sim_time
 from zuav.recording.writer import recover
 
 
@@ -100,16 +100,16 @@ def test_garbage_on_cmd_and_sensor_keys_is_dropped_and_the_uav_keeps_flying(proc
     summary = [json.loads(m.data) for t, _, _, m in msgs if t.endswith("uav/1/summary")][0]
     assert summary["mission_complete"] and summary["rejected_messages"] == 5
     gnss = [m for t, _, _, m in msgs if t.endswith("uav/1/sensor/gnss")]
-    assert len(gnss) == 150  # only the vehicle's own fixes were recorded
+    from zuav.models.sensors.gnss import GnssParams
+
+    assert len(gnss) == int(round(15.0 * GnssParams().rate_hz))  # only the vehicle's own fixes were recorded
 
 
 def test_a_killed_uav_is_named_and_the_clock_stops_with_a_readable_recording(procs, tmp_path):
     world, scn, ep, agents = start_world(procs, tmp_path, vehicles=2, duration=600.0)
     clock = procs.start("clock", "clock", "--scenario", scn, "--expect", "recorder/0", "--connect", ep)
     assert agents["uav/2"].wait_for_line("joined world", 30)
-    import time
-
-    time.sleep(2.0)
+    wait_for_sim_time(ep, world, 4.0)
     agents["uav/2"].signal(signal.SIGKILL)
     assert clock.wait(30) == 4
     assert "uav/2" in clock.output and ("left the bus" in clock.output or "did not answer" in clock.output)
@@ -125,9 +125,7 @@ def test_drop_policy_goes_on_without_the_dead_uav(procs, tmp_path):
     clock = procs.start("clock", "clock", "--scenario", scn, "--expect", "recorder/0", "--policy", "drop",
                         "--connect", ep)
     assert agents["uav/2"].wait_for_line("joined world", 30)
-    import time
-
-    time.sleep(1.5)
+    wait_for_sim_time(ep, world, 2.0)
     agents["uav/2"].signal(signal.SIGKILL)
     assert clock.wait(120) == 0, clock.output
     assert json.loads(clock.lines[-1])["dropped"] == ["uav/2"]
@@ -141,9 +139,7 @@ def test_a_killed_recorder_leaves_a_recoverable_file(procs, tmp_path):
     world, scn, ep, agents = start_world(procs, tmp_path, vehicles=1, duration=600.0)
     clock = procs.start("clock", "clock", "--scenario", scn, "--expect", "recorder/0", "--connect", ep)
     assert agents["recorder"].wait_for_line("recording world", 30)
-    import time
-
-    time.sleep(4.0)
+    wait_for_sim_time(ep, world, 8.0)
     agents["recorder"].signal(signal.SIGKILL)
     assert clock.wait(30) == 4 and "recorder/0" in clock.output
     recovered = recover(tmp_path / "r.mcap")
