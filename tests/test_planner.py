@@ -10,8 +10,9 @@ from zuav.models import planner
 RNG = np.random.default_rng(11)
 
 
-def random_problem(m):
-    return [RNG.normal(size=(m, 3)) * s for s in (5, 2, 2, 5, 2, 2)] + [RNG.uniform(0.5, 4.0, m)]
+def random_problem(m, seed=None):
+    rng = RNG if seed is None else np.random.default_rng(seed)
+    return [rng.normal(size=(m, 3)) * s for s in (5, 2, 2, 5, 2, 2)] + [rng.uniform(0.5, 4.0, m)]
 
 
 @pytest.mark.parametrize("fix_pos,fix_vel,fix_acc", list(itertools.product([True, False], repeat=3)))
@@ -115,3 +116,62 @@ def test_rest_to_rest_duration_respects_speed_and_acceleration_limits():
 def test_non_positive_duration_is_an_error():
     with pytest.raises(ValueError, match="positive"):
         planner.generate([0, 0, 0], 0, 0, [1, 0, 0], 0, 0, 0.0)
+
+
+def _reference_recursion(prim, i, fmin, fmax, wmax, min_section, g=9.80665):
+    """Mueller et al. §IV-B written out independently and recursively (the test's oracle): extrema found
+    by numpy's polynomial roots rather than the kernel's closed forms."""
+    al, be, ga, a0 = prim.alpha[i], prim.beta[i], prim.gamma[i], prim.a0[i]
+    grav = np.array([0.0, 0.0, -g])
+
+    def acc(t):
+        return al / 6 * t ** 3 + be / 2 * t ** 2 + ga * t + a0
+
+    def thrust(t):
+        return np.linalg.norm(acc(t) - grav)
+
+    def section(t1, t2):
+        if t2 - t1 < min_section:
+            return planner.INDETERMINABLE
+        if max(thrust(t1), thrust(t2)) > fmax:
+            return planner.INFEASIBLE_THRUST_HIGH
+        if min(thrust(t1), thrust(t2)) < fmin:
+            return planner.INFEASIBLE_THRUST_LOW
+        fmin_sq = fmax_sq = jmax_sq = 0.0
+        for k in range(3):
+            ts = [t1, t2] + [r.real for r in np.roots([al[k] / 2, be[k], ga[k]]) if abs(r.imag) < 1e-12
+                             and t1 < r.real < t2] if abs(al[k]) > 1e-12 or abs(be[k]) > 1e-12 else [t1, t2]
+            vals = [acc(t)[k] - grav[k] for t in ts]
+            v1, v2 = min(vals), max(vals)
+            if max(v1 * v1, v2 * v2) > fmax * fmax:
+                return planner.INFEASIBLE_THRUST_HIGH
+            if v1 * v2 >= 0:
+                fmin_sq += min(abs(v1), abs(v2)) ** 2
+            fmax_sq += max(abs(v1), abs(v2)) ** 2
+            jt = [t1, t2] + ([-be[k] / al[k]] if abs(al[k]) > 1e-12 and t1 < -be[k] / al[k] < t2 else [])
+            jmax_sq += max((al[k] / 2 * t * t + be[k] * t + ga[k]) ** 2 for t in jt)
+        if fmax_sq < fmin * fmin:
+            return planner.INFEASIBLE_THRUST_LOW
+        if fmin_sq > fmax * fmax:
+            return planner.INFEASIBLE_THRUST_HIGH
+        w = np.sqrt(jmax_sq / fmin_sq) if fmin_sq > 1e-12 else np.inf
+        if fmin_sq < fmin * fmin or fmax_sq > fmax * fmax or w > wmax:
+            half = (t1 + t2) / 2
+            first = section(t1, half)
+            return section(half, t2) if first == planner.FEASIBLE else first
+        return planner.FEASIBLE
+
+    return section(0.0, prim.duration[i])
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_input_feasibility_is_the_papers_recursion_in_every_detail(seed):
+    """Issue #6: end-point thrust first, an axis beyond f_max at once, the minimum section on entry, and
+    the verdict of the first section that is not feasible: identical verdicts on random primitives."""
+    p0, v0, a0, pf, vf, af, t = random_problem(1500, seed=seed)
+    prim = planner.generate(p0, v0 * 0.5, a0 * 0.5, pf, vf * 0.5, af * 0.5, t)
+    args = (5.0, 25.0, 20.0, 0.02)
+    got = planner.input_feasibility(prim, *args)
+    want = np.array([_reference_recursion(prim, i, *args) for i in range(len(prim))])
+    assert np.bincount(want, minlength=4)[planner.INDETERMINABLE] > 0  # the cases that used to differ occur
+    assert np.array_equal(got, want), np.flatnonzero(got != want)[:10]

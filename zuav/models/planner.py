@@ -133,17 +133,42 @@ def generate(p0, v0, a0, pf, vf, af, duration, fix_pos=True, fix_vel=True, fix_a
 
 
 @numba.njit(cache=True)
-def _section(al, be, ga, a0, t1, t2, gz, fmin, fmax, wmax):
-    """Verdict for one time section of one primitive (FEASIBLE, INDETERMINABLE or an infeasibility)."""
+def _thrust(al, be, ga, a0, t, gz):
+    """Mass-normalised thrust ||a(t) - g|| of one primitive at time t."""
+    f2 = 0.0
+    for i in range(3):
+        acc = al[i] / 6.0 * t ** 3 + be[i] / 2.0 * t ** 2 + ga[i] * t + a0[i] - (gz if i == 2 else 0.0)
+        f2 += acc * acc
+    return np.sqrt(f2)
+
+
+@numba.njit(cache=True)
+def _section(al, be, ga, a0, t1, t2, gz, fmin, fmax, wmax, min_section):
+    """One step of the paper's recursive test (§IV-B) on the section [t1, t2], in its order:
+
+    a section shorter than the minimum is indeterminable; the thrust at both ends is tested first;
+    then per axis a box around the acceleration minus gravity (its extrema at the ends and where the
+    jerk vanishes), one axis beyond f_max being infeasible at once; then the bounds on the thrust norm
+    and the body rates (||j|| / f_min) decide: definitely infeasible, definitely feasible, or
+    INDETERMINABLE (the caller bisects).
+    """
+    if t2 - t1 < min_section:
+        return INDETERMINABLE
+    f1 = _thrust(al, be, ga, a0, t1, gz)
+    f2 = _thrust(al, be, ga, a0, t2, gz)
+    if max(f1, f2) > fmax:
+        return INFEASIBLE_THRUST_HIGH
+    if min(f1, f2) < fmin:
+        return INFEASIBLE_THRUST_LOW
     fmin_sq = 0.0
     fmax_sq = 0.0
     jmax_sq = 0.0
+    cand = np.empty(4)
     for i in range(3):
         a, b, g = al[i], be[i], ga[i]
-        # thrust component c(t) = a_i(t) - g_i, a cubic; extrema at the section ends and where j = 0
+        # the component a_i(t) - g_i is a cubic: extrema at the section ends and where the jerk is 0
         lo = 1e300
         hi = -1e300
-        cand = np.empty(4)
         nc = 2
         cand[0] = t1
         cand[1] = t2
@@ -165,14 +190,14 @@ def _section(al, be, ga, a0, t1, t2, gz, fmin, fmax, wmax):
             val = a / 6.0 * tt ** 3 + b / 2.0 * tt ** 2 + g * tt + a0[i] - (gz if i == 2 else 0.0)
             lo = min(lo, val)
             hi = max(hi, val)
-        if lo <= 0.0 <= hi:
-            mn = 0.0
-        else:
+        if max(lo * lo, hi * hi) > fmax * fmax:  # this axis alone is beyond f_max
+            return INFEASIBLE_THRUST_HIGH
+        if lo * hi >= 0.0:  # no sign change: the box keeps away from zero thrust in this axis
             mn = min(abs(lo), abs(hi))
+            fmin_sq += mn * mn
         mx = max(abs(lo), abs(hi))
-        fmin_sq += mn * mn
         fmax_sq += mx * mx
-        # jerk: quadratic, extremum at the vertex
+        # jerk: quadratic, extremum at the ends or at its vertex
         jm = max(abs(a / 2.0 * t1 * t1 + b * t1 + g), abs(a / 2.0 * t2 * t2 + b * t2 + g))
         if abs(a) > 1e-12:
             tv = -b / a
@@ -183,18 +208,19 @@ def _section(al, be, ga, a0, t1, t2, gz, fmin, fmax, wmax):
         return INFEASIBLE_THRUST_LOW
     if fmin_sq > fmax * fmax:
         return INFEASIBLE_THRUST_HIGH
-    if fmin_sq < fmin * fmin or fmax_sq > fmax * fmax:
+    w_bound = np.sqrt(jmax_sq / fmin_sq) if fmin_sq > 1e-12 else 1e300
+    if fmin_sq < fmin * fmin or fmax_sq > fmax * fmax or w_bound > wmax:
         return INDETERMINABLE
-    if jmax_sq <= wmax * wmax * fmin_sq:
-        return FEASIBLE
-    return INDETERMINABLE
+    return FEASIBLE
 
 
 @numba.njit(cache=True)
 def _input_feasibility(alpha, beta, gamma, a0, duration, gz, fmin, fmax, wmax, min_section, out):
-    stack = np.empty((64, 2))
+    """The recursion, depth first and left before right: an undecided section is split in halves; the
+    first half that is not feasible decides the verdict (infeasible, or indeterminable when it is
+    undecided at the minimum length), else the second half is tested."""
+    stack = np.empty((128, 2))
     for m in range(alpha.shape[0]):
-        top = 0
         stack[0, 0] = 0.0
         stack[0, 1] = duration[m]
         top = 1
@@ -203,20 +229,18 @@ def _input_feasibility(alpha, beta, gamma, a0, duration, gz, fmin, fmax, wmax, m
             top -= 1
             t1 = stack[top, 0]
             t2 = stack[top, 1]
-            r = _section(alpha[m], beta[m], gamma[m], a0[m], t1, t2, gz, fmin, fmax, wmax)
-            if r == INFEASIBLE_THRUST_HIGH or r == INFEASIBLE_THRUST_LOW:
+            r = _section(alpha[m], beta[m], gamma[m], a0[m], t1, t2, gz, fmin, fmax, wmax, min_section)
+            if r == FEASIBLE:
+                continue
+            if r != INDETERMINABLE or t2 - t1 < min_section or top + 2 > stack.shape[0]:
                 verdict = r
-                break
-            if r == INDETERMINABLE:
-                if t2 - t1 < min_section or top + 2 > 64:
-                    verdict = INDETERMINABLE
-                    continue
-                half = 0.5 * (t1 + t2)
-                stack[top, 0] = half
-                stack[top, 1] = t2
-                stack[top + 1, 0] = t1
-                stack[top + 1, 1] = half
-                top += 2
+                break  # the first section that is not feasible ends the test
+            half = 0.5 * (t1 + t2)
+            stack[top, 0] = half  # the second half, tested after the first
+            stack[top, 1] = t2
+            stack[top + 1, 0] = t1
+            stack[top + 1, 1] = half
+            top += 2
         out[m] = verdict
 
 
