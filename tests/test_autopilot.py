@@ -102,3 +102,19 @@ def test_commands_and_end_actions_dispatch_through_complete_tables_shared_with_t
     assert sorted(ap._END_ACTION_TABLE) == list(range(len(END_ACTION_NAMES)))
     schema = codec.json_schema(m.Command)["properties"]["kind"]
     assert sorted(schema["enum"]) == sorted(COMMAND_KINDS)
+
+
+def test_a_leg_the_planner_cannot_make_feasible_is_refused_with_an_event_and_the_vehicle_holds():
+    """Issue #7: after ten lengthenings the planner used to fly "the slowest candidate" anyway."""
+    from zuav.models.autopilot import AutopilotParams
+
+    st = stack()
+    run_until(st, 12.0)
+    # an autopilot whose thrust window no leg can satisfy (hover needs 9.8 m/s^2)
+    st.autopilot.params = AutopilotParams(thrust_min=12.0, thrust_max=13.0)
+    here = st.state[0, 0:3].copy()
+    st.autopilot.command(0, st.t, "goto", target=[20.0, 0.0, 10.0])
+    assert any(k == "leg_refused" and "no feasible leg" in d for k, d in kinds(st))
+    assert st.autopilot.mode[0] == HOLD
+    run_until(st, st.t + 10.0)
+    assert np.linalg.norm(st.state[0, 0:3] - here) < 2.0  # it held; it did not fly the infeasible leg

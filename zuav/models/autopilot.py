@@ -267,6 +267,7 @@ class Autopilot:
                                np.sqrt(10.0 / np.sqrt(3.0) * np.abs(d[:, 2]) / p.vertical_accel),
                                np.full(idx.size, p.min_leg_s)]))
         todo = np.arange(idx.size)
+        refused: list[int] = []
         for attempt in range(10):
             sel = idx[todo]
             prim = planner.generate(start[todo], self.v_ref[sel], self.a_ref[sel], goal[todo], 0.0, 0.0,
@@ -274,8 +275,19 @@ class Autopilot:
             verdict = planner.input_feasibility(prim, p.thrust_min, p.thrust_max, p.body_rate_max)
             above = planner.plane_feasibility(prim, (0.0, 0.0, -1e-6), (0.0, 0.0, 1.0))
             ok = (verdict == planner.FEASIBLE) & above
-            if attempt == 9:
-                ok[:] = True  # give up lengthening: fly the slowest candidate
+            last = attempt == 9
+            if last:  # no lengthening made it feasible: only a landing is flown anyway (land always wins)
+                landing = self.mode[sel] == LAND
+                for row in np.flatnonzero(~ok):
+                    i = int(sel[row])
+                    why = "below the ground" if not above[row] else planner.VERDICT_NAMES[verdict[row]]
+                    if landing[row]:
+                        self.events.append(Event(t, i, "leg_infeasible", f"landing leg {why}; flown anyway"))
+                    else:
+                        self.events.append(Event(t, i, "leg_refused", f"no feasible leg to "
+                                                 f"{np.round(goal[todo[row]], 1).tolist()} ({why}); holding"))
+                        refused.append(i)
+                ok = ok | landing
             for row in np.flatnonzero(ok):
                 self._install(int(sel[row]), t, prim, row)
             todo = todo[~ok]
@@ -284,6 +296,11 @@ class Autopilot:
             duration[todo] *= 1.3
         self.target[idx] = goal
         self.leg_active[idx] = True
+        for i in refused:  # refused legs: stop on the current setpoint and hold
+            self.queue[i] = []
+            self.leg_active[i] = False
+            self._stop(i, t)
+            self._set_mode(i, HOLD, t, "leg refused")
 
     def _ground_speed(self, idx: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Cruise ground speed per leg, slowed where the wind leaves less airspeed than cruise needs.
