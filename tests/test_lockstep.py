@@ -99,6 +99,9 @@ def test_garbage_on_cmd_and_sensor_keys_is_dropped_and_the_uav_keeps_flying(proc
     _, msgs = read_mcap(tmp_path / "r.mcap")
     summary = [json.loads(m.data) for t, _, _, m in msgs if t.endswith("uav/1/summary")][0]
     assert summary["mission_complete"] and summary["rejected_messages"] == 5
+    rejected = [json.loads(m.data) for t, _, _, m in msgs if t == f"zuav/{world}/event/uav/1"
+                and json.loads(m.data)["kind"] == "input_rejected"]
+    assert len(rejected) == 1 and rejected[0]["detail"].startswith(f"zuav/{world}/uav/1/cmd: ")  # once per key
     gnss = [m for t, _, _, m in msgs if t.endswith("uav/1/sensor/gnss")]
     from zuav.models.sensors.gnss import GnssParams
 

@@ -161,3 +161,47 @@ def test_a_uav_started_by_hand_joins_a_running_world_takes_off_and_flies_where_i
         finally:
             stop_orchestrator(p)
     assert p.survivors == []
+
+
+def test_in_real_time_a_uav_that_missed_ticks_catches_up_and_says_it_was_lagging(procs, tmp_path):
+    """issue #7: a UAV that missed one tick used to fail every later one ("out of step")."""
+    import zenoh
+
+    from zuav.bus import codec, keys
+    from zuav.bus import messages as m
+    from zuav.bus.session import open_session
+    from zuav.bus.tools import agent_states
+
+    world = unique_world("lag")
+    scn = small_scenario(tmp_path / "l.toml", world, vehicles=1, duration=9999.0)
+    _, ep = procs.router()
+    uav = procs.start("uav/1", "uav", "--id", "1", "--scenario", scn, "--connect", ep)
+    assert uav.wait_for_line("joined world", 60), uav.output
+    session = open_session([ep])
+    try:
+        truth = []
+        session.declare_subscriber(keys.truth(world, 1), lambda s: truth.append(json.loads(s.payload.to_bytes())))
+        tick = session.declare_publisher(keys.clock_tick(world), encoding=zenoh.Encoding(codec.encoding_of(m.StepRequest)))
+
+        def send(k):
+            tick.put(codec.encode(m.StepRequest(k=k, t=k * 0.04, dt=0.04)), attachment=codec.pack_stamp(k, k * 0.04, "clock"))
+
+        def wait_truth(n):
+            deadline = time.monotonic() + 10
+            while len(truth) < n and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert len(truth) >= n, truth
+
+        send(0)
+        wait_truth(1)
+        send(10)  # ticks 1..9 never arrived
+        wait_truth(2)
+        assert abs(truth[-1]["t"] - 0.44) < 1e-9  # it stepped through the missed ticks to this one's end
+        st = agent_states(session, world)["uav/1"]
+        assert st.state == "lagging" and "behind the clock" in st.detail
+        send(11)
+        wait_truth(3)
+        assert abs(truth[-1]["t"] - 0.48) < 1e-9
+        assert agent_states(session, world)["uav/1"].state == "stepping"
+    finally:
+        session.close()

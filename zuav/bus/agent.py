@@ -19,7 +19,7 @@ import msgspec
 import zenoh
 
 from zuav.bus import codec, keys
-from zuav.bus.messages import AgentState, StepReply, StepRequest
+from zuav.bus.messages import AgentState, Event, StepReply, StepRequest
 
 
 
@@ -47,7 +47,8 @@ class BusAgent:
         self.ident = str(ident)
         self.name = f"{kind}/{ident}"
         self.wait_timeout_s = wait_timeout_s
-        self.rejections = codec.Rejections(self.name)
+        self.rejections = codec.Rejections(self.name, on_first=self._note_rejection)
+        self._rejection_events: list[tuple[str, str]] = []  # published at the end of the next step
         self.stopped = threading.Event()
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._seq: dict[str, int] = {}
@@ -161,6 +162,19 @@ class BusAgent:
             query.reply(keys.state(self.world, self.kind, self.ident), codec.encode(msg),
                         encoding=zenoh.Encoding(codec.encoding_of(AgentState)))
 
+    def _note_rejection(self, key: str, reason: str) -> None:
+        with self._cond:
+            self._rejection_events.append((key, reason))
+
+    def _publish_rejection_events(self, t: float) -> None:
+        """The first rejection on each key becomes an ``input_rejected`` event, published inside a step
+        (never from a subscriber's thread, so a step's messages stay in order)."""
+        with self._cond:
+            pending, self._rejection_events = self._rejection_events, []
+        for key, reason in pending:
+            self.publish(keys.event(self.world, self.name),
+                         Event(t=t, source=self.name, kind="input_rejected", detail=f"{key}: {reason}"[:500]), t)
+
     def _stepped(self, error: str) -> None:
         self.steps += error == ""
         if error:
@@ -206,6 +220,7 @@ class BusAgent:
                     if req.phase == "step":
                         self._last_k = req.k
                         self._stepped(error)
+                        self._publish_rejection_events(req.t + req.dt)
             self._reply(query, StepReply(agent=self.name, k=req.k, published=dict(self._seq), error=error))
 
     def _invalid_step(self, req: StepRequest) -> str:
@@ -236,6 +251,7 @@ class BusAgent:
                     self.rejections.reject(key, error)
                 self._last_k = req.k
                 self._stepped(error)
+                self._publish_rejection_events(req.t + req.dt)
 
     def on_step(self, req: StepRequest) -> None:  # pragma: no cover - every agent overrides it
         raise NotImplementedError

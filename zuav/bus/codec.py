@@ -91,16 +91,19 @@ def unpack_stamp(att: bytes | None) -> Stamp | None:
 class Rejections:
     """Counts malformed input per key and says so once per key (then only counts)."""
 
-    def __init__(self, agent: str, stream=None) -> None:
+    def __init__(self, agent: str, stream=None, on_first=None) -> None:
         self.agent = agent
         self.stream = stream or sys.stderr
         self.counts: dict[str, int] = {}
         self._lock = threading.Lock()
+        self.on_first = on_first  # (key, reason) -> None, called once per key (the agent makes it an event)
 
     def reject(self, key: str, reason: str) -> None:
         with self._lock:
             n = self.counts.get(key, 0) + 1
             self.counts[key] = n
+        if n == 1 and self.on_first is not None:
+            self.on_first(key, reason)
         if n == 1:
             print(f"zuav {self.agent}: dropped a malformed message on {key}: {reason} "
                   "(further ones on this key are only counted)", file=self.stream, flush=True)
