@@ -48,7 +48,7 @@ def test_lqr_tracks_a_primitive_with_feed_forward_on_true_state():
         pr, vr, ar = prim.position(t), prim.velocity(t), prim.acceleration(t)
         worst = max(worst, float(np.linalg.norm(s[0, :3] - pr[0])))
         track(gain, P.mass, P.gravity, P.drag_linear, LIMITS, s[:, 0:3], s[:, 6:9], s[:, 3:6], s[:, 9:12], pr, vr, ar,
-              np.zeros(1), np.ones(1, bool), integral, saturated, dt, wrench)
+              np.zeros(1), np.ones(1, bool), integral, saturated, dt, np.zeros((1, 3)), wrench)
         mix(wrench, pa, cmd)
         step_dynamics(s, m, cmd, np.zeros((1, 3)), pa, dt, landed, sf, rot, np.zeros((1, 3)))
     assert worst < 0.1
@@ -59,7 +59,7 @@ def test_disarmed_vehicle_gets_no_thrust():
     wrench = np.ones((2, 4))
     z = np.zeros((2, 3))
     track(lqr_gain(P), P.mass, P.gravity, P.drag_linear, LIMITS, z, z, z, z, z, z, z, np.zeros(2),
-          np.array([False, True]), np.ones((2, 3)), np.zeros(2, bool), 0.004, wrench)
+          np.array([False, True]), np.ones((2, 3)), np.zeros(2, bool), 0.004, np.zeros((2, 3)), wrench)
     assert np.all(wrench[0] == 0) and wrench[1, 0] > 0
 
 
@@ -75,7 +75,7 @@ def test_a_far_reference_is_approached_at_bounded_speed_without_losing_altitude(
     integral, saturated = np.zeros((1, 3)), np.zeros(1, bool)
     for _ in range(int(25 / 0.004)):
         track(gain, P.mass, P.gravity, P.drag_linear, LIMITS, s[:, 0:3], s[:, 6:9], s[:, 3:6], s[:, 9:12], goal,
-              z3, z3, np.zeros(1), np.ones(1, bool), integral, saturated, 0.004, wrench)
+              z3, z3, np.zeros(1), np.ones(1, bool), integral, saturated, 0.004, np.zeros((1, 3)), wrench)
         mix(wrench, pa, cmd)
         step_dynamics(s, m, cmd, z3, pa, 0.004, landed, sf, rot, np.zeros((1, 3)))
         lowest = min(lowest, s[0, 2])
@@ -98,7 +98,7 @@ def test_the_integral_holds_station_in_steady_wind_and_tilt_stays_within_px4_lim
     worst_tilt = 0.0
     for _ in range(int(60 / 0.004)):
         track(gain, P.mass, P.gravity, P.drag_linear, LIMITS, s[:, 0:3], s[:, 6:9], s[:, 3:6], s[:, 9:12], goal,
-              z3, z3, np.zeros(1), np.ones(1, bool), integral, saturated, 0.004, wrench)
+              z3, z3, np.zeros(1), np.ones(1, bool), integral, saturated, 0.004, np.zeros((1, 3)), wrench)
         mix(wrench, pa, cmd)
         step_dynamics(s, m, cmd, wind, pa, 0.004, landed, sf, rot, np.zeros((1, 3)))
         worst_tilt = max(worst_tilt, math.degrees(math.acos(min(1.0, rot[0, 2, 2]))))

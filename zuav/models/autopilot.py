@@ -51,6 +51,7 @@ class AutopilotParams:
     planning_tilt_deg: float = 30.0  # [D] tilt a leg may use against the wind, leaving 15 deg of MPC_TILTMAX_AIR
     #   to the controller for gusts and corrections
     min_ground_speed: float = 1.0  # m/s [D] slowest leg the wind may force
+    min_headway: float = 0.2  # m/s [D] toward the target: held at the tilt limit with less is "not getting there"
     saturation_timeout_s: float = 5.0  # s [D] held back by the tilt limit this long: the wind is too strong
     leg_timeout_s: float = 30.0  # s [D] past a leg's planned end without reaching its target: give the leg up
 
@@ -343,7 +344,7 @@ class Autopilot:
             to_target = self.target[:, 0:2] - est_pos[:, 0:2]
             dist = np.maximum(np.linalg.norm(to_target, axis=1), 1e-6)
             headway = np.einsum("ni,ni->n", to_target, est_vel[:, 0:2]) / dist
-            stuck = saturated & self.armed & ((headway < 0.5) | (dist < p.acceptance_radius))
+            stuck = saturated & self.armed & ((headway < p.min_headway) | (dist < p.acceptance_radius))
             # leaky: noise makes the limit bind on and off, so time held back counts up, free time down
             self.saturated_for = np.where(stuck, self.saturated_for + dt, np.maximum(self.saturated_for - dt, 0.0))
             for i in np.flatnonzero((self.saturated_for >= p.saturation_timeout_s) & (self.mode != LAND)

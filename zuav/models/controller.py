@@ -89,6 +89,7 @@ class TrackingLimits:
     integral_z_max: float = 9.80665  # m/s^2: PX4 clamps the vertical integral to +-g
     position_gain_xy: float = 0.95  # (m/s)/m, PX4 MPC_XY_P: position error into the velocity setpoint
     position_gain_z: float = 1.0  # PX4 MPC_Z_P
+    wind_observer_tau_s: float = 0.5  # [D] low-pass of the wind estimate: faster than Dryden gusts at low height
 
     def as_array(self) -> np.ndarray:
         return np.array([self.position_h_m, self.position_v_m, self.tilt_max_rad, self.tilt_demand_rad,
@@ -104,14 +105,47 @@ def _clip_norm2(e, i, limit):
         e[i + 1] *= limit / n
 
 
+WIND_ESTIMATE_MAX_M_S = 20.0  # [D] twice the default vehicle's ~9.8 m/s hold limit
+
+
+@numba.njit(cache=True)
+def observe_wind(rot, specific_force, accel_bias, vel, collective, mass, drag_linear, armed, airborne, alpha, wind):
+    """Disturbance estimate of the horizontal wind (N, 3) from onboard signals only, low-passed by alpha.
+
+    The accelerometer measures thrust plus drag per unit mass (gravity is not a specific force), so
+    drag = m R (f - b_a) - F z_body, and with SIH's drag -KDV (v - w) the wind is w = v + drag / KDV.
+    Near the ground the estimate is held (the ground's push is not drag); disarmed, it is reset.
+    """
+    for v in range(rot.shape[0]):
+        if not armed[v]:
+            for i in range(3):
+                wind[v, i] = 0.0
+            continue
+        if not airborne[v]:
+            continue
+        for i in range(2):
+            a = 0.0
+            for j in range(3):
+                a += rot[v, i, j] * (specific_force[v, j] - accel_bias[v, j])
+            drag = mass * a - collective[v] * rot[v, i, 2]
+            raw = vel[v, i] + drag / drag_linear
+            wind[v, i] += alpha * (raw - wind[v, i])
+        # beyond what any drone here can fly in, an estimate is an artefact (a crash, a flip): bound it
+        speed = np.sqrt(wind[v, 0] ** 2 + wind[v, 1] ** 2)
+        if speed > WIND_ESTIMATE_MAX_M_S:
+            wind[v, 0] *= WIND_ESTIMATE_MAX_M_S / speed
+            wind[v, 1] *= WIND_ESTIMATE_MAX_M_S / speed
+
+
 @numba.njit(cache=True)
 def track(gain, mass, gravity, drag_linear, limits, pos, vel, euler, rates, p_ref, v_ref, a_ref, yaw_ref, armed,
-          integral, saturated, dt, wrench):
+          integral, saturated, dt, wind_ff, wrench):
     """Wrench [F, tau_x, tau_y, tau_z] (N, 4) that tracks the references; zero for disarmed vehicles.
 
     limits: TrackingLimits.as_array(). integral (N, 3): the velocity-error integral [m/s^2] (world),
     advanced by dt here and frozen while the tilt limit holds the vehicle back (anti-windup);
-    saturated (N,) is set where the commanded tilt is at its limit.
+    saturated (N,) is set where the commanded tilt is at its limit; wind_ff (N, 3): the estimated wind,
+    whose drag is fed forward (the integral takes what the estimate misses).
     """
     e = np.empty(12)
     tilt_max = limits[2]
@@ -126,9 +160,9 @@ def track(gain, mass, gravity, drag_linear, limits, pos, vel, euler, rates, p_re
         yaw = euler[v, 2]
         c, s = math.cos(yaw), math.sin(yaw)
         # force the vehicle must produce along the plan (world), plus the integral, then in the heading frame
-        fx = mass * (a_ref[v, 0] + integral[v, 0]) + drag_linear * v_ref[v, 0]
-        fy = mass * (a_ref[v, 1] + integral[v, 1]) + drag_linear * v_ref[v, 1]
-        fz = mass * (a_ref[v, 2] + gravity + integral[v, 2]) + drag_linear * v_ref[v, 2]
+        fx = mass * (a_ref[v, 0] + integral[v, 0]) + drag_linear * (v_ref[v, 0] - wind_ff[v, 0])
+        fy = mass * (a_ref[v, 1] + integral[v, 1]) + drag_linear * (v_ref[v, 1] - wind_ff[v, 1])
+        fz = mass * (a_ref[v, 2] + gravity + integral[v, 2]) + drag_linear * (v_ref[v, 2] - wind_ff[v, 2])
         if fz < 0.1 * mass * gravity:
             fz = 0.1 * mass * gravity
         fh = math.sqrt(fx * fx + fy * fy)

@@ -21,7 +21,7 @@ import numpy as np
 
 from zuav.models import noise as nz
 from zuav.models.autopilot import Autopilot, AutopilotParams
-from zuav.models.controller import TrackingLimits, lqr_gain, track
+from zuav.models.controller import TrackingLimits, lqr_gain, observe_wind, track
 from zuav.models.dynamics import QuadrotorParams, hover_state, mix, step_dynamics
 from zuav.models.effects import FAULT_DIMS, Effects, FaultState
 from zuav.models.estimator import Ekf, EkfParams
@@ -153,6 +153,9 @@ class VehicleStack:
         self.wrench = np.zeros((n, 4))
         self.thrust_cmd = np.zeros((n, 4))
         self.integral = np.zeros((n, 3))  # the controller's velocity-error integral [m/s^2]
+        self.wind_estimate = np.zeros((n, 3))  # the controller's wind estimate [m/s] ENU
+        self._wind_tau = TrackingLimits().wind_observer_tau_s
+        self._zero_bias = np.zeros((n, 3))
         self.saturated = np.zeros(n, dtype=bool)  # the tilt limit holds the vehicle back
         self.metrics = FlightMetrics(n, self.state[:, 0:3])
         # the estimate the controller uses when the estimator is bypassed (dynamics + controller only)
@@ -218,15 +221,23 @@ class VehicleStack:
             pos, vel, euler, rates = ekf.pos, ekf.vel, ekf.euler, ekf.rates
             eph = ekf.pos_sigma_h
             ok = ekf.initialised
+        p = self.params
+        # the wind, estimated from the accelerometer, attitude and commanded thrust (fed forward below)
+        if self._truth_view:
+            rot, force, bias = self.rot, self.specific_force, self._zero_bias
+        else:
+            rot, force, bias = self.ekf.rot, self._imu_accel, self.ekf.accel_bias
+        airborne = ap.armed & (pos[:, 2] > 0.5)
+        # the collective the rotors were last asked for, after the mixer's saturation (what they deliver)
+        observe_wind(rot, force, bias, vel, self.thrust_cmd.sum(axis=1), p.mass, p.drag_linear, ap.armed, airborne,
+                     self.dt / self._wind_tau, self.wind_estimate)
         if self.k % self.div_autopilot == 0:
-            # the wind the velocity integral holds against: m I = -KDV w, so w = -m I / KDV
-            ap.wind_estimate[:] = -self.params.mass * self.integral / self.params.drag_linear
+            ap.wind_estimate[:] = self.wind_estimate
             vertical_thrust = self.wrench[:, 0] * (self.rot[:, 2, 2] if self._truth_view else self.ekf.rot[:, 2, 2])
             ap.update(self.t, pos, vel, eph, ok, vertical_thrust, self.div_autopilot * self.dt, self.saturated)
         ap.setpoints(self.t)
-        p = self.params
         track(self.gain, p.mass, p.gravity, p.drag_linear, self.limits, pos, vel, euler, rates, ap.p_ref, ap.v_ref, ap.a_ref,
-              ap.yaw_ref, ap.armed, self.integral, self.saturated, self.dt, self.wrench)
+              ap.yaw_ref, ap.armed, self.integral, self.saturated, self.dt, self.wind_estimate, self.wrench)
         mix(self.wrench, self._p, self.thrust_cmd)
 
     def advance(self) -> None:
