@@ -227,7 +227,7 @@ class VehicleStack:
             rot, force, bias = self.rot, self.specific_force, self._zero_bias
         else:
             rot, force, bias = self.ekf.rot, self._imu_accel, self.ekf.accel_bias
-        airborne = ap.armed & (pos[:, 2] > 0.5)
+        airborne = ap.armed & (pos[:, 2] > 0.1)  # feet off the ground (they touch at z = 0)
         # the collective the rotors were last asked for, after the mixer's saturation (what they deliver)
         observe_wind(rot, force, bias, vel, self.thrust_cmd.sum(axis=1), p.mass, p.drag_linear, ap.armed, airborne,
                      self.dt / self._wind_tau, self.wind_estimate)
