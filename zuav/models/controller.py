@@ -109,25 +109,28 @@ WIND_ESTIMATE_MAX_M_S = 20.0  # [D] twice the default vehicle's ~9.8 m/s hold li
 
 
 @numba.njit(cache=True)
-def observe_wind(rot, specific_force, accel_bias, vel, collective, mass, drag_linear, armed, airborne, alpha, wind):
+def observe_wind(rot, specific_force, accel_bias, pos, vel, rotor_cmd, mass, drag_linear, armed, min_height, alpha,
+                 wind):
     """Disturbance estimate of the horizontal wind (N, 3) from onboard signals only, low-passed by alpha.
 
     The accelerometer measures thrust plus drag per unit mass (gravity is not a specific force), so
-    drag = m R (f - b_a) - F z_body, and with SIH's drag -KDV (v - w) the wind is w = v + drag / KDV.
-    Near the ground the estimate is held (the ground's push is not drag); disarmed, it is reset.
+    drag = m R (f - b_a) - F z_body, and with SIH's drag -KDV (v - w) the wind is w = v + drag / KDV;
+    F is the collective of the rotor commands (after the mixer's saturation). Below min_height (feet on
+    the ground, whose push is not drag) the estimate is held; disarmed, it is reset.
     """
     for v in range(rot.shape[0]):
         if not armed[v]:
             for i in range(3):
                 wind[v, i] = 0.0
             continue
-        if not airborne[v]:
+        if pos[v, 2] <= min_height:
             continue
+        collective = rotor_cmd[v, 0] + rotor_cmd[v, 1] + rotor_cmd[v, 2] + rotor_cmd[v, 3]
         for i in range(2):
             a = 0.0
             for j in range(3):
                 a += rot[v, i, j] * (specific_force[v, j] - accel_bias[v, j])
-            drag = mass * a - collective[v] * rot[v, i, 2]
+            drag = mass * a - collective * rot[v, i, 2]
             raw = vel[v, i] + drag / drag_linear
             wind[v, i] += alpha * (raw - wind[v, i])
         # beyond what any drone here can fly in, an estimate is an artefact (a crash, a flip): bound it

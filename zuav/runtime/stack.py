@@ -211,30 +211,26 @@ class VehicleStack:
             ekf.fuse_flow(flow.flow_rad_s, flow.quality, rng.distance_m, rng.valid)
 
     def control(self) -> None:
-        ap = self.autopilot
+        ap, p = self.autopilot, self.params
         if self._truth_view:
             pos, vel, euler, rates = self.state[:, 0:3], self.state[:, 6:9], self.state[:, 3:6], self.state[:, 9:12]
-            eph = np.zeros(self.n)
-            ok = np.ones(self.n, dtype=bool)
+            rot, force, bias = self.rot, self.specific_force, self._zero_bias
         else:
             ekf = self.ekf
             pos, vel, euler, rates = ekf.pos, ekf.vel, ekf.euler, ekf.rates
-            eph = ekf.pos_sigma_h
-            ok = ekf.initialised
-        p = self.params
-        # the wind, estimated from the accelerometer, attitude and commanded thrust (fed forward below)
-        if self._truth_view:
-            rot, force, bias = self.rot, self.specific_force, self._zero_bias
-        else:
-            rot, force, bias = self.ekf.rot, self._imu_accel, self.ekf.accel_bias
-        airborne = ap.armed & (pos[:, 2] > 0.1)  # feet off the ground (they touch at z = 0)
-        # the collective the rotors were last asked for, after the mixer's saturation (what they deliver)
-        observe_wind(rot, force, bias, vel, self.thrust_cmd.sum(axis=1), p.mass, p.drag_linear, ap.armed, airborne,
+            rot, force, bias = ekf.rot, self._imu_accel, ekf.accel_bias
+        # the wind, from the accelerometer, attitude and the rotor thrusts last asked for (after the
+        # mixer's saturation), fed forward below; held while the feet are on the ground (below 10 cm)
+        observe_wind(rot, force, bias, pos, vel, self.thrust_cmd, p.mass, p.drag_linear, ap.armed, 0.1,
                      self.dt / self._wind_tau, self.wind_estimate)
         if self.k % self.div_autopilot == 0:
+            if self._truth_view:
+                eph, ok = np.zeros(self.n), np.ones(self.n, dtype=bool)
+            else:
+                eph, ok = self.ekf.pos_sigma_h, self.ekf.initialised
             ap.wind_estimate[:] = self.wind_estimate
-            vertical_thrust = self.wrench[:, 0] * (self.rot[:, 2, 2] if self._truth_view else self.ekf.rot[:, 2, 2])
-            ap.update(self.t, pos, vel, eph, ok, vertical_thrust, self.div_autopilot * self.dt, self.saturated)
+            ap.update(self.t, pos, vel, eph, ok, self.wrench[:, 0] * rot[:, 2, 2], self.div_autopilot * self.dt,
+                      self.saturated)
         ap.setpoints(self.t)
         track(self.gain, p.mass, p.gravity, p.drag_linear, self.limits, pos, vel, euler, rates, ap.p_ref, ap.v_ref, ap.a_ref,
               ap.yaw_ref, ap.armed, self.integral, self.saturated, self.dt, self.wind_estimate, self.wrench)

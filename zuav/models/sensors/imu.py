@@ -103,7 +103,9 @@ class Imu:
         self.accel_bias = self.accel_turn_on.copy()
         self.gyro = np.zeros((n, 3))
         self.accel = np.zeros((n, 3))
-        self.all_present = np.ones(n, dtype=bool)  # the present mask of a reading nothing interfered with
+        self.all_present = np.ones(n, dtype=bool)
+        self._coeffs_dt = None
+        self._coeffs = ()  # the present mask of a reading nothing interfered with
 
     def measure(self, truth: Truth, effects: Effects) -> ImuReading:
         self.sample(truth.mean_rates_flu, truth.specific_force_flu, truth.dt)
@@ -122,11 +124,15 @@ class Imu:
     def sample(self, body_rates: np.ndarray, specific_force: np.ndarray, dt: float) -> None:
         """Sample the IMU over a step of dt seconds; results in ``self.gyro`` and ``self.accel``."""
         p = self.params
-        rate_sqrt = math.sqrt(1.0 / dt)
-        g_phi, a_phi = math.exp(-dt / p.gyro_bias_correlation_time_s), math.exp(-dt / p.accel_bias_correlation_time_s)
-        # driving noise of the Gauss-Markov bias, RW sqrt(tau/2 (1 - exp(-2 dt / tau))) (Maybeck 4-114)
-        g_walk = p.gyro_random_walk * math.sqrt(0.5 * p.gyro_bias_correlation_time_s * (1.0 - g_phi * g_phi))
-        a_walk = p.accel_random_walk * math.sqrt(0.5 * p.accel_bias_correlation_time_s * (1.0 - a_phi * a_phi))
-        _sample(body_rates, specific_force, self.noise.draw(), self.gyro_bias, self.accel_bias,
-                p.gyro_noise_density * rate_sqrt, p.accel_noise_density * rate_sqrt, g_walk, a_walk, g_phi, a_phi,
-                p.gyro_range, p.accel_range, self.gyro, self.accel, self.gyro_turn_on, self.accel_turn_on)
+        if self._coeffs_dt != dt:  # the discrete coefficients of this step length, computed once
+            rate_sqrt = math.sqrt(1.0 / dt)
+            g_phi = math.exp(-dt / p.gyro_bias_correlation_time_s)
+            a_phi = math.exp(-dt / p.accel_bias_correlation_time_s)
+            # driving noise of the Gauss-Markov bias, RW sqrt(tau/2 (1 - exp(-2 dt / tau))) (Maybeck 4-114)
+            g_walk = p.gyro_random_walk * math.sqrt(0.5 * p.gyro_bias_correlation_time_s * (1.0 - g_phi * g_phi))
+            a_walk = p.accel_random_walk * math.sqrt(0.5 * p.accel_bias_correlation_time_s * (1.0 - a_phi * a_phi))
+            self._coeffs = (p.gyro_noise_density * rate_sqrt, p.accel_noise_density * rate_sqrt, g_walk, a_walk,
+                            g_phi, a_phi, p.gyro_range, p.accel_range)
+            self._coeffs_dt = dt
+        _sample(body_rates, specific_force, self.noise.draw(), self.gyro_bias, self.accel_bias, *self._coeffs,
+                self.gyro, self.accel, self.gyro_turn_on, self.accel_turn_on)
