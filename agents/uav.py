@@ -87,7 +87,7 @@ class UavAgent(BusAgent):
         self._air: dict[str, collections.deque[tuple[float, Emission]]] = {}
         self._air_lock = threading.Lock()
         self._events_sent = 0
-        self._plan_t_start = None
+        self._plan_leg = -1
         self._sp_p, self._sp_v, self._sp_a = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3))
         self.finished = threading.Event()
         w, i = world, vehicle_id
@@ -216,8 +216,8 @@ class UavAgent(BusAgent):
         for kind in SENSOR_MESSAGES:
             if kind in latest:
                 self.publish(self.k_sensor[kind], latest[kind], t)
-        if self._plan_t_start != ap.t_start[0]:
-            self._plan_t_start = ap.t_start[0]
+        if self._plan_leg != ap.legs[0]:
+            self._plan_leg = int(ap.legs[0])
             self.publish(self.k_plan, m.UavPlan(
                 t=t, id=i, t_start=float(ap.t_start[0]), duration=float(ap.duration[0]), p0=_l(ap.p0[0]),
                 v0=_l(ap.v0[0]), a0=_l(ap.a0[0]), alpha=_l(ap.alpha[0]), beta=_l(ap.beta[0]),

@@ -77,7 +77,9 @@ class UavSetpoint(Message):
 
 class UavPlan(Message):
     """The motion primitive being flown: p(tau) = p0 + v0 tau + a0 tau^2/2 + gamma tau^3/6 + beta tau^4/24
-    + alpha tau^5/120 for tau = t - t_start in [0, duration]."""
+    + alpha tau^5/120 for tau in [0, duration], published when the leg starts (tau = t - t_start while the
+    vehicle keeps up; a vehicle behind its setpoint slows the leg's clock as PX4 does, so the setpoint
+    messages carry the sample actually flown)."""
 
     t: Seconds
     id: VehicleId

@@ -54,6 +54,7 @@ class AutopilotParams:
     min_headway: float = 0.2  # m/s [D] toward the target: held at the tilt limit with less is "not getting there"
     saturation_timeout_s: float = 5.0  # s [D] held back by the tilt limit this long: the wind is too strong
     leg_timeout_s: float = 30.0  # s [D] past a leg's planned end without reaching its target: give the leg up
+    xy_err_max: float = 2.0  # m, PX4 MPC_XY_ERR_MAX: the trajectory waits for a vehicle this far behind it
 
 
 @dataclass
@@ -86,6 +87,26 @@ def sample_setpoints(t, t_start, duration, p0, v0, a0, alpha, beta, gamma, post_
                 v_ref[v, i] += post_vel[v, i]
 
 
+@numba.njit(cache=True)
+def stretch_time(t_start, p_ref, v_ref, pos, stretching, dt, err_max):
+    """Slow the trajectory's clock for vehicles behind it, as PX4's PositionSmoothing does.
+
+    The time a setpoint advances in dt is dt (1 - min(e / MPC_XY_ERR_MAX, 1)), e the horizontal distance
+    from the vehicle to the setpoint, unless the vehicle is ahead of it (setpoint - vehicle against the
+    setpoint's velocity). The untaken time moves the primitive's start later. Take-off is not stretched:
+    PX4 climbs off the ground on its own take-off ramp, not on the smoothed trajectory.
+    """
+    for v in range(t_start.shape[0]):
+        if not stretching[v]:
+            continue
+        ex = p_ref[v, 0] - pos[v, 0]
+        ey = p_ref[v, 1] - pos[v, 1]
+        if ex * v_ref[v, 0] + ey * v_ref[v, 1] < 0.0:
+            continue
+        stretch = 1.0 - min(np.sqrt(ex * ex + ey * ey) / err_max, 1.0)
+        t_start[v] += dt * (1.0 - stretch)
+
+
 class Autopilot:
     """Mode logic of N vehicles. Per-vehicle work happens only for vehicles whose state changes."""
 
@@ -98,8 +119,9 @@ class Autopilot:
         self.mode = np.full(n, ON_GROUND, dtype=np.int64)
         self.armed = np.zeros(n, dtype=bool)
         self.yaw_ref = yaw.copy()
-        self.t_start = np.zeros(n)
+        self.t_start = np.zeros(n)  # moves later while the vehicle is behind its setpoint (stretch_time)
         self.duration = np.ones(n)
+        self.legs = np.zeros(n, dtype=np.int64)  # primitives installed so far (a new leg is a new number)
         self.p0 = home.copy()
         self.v0 = np.zeros((n, 3))
         self.a0 = np.zeros((n, 3))
@@ -321,6 +343,7 @@ class Autopilot:
         return np.clip(speed, p.min_ground_speed, p.cruise_speed)
 
     def _install(self, i: int, t: float, prim: planner.Primitives, row: int) -> None:
+        self.legs[i] += 1
         self.t_start[i] = t
         self.duration[i] = prim.duration[row]
         self.p0[i] = prim.p0[row]
@@ -420,8 +443,12 @@ class Autopilot:
             self._set_mode(i, ON_GROUND, t)
         self._plan_pending(t)
 
-    def setpoints(self, t: float) -> None:
-        """Sample the current setpoints into p_ref, v_ref, a_ref."""
+    def setpoints(self, t: float, pos: np.ndarray | None = None, dt: float = 0.0) -> None:
+        """Sample the current setpoints into p_ref, v_ref, a_ref; given the vehicles' estimated positions
+        and the control period, the trajectory first waits for vehicles behind it (:func:`stretch_time`)."""
+        if pos is not None:
+            stretch_time(self.t_start, self.p_ref, self.v_ref, pos, self.armed & (self.mode != TAKEOFF), dt,
+                         self.params.xy_err_max)
         sample_setpoints(t, self.t_start, self.duration, self.p0, self.v0, self.a0, self.alpha, self.beta,
                          self.gamma, self.post_vel, self.p_ref, self.v_ref, self.a_ref)
 

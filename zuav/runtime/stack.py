@@ -231,7 +231,7 @@ class VehicleStack:
             ap.wind_estimate[:] = self.wind_estimate
             ap.update(self.t, pos, vel, eph, ok, self.wrench[:, 0] * rot[:, 2, 2], self.div_autopilot * self.dt,
                       self.saturated)
-        ap.setpoints(self.t)
+        ap.setpoints(self.t, pos, self.dt)
         track(self.gain, p.mass, p.gravity, p.drag_linear, self.limits, pos, vel, euler, rates, ap.p_ref, ap.v_ref, ap.a_ref,
               ap.yaw_ref, ap.armed, self.integral, self.saturated, self.dt, self.wind_estimate, self.wrench)
         mix(self.wrench, self._p, self.thrust_cmd)
