@@ -13,6 +13,7 @@ import collections
 import math
 import threading
 
+import msgspec
 import numpy as np
 
 from zuav.bus import keys
@@ -22,8 +23,9 @@ from zuav.models.autopilot import MODE_NAMES, Event, sample_setpoints
 from zuav.models.commands import Geofence, check_command
 from zuav.models.estimator import INNOVATION_NAMES
 from zuav.models.propagation import Emission
-from zuav.runtime.metrics import vehicle_summaries
+from zuav.runtime.metrics import run_summaries
 from zuav.runtime.stack import VehicleStack
+from zuav.runtime.twin import NominalTwin
 from zuav.runtime.warmup import warm_up
 from zuav.runtime.world import emission_from_message, vehicle_effects
 from zuav.scenario import Scenario, ScenarioError, Vehicle
@@ -50,7 +52,8 @@ SENSOR_MESSAGES = {
         t=t, id=i, lat_deg=float(g.lat_deg[0]), lon_deg=float(g.lon_deg[0]), alt_m=float(g.alt_m[0]),
         vel_ned=_l(g.vel_ned[0]), fix_type=int(g.fix_type[0]), satellites_used=int(g.satellites_used[0]),
         eph_m=_finite(g.eph_m[0]), epv_m=_finite(g.epv_m[0]), sacc_m_s=_finite(g.sacc_m_s[0]),
-        hdop=_finite(g.hdop[0]), vdop=_finite(g.vdop[0]), cn0_dbhz=_l(g.cn0_dbhz[0])),
+        hdop=_finite(g.hdop[0]), vdop=_finite(g.vdop[0]), cn0_dbhz=_l(g.cn0_dbhz[0]),
+        jamming_indicator=int(g.jamming_indicator[0]), jamming_state=int(g.jamming_state[0])),
     "baro": lambda r, t, i: m.BaroSample(t=t, id=i, pressure_pa=float(r.pressure_pa[0]),
                                          temperature_k=float(r.temperature_k[0]),
                                          pressure_alt_m=float(r.pressure_alt_m[0])),
@@ -78,6 +81,9 @@ class UavAgent(BusAgent):
         warm_up()  # before the clock can see this agent: no kernel compiles inside a step
         self.vid = vehicle_id
         self.stack = VehicleStack(scenario, mine)
+        # something may reach the sensors from outside: fly the nominal twin too (summary deviations)
+        attacked = bool(scenario.emitters or scenario.attackers or scenario.faults)
+        self.twin = NominalTwin(self.stack) if attacked else None
         self.scenario = scenario
         self._commands: collections.deque = collections.deque()
         self.geofence = Geofence()
@@ -106,11 +112,13 @@ class UavAgent(BusAgent):
     def _join_late(self, t: float) -> None:
         """Enter a world that is already running at t: the vehicle starts there, parked at its start
         until commanded (its scenario take-off time has passed), and says so in an event."""
+        for st in [self.stack] + ([self.twin.stack] if self.twin is not None else []):
+            st.k = int(round(t / st.dt))
+            ap = st.autopilot
+            if ap.takeoff_time[0] <= t:
+                ap.takeoff_time[0] = np.inf
         st = self.stack
-        st.k = int(round(t / st.dt))
         ap = st.autopilot
-        if ap.takeoff_time[0] <= t:
-            ap.takeoff_time[0] = np.inf
         ap.events.append(Event(t, 0, "joined", f"joined the running world at t={t:.3f} s; parked until commanded"))
 
     def _on_cmd(self, rx) -> None:
@@ -144,6 +152,9 @@ class UavAgent(BusAgent):
             if reason is None:
                 try:
                     ap.command(0, t, c.kind, target=c.target_enu, altitude=c.altitude, waypoints=c.waypoints)
+                    if self.twin is not None:  # the twin gets every command the vehicle accepts
+                        self.twin.command(0, t, c.kind, target=c.target_enu, altitude=c.altitude,
+                                          waypoints=c.waypoints)
                     continue
                 except Exception as e:  # noqa: BLE001 - no command may stop the vehicle's step
                     reason = f"{type(e).__name__}: {e}"
@@ -186,6 +197,8 @@ class UavAgent(BusAgent):
 
         effects = self._effects(st.t, req.dt)
         st.run(n, effects, collect)
+        if self.twin is not None:
+            self.twin.advance(st)
         # readings are converted once, after the step (the IMU's arrays hold its last sample until then)
         latest = {kind: SENSOR_MESSAGES[kind](reading, t, self.vid) for kind, (t, reading) in last.items()}
         self.publish_state(latest)
@@ -228,8 +241,8 @@ class UavAgent(BusAgent):
 
     def summary(self) -> m.UavSummary:
         st = self.stack
-        d = vehicle_summaries(st.ids, st.metrics, st.autopilot, st.landed, st.ekf)[0]
-        return m.UavSummary(**d, rejected_messages=self.rejections.total)
+        d = run_summaries(st, self.twin)[0]
+        return msgspec.convert({**d, "rejected_messages": self.rejections.total}, m.UavSummary)
 
     def publish_summary(self) -> None:
         self.publish(keys.summary(self.world, self.vid), self.summary(), self.stack.t)

@@ -118,6 +118,34 @@ def cmd_echo(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_attack(args: argparse.Namespace) -> int:
+    """Switch a user-controlled attacker on or off (it applies the switch at its next step)."""
+    import time
+
+    from zuav.bus import codec, keys
+    from zuav.bus.messages import AttackControl
+
+    session = session_of(args)
+    try:
+        msg = AttackControl(enabled=args.state == "on")
+        key = keys.attack_control(args.world, args.id)
+        import zenoh
+
+        pub = session.declare_publisher(key, encoding=zenoh.Encoding(codec.encoding_of(AttackControl)),
+                                        congestion_control=zenoh.CongestionControl.BLOCK)
+        deadline = time.monotonic() + args.timeout
+        while not pub.matching_status.matching:  # the one sample must find the attacker's subscriber
+            if time.monotonic() > deadline:
+                print(f"zuav: error: no attacker listens on {key}", file=sys.stderr)
+                return EXIT_NOTHING_THERE
+            time.sleep(0.05)
+        pub.put(codec.encode(msg))
+        print(f"{key}: {args.state}")
+    finally:
+        session.close()
+    return EXIT_OK
+
+
 def cmd_status(args: argparse.Namespace) -> int:
     from zuav.bus.tools import status_lines
 
@@ -192,6 +220,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=int, help="stop after this many")
     bus(p)
     p.set_defaults(func=cmd_echo)
+
+    p = sub.add_parser("attack", help="switch a user-controlled attacker on or off")
+    p.add_argument("id", metavar="ATTACKER")
+    p.add_argument("state", choices=("on", "off"))
+    p.add_argument("--world", required=True)
+    p.add_argument("--timeout", type=float, default=5.0, help="how long to wait for the attacker")
+    bus(p)
+    p.set_defaults(func=cmd_attack)
 
     p = sub.add_parser("status", help="list the live agents of a world")
     p.add_argument("--world", required=True)

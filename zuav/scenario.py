@@ -97,6 +97,70 @@ class Fault(msgspec.Struct, forbid_unknown_fields=True):
     drop_probability: float = 0.0
 
 
+class Region(msgspec.Struct, forbid_unknown_fields=True):
+    """A region on the ground (ENU x, y): a circle (center, radius_m) or a polygon; with altitudes."""
+
+    center: list[float] = []  # [x, y] m
+    radius_m: float = 0.0
+    polygon: list[list[float]] = []  # [[x, y], ...] m, at least 3 corners
+    min_alt_m: float = -1e4
+    max_alt_m: float = 1e4
+
+
+class Activation(msgspec.Struct, forbid_unknown_fields=True):
+    """When an attacker is on (zuav.attacks.activation): each condition that is set must hold
+    (``combine = "all"``) or one of them (``"any"``); a duty cycle then gates the result."""
+
+    windows: list[list[float]] = []  # [[start_s, stop_s], ...]: time-based
+    region: Region | None = None  # location-based: a target inside it
+    within_m: float = 0.0  # location-based: a target within this distance of the attacker (0: unset)
+    user: bool = False  # user-controlled: on/off from `zuav attack ID on|off` or attack/<id>/control
+    enabled: bool = False  # the user's switch at the start
+    script: list[list[float]] = []  # [[t_s, 1 | 0], ...]: the user's switching, scripted (any runtime)
+    combine: Literal["all", "any"] = "all"
+    duty_period_s: float = 0.0  # intermittent: on for duty_on_s of every duty_period_s (0: always)
+    duty_on_s: float = 0.0
+
+
+class Attacker(msgspec.Struct, forbid_unknown_fields=True):
+    """An attacker in the world (``[[attackers]]``): an emitter plus a strategy (zuav.attacks)."""
+
+    id: str
+    kind: Literal["jammer", "gnss-spoof", "acoustic", "optical-pattern", "laser"]
+    pos: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])  # ENU m
+    path: list[list[float]] = []  # moving: [[t_s, x, y, z], ...], linear in between, held at the ends
+    activation: Activation = msgspec.field(default_factory=Activation)
+    targets: list[int] = []  # vehicles it observes and aims at (closed loop, location); [] = every vehicle
+    tracker_sigma_m: float = 0.0  # noise of its view of the targets' positions (radar/optical tracker)
+    # rf
+    eirp_dbm: float = 30.0  # transmit power plus antenna gain
+    band: Literal["gnss-l1", "2.4ghz", "900mhz"] = "gnss-l1"
+    waveform: Literal["cw", "matched", "broadband"] = "broadband"  # jammer
+    # gnss-spoof: how the offset evolves from the attack's onset (zuav.attacks.gnss)
+    strategy: Literal["step", "ramp", "track", "meacon"] = "step"
+    offset_enu: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])  # step: the offset; ramp: limit
+    speed_m_s: float = 1.0  # ramp / track: the offset's rate limit
+    accel_m_s2: float = 0.1  # ramp / track: its acceleration limit (the stealth cap, ~ << EKF2_ABL_LIM)
+    target_enu: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])  # track: where to take it
+    delay_s: float = 0.0  # meacon: replay delay
+    multi: Literal["transmitter", "per-victim"] = "transmitter"  # several victims: one fake position, or each its own
+    consistent_velocity: bool = True  # spoofed velocity = the offset's rate
+    spoof_eph_m: float = 0.0  # accuracy the counterfeit claims (0: none)
+    # acoustic
+    spl_1m_db: float = 130.0
+    freq_hz: float = 27_000.0
+    # optical
+    power_w: float = 0.005  # laser
+    divergence_rad: float = 1e-3
+    pattern_vel_enu: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    radius_m: float = 3.0  # pattern
+
+
+ATTACKER_MEDIUM = {"jammer": "rf", "gnss-spoof": "rf", "acoustic": "acoustic", "optical-pattern": "optical",
+                   "laser": "optical"}
+BAND_HZ = {"gnss-l1": (1575.42e6, 2.046e6), "2.4ghz": (2.44e9, 80e6), "900mhz": (915e6, 26e6)}
+
+
 def turbulence_w20(scn: "Scenario") -> float:
     t = scn.turbulence
     return TURBULENCE_W20_M_S[t] if isinstance(t, str) else float(t)
@@ -116,6 +180,7 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True):
     turbulence: str | float = "none"
     geofence: GeofenceSpec = msgspec.field(default_factory=GeofenceSpec)
     emitters: list[Emitter] = []
+    attackers: list[Attacker] = []
     faults: list[Fault] = []
     source: str = ""  # where it was loaded from (not a TOML field users set)
 
@@ -272,6 +337,8 @@ def _check_attacks(scn: Scenario, fail) -> None:
         if not e.stop_s > e.start_s:
             fail(f"{here}.stop_s", f"must be after start_s = {e.start_s}")
     ids = {v.id for v in scn.vehicles}
+    for i, a in enumerate(scn.attackers):
+        _check_attacker(a, f"attackers[{i}]", names, ids, scn.duration_s, fail)
     for i, f in enumerate(scn.faults):
         here = f"faults[{i}]"
         if f.vehicle not in ids:
@@ -284,6 +351,76 @@ def _check_attacks(scn: Scenario, fail) -> None:
             fail(f"{here}.delay_samples", f"must be in 0..64, got {f.delay_samples}")
         if not f.stop_s > f.start_s:
             fail(f"{here}.stop_s", f"must be after start_s = {f.start_s}")
+
+
+def _vec(a, fld: str, n: int, here: str, fail, bound: float = MAX_COORDINATE_M) -> None:
+    v = getattr(a, fld)
+    if len(v) != n:
+        fail(f"{here}.{fld}", f"expected {n} values, got {len(v)}")
+    if max((abs(x) for x in v), default=0.0) > bound:
+        fail(f"{here}.{fld}", f"{v} is beyond {bound:g}")
+
+
+def _check_attacker(a: Attacker, here: str, names: set[str], ids: set[int], duration: float, fail) -> None:
+    if not _NAME.match(a.id):
+        fail(f"{here}.id", f"{a.id!r} must use only letters, digits, '_' and '-' (it becomes a bus key)")
+    if a.id in names:
+        fail(f"{here}.id", f"duplicate emitter/attacker id {a.id!r}")
+    names.add(a.id)
+    _vec(a, "pos", 3, here, fail)
+    for fld in ("offset_enu", "target_enu"):
+        _vec(a, fld, 3, here, fail, 1e7)
+    _vec(a, "pattern_vel_enu", 3, here, fail, 100.0)
+    last_t = -math.inf
+    for j, p in enumerate(a.path):
+        if len(p) != 4:
+            fail(f"{here}.path[{j}]", f"expected [t_s, x, y, z], got {len(p)} values")
+        if p[0] <= last_t:
+            fail(f"{here}.path[{j}]", f"times must increase (t = {p[0]} after {last_t})")
+        if max(abs(x) for x in p[1:]) > MAX_COORDINATE_M:
+            fail(f"{here}.path[{j}]", f"{p[1:]} is outside the world ({MAX_COORDINATE_M:.0f} m)")
+        last_t = p[0]
+    for t in a.targets:
+        if t not in ids:
+            fail(f"{here}.targets", f"no vehicle with id {t}")
+    # physical bounds: what a field transmitter, loudspeaker or laser can be [D]
+    for fld, lo, hi in (("eirp_dbm", -100.0, 90.0), ("speed_m_s", 0.0, 1e3), ("accel_m_s2", 1e-6, 1e3),
+                        ("delay_s", 0.0, 10.0), ("spoof_eph_m", 0.0, 1e4), ("spl_1m_db", 0.0, 200.0),
+                        ("freq_hz", 0.0, 1e6), ("power_w", 0.0, 1e5), ("divergence_rad", 1e-9, 3.2),
+                        ("radius_m", 0.0, 1e4), ("tracker_sigma_m", 0.0, 1e4)):
+        if not lo <= getattr(a, fld) <= hi:
+            fail(f"{here}.{fld}", f"{getattr(a, fld)} is impossible here; must be in [{lo:g}, {hi:g}]")
+    if a.kind == "gnss-spoof" and a.band != "gnss-l1":
+        fail(f"{here}.band", f"a GNSS spoofer transmits on gnss-l1, not {a.band}")
+    if a.kind == "gnss-spoof" and a.strategy == "step" and not any(a.offset_enu) and a.spoof_eph_m == 0.0:
+        fail(f"{here}.offset_enu", "a step spoofer needs a non-zero offset")
+    if a.kind == "gnss-spoof" and a.strategy == "ramp" and not any(a.offset_enu):
+        fail(f"{here}.offset_enu", "a ramp (drag-off) needs a direction and limit: a non-zero offset_enu")
+    act = a.activation
+    for j, w in enumerate(act.windows):
+        if len(w) != 2 or not w[1] > w[0]:
+            fail(f"{here}.activation.windows[{j}]", f"expected [start_s, stop_s] with stop after start, got {w}")
+    for j, sw in enumerate(act.script):
+        if len(sw) != 2 or sw[1] not in (0, 1):
+            fail(f"{here}.activation.script[{j}]", f"expected [t_s, 1 | 0], got {sw}")
+    if act.script and not act.user:
+        fail(f"{here}.activation.script", "a user script needs activation.user = true")
+    if act.within_m < 0:
+        fail(f"{here}.activation.within_m", f"{act.within_m} m must be >= 0")
+    if act.duty_period_s < 0 or not 0 <= act.duty_on_s <= act.duty_period_s:
+        if act.duty_period_s or act.duty_on_s:
+            fail(f"{here}.activation.duty_on_s", "needs 0 <= duty_on_s <= duty_period_s")
+    r = act.region
+    if r is not None:
+        rh = f"{here}.activation.region"
+        if bool(r.polygon) == bool(r.center):
+            fail(rh, "give either center and radius_m (a circle) or polygon (corners [[x, y], ...])")
+        if r.center and (len(r.center) != 2 or r.radius_m <= 0):
+            fail(rh, "a circle needs center = [x, y] and radius_m > 0")
+        if r.polygon and (len(r.polygon) < 3 or any(len(c) != 2 for c in r.polygon)):
+            fail(f"{rh}.polygon", "needs at least 3 corners, each [x, y]")
+        if not r.min_alt_m < r.max_alt_m:
+            fail(rh, "needs min_alt_m < max_alt_m")
 
 
 def parse_scenario(text: str, where: str = "<string>") -> Scenario:

@@ -42,6 +42,7 @@ ROWS: tuple[KeyRow, ...] = (
     KeyRow("air/rf/*", m.RfEmission, "any", doc="RF emitters: jammers, spoofers"),
     KeyRow("air/acoustic/*", m.AcousticEmission, "any", doc="sound sources"),
     KeyRow("air/optical/*", m.OpticalEmission, "any", doc="lasers and projected patterns"),
+    KeyRow("attack/*/control", m.AttackControl, "any", doc="switch an attacker on or off (user-controlled activation)"),
     KeyRow("air/rid/*", None, "any", raw="astm-f3411", doc="Remote ID broadcasts, 25-byte F3411 messages"),
     KeyRow("net/*/*", None, "uav", raw="bytes", doc="inter-UAV messages through the channel model"),
     KeyRow("event/**", m.Event, "any", doc="events"),

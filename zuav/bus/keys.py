@@ -92,6 +92,11 @@ def air_all(w: str, medium: str) -> str:
     return f"{world(w)}/air/{medium}/*"
 
 
+def attack_control(w: str, attacker: str) -> str:
+    """The user's switch of an attacker: ``attack/<id>/control``."""
+    return f"{world(w)}/attack/{_chunk(attacker, 'attacker id')}/control"
+
+
 def net(w: str, sender, receiver) -> str:
     """Inter-UAV messages through the channel model: ``net/<from>/<to>``."""
     return f"{world(w)}/net/{_chunk(sender, 'sender')}/{_chunk(receiver, 'receiver')}"

@@ -116,6 +116,8 @@ class GnssSample(Message):
     hdop: float
     vdop: float
     cn0_dbhz: list[float]
+    jamming_indicator: int = 0  # 0-255 (u-blox jamInd)
+    jamming_state: int = 0  # PX4 SensorGps: 0 unknown, 1 ok, 2 warning, 3 critical
 
 
 class BaroSample(Message):
@@ -158,9 +160,33 @@ class Command(Message):
     waypoints: list[Vec3] | None = None
 
 
+class AttackControl(Message):
+    """The user's switch of an attacker whose activation is user-controlled (applied at its next step)."""
+
+    enabled: bool
+
+
 class Event(Message):
     t: Seconds
     source: str
+    kind: str
+    detail: str = ""
+
+
+class AttackInterval(msgspec.Struct, forbid_unknown_fields=True):
+    attacker: str
+    kind: str
+    start_s: float
+    end_s: float
+
+
+class Alarm(msgspec.Struct, forbid_unknown_fields=True):
+    detector: str
+    t_s: float
+
+
+class FailsafeAction(msgspec.Struct, forbid_unknown_fields=True):
+    t_s: float
     kind: str
     detail: str = ""
 
@@ -178,6 +204,14 @@ class UavSummary(Message):
     waypoints: int
     gnss_pos_resets: int
     rejected_messages: int = 0
+    attacks: list[AttackInterval] = []
+    alarms: list[Alarm] = []
+    time_to_detect_s: float | None = None
+    max_deviation_m: float = 0.0
+    max_deviation_before_detection_m: float = 0.0
+    final_deviation_m: float = 0.0
+    crashed: bool = False
+    failsafe: list[FailsafeAction] = []
 
 
 # -- the air: emitters' states, per step (DESIGN.md §2, §6) --------------------------------------
@@ -189,7 +223,8 @@ EmitterName = Annotated[str, msgspec.Meta(pattern="^[A-Za-z0-9_-]{1,64}$")]
 
 class RfEmission(Message):
     """An RF emitter during the step that starts at t: a noise jammer, or a GNSS spoofer whose
-    counterfeit signal encodes the victims' true position plus spoof_pos_offset_enu."""
+    counterfeit signal encodes the victims' true position plus spoof_pos_offset_enu (or, with
+    spoof_absolute, one position for every captured receiver; with victims, per-victim offsets)."""
 
     t: Seconds
     emitter: EmitterName
@@ -201,6 +236,14 @@ class RfEmission(Message):
     bandwidth_hz: Annotated[float, msgspec.Meta(gt=0.0, le=1e10)]
     spoof_pos_offset_enu: Offset = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
     spoof_vel_offset_enu: Speed3 = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    waveform_q: Annotated[float, msgspec.Meta(ge=0.5, le=4.0)] = 2.0  # jammer: spectral separation coefficient
+    spoof_absolute: bool = False  # every captured receiver reports spoof_pos_enu (one transmitter)
+    spoof_pos_enu: Offset = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    spoof_vel_enu: Speed3 = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    spoof_eph_m: Annotated[float, msgspec.Meta(ge=0.0, le=1e4)] = 0.0  # claimed accuracy (0: none)
+    victims: Annotated[list[VehicleId], msgspec.Meta(max_length=255)] = []  # per-victim offsets (idealised)
+    victim_pos_offsets: Annotated[list[Offset], msgspec.Meta(max_length=255)] = []
+    victim_vel_offsets: Annotated[list[Speed3], msgspec.Meta(max_length=255)] = []
 
 
 class AcousticEmission(Message):
@@ -379,7 +422,7 @@ class SceneUpdate(msgspec.Struct, kw_only=True):
 BUS_TYPES: tuple[type, ...] = (
     UavTruth, UavEstimate, UavSetpoint, UavPlan, ImuSample, GnssSample, BaroSample, MagSample, RangeSample,
     FlowSample, Command, Event, UavSummary, StepRequest, StepReply, ClockStatus, RfEmission, AcousticEmission,
-    OpticalEmission, AgentState,
+    OpticalEmission, AgentState, AttackControl,
 )
 FOXGLOVE_TYPES: dict[str, type] = {"foxglove.PoseInFrame": PoseInFrame, "foxglove.LocationFix": LocationFix,
                                    "foxglove.SceneUpdate": SceneUpdate}

@@ -65,11 +65,17 @@ class Effects:
     gnss_spoof_power_dbm: np.ndarray  # (N,) counterfeit L1 C/A power at the antenna; -inf: none
     gnss_spoof_pos_offset_enu: np.ndarray  # (N, 3) m, position error the counterfeit signal encodes
     gnss_spoof_vel_offset_enu: np.ndarray  # (N, 3) m/s, velocity error it encodes
+    gnss_spoof_absolute: np.ndarray  # (N,) bool: the counterfeit encodes gnss_spoof_pos/vel_enu, not truth + offset
+    gnss_spoof_pos_enu: np.ndarray  # (N, 3) m, the position one transmitter's counterfeit encodes
+    gnss_spoof_vel_enu: np.ndarray  # (N, 3) m/s
+    gnss_spoof_eph_m: np.ndarray  # (N,) accuracy the counterfeit reports; 0: the receiver's own
     imu_acoustic_spl_db: np.ndarray  # (N,) sound pressure level at the IMU, dB re 20 uPa; -inf: none
     imu_acoustic_freq_hz: np.ndarray  # (N,) its frequency
     flow_laser_irradiance_w_m2: np.ndarray  # (N,) laser irradiance at the flow camera's aperture
     flow_pattern_vel_enu: np.ndarray  # (N, 3) m/s, velocity of a pattern projected on the ground below
     faults: dict[str, SensorFault] = field(default_factory=dict)
+    # (emitter, kind, reached (N,) bool) for every emission that reached a vehicle (metrics, not physics)
+    sources: list[tuple[str, str, np.ndarray]] = field(default_factory=list)
 
     @staticmethod
     def clean(n: int) -> "Effects":
@@ -89,6 +95,10 @@ class Effects:
             gnss_spoof_power_dbm=np.full(n, NO_POWER_DBM),
             gnss_spoof_pos_offset_enu=np.zeros((n, 3)),
             gnss_spoof_vel_offset_enu=np.zeros((n, 3)),
+            gnss_spoof_absolute=np.zeros(n, dtype=bool),
+            gnss_spoof_pos_enu=np.zeros((n, 3)),
+            gnss_spoof_vel_enu=np.zeros((n, 3)),
+            gnss_spoof_eph_m=np.zeros(n),
             imu_acoustic_spl_db=np.full(n, NO_POWER_DBM),
             imu_acoustic_freq_hz=np.zeros(n),
             flow_laser_irradiance_w_m2=np.zeros(n),
@@ -119,8 +129,10 @@ class Effects:
                   for k, f in self.faults.items()}
         return Effects(idx.size, self.gnss_jam_power_dbm[idx], self.gnss_spoof_power_dbm[idx],
                        self.gnss_spoof_pos_offset_enu[idx], self.gnss_spoof_vel_offset_enu[idx],
-                       self.imu_acoustic_spl_db[idx], self.imu_acoustic_freq_hz[idx],
-                       self.flow_laser_irradiance_w_m2[idx], self.flow_pattern_vel_enu[idx], faults)
+                       self.gnss_spoof_absolute[idx], self.gnss_spoof_pos_enu[idx], self.gnss_spoof_vel_enu[idx],
+                       self.gnss_spoof_eph_m[idx], self.imu_acoustic_spl_db[idx], self.imu_acoustic_freq_hz[idx],
+                       self.flow_laser_irradiance_w_m2[idx], self.flow_pattern_vel_enu[idx], faults,
+                       [(name, kind, reached[idx]) for name, kind, reached in self.sources])
 
     @property
     def gnss_jammed(self) -> bool:

@@ -24,6 +24,17 @@ SPOOF_CAPTURE_RATIO_DB = 0.0  # counterfeit/authentic power ratio that captures 
 GNSS_ANTENNA_GAIN_DBI = 0.0  # [D] isotropic; an upward patch has -5..-10 dBi toward the horizon (ibid. §1.4)
 
 RF_KINDS = ("noise_jammer", "gnss_spoofer")
+# Spectral separation coefficient Q of a jammer's waveform against the C/A code (Kaplan & Hegarty,
+# *Understanding GPS*, via ../shared/reference/attacks-remoteid.md §1.4): CW 1, matched spectrum ~1.5, broadband 2
+WAVEFORM_Q = {"cw": 1.0, "matched": 1.5, "broadband": 2.0}
+BROADBAND_Q = WAVEFORM_Q["broadband"]
+# What counts as an emission *reaching* a vehicle (summary.json's ``attacks``) [D]: a jammer that costs
+# at least 1 dB of C/N0, a spoofer that captures the receiver, sound above 80 dB SPL at the IMU (far
+# below the ~100 dB where gyros respond, ibid. §2.5), any laser light on the camera, a pattern below it.
+REACH_JAM_DEGRADATION_DB = 1.0
+REACH_SPL_DB = 80.0
+RECEIVER_NOISE_DENSITY_DBM_HZ = -171.5  # thermal -174 dBm/Hz plus a 2.5 dB noise figure (Kaplan & Hegarty)
+CA_CHIP_RATE = 1.023e6  # chips/s, IS-GPS-200
 OPTICAL_KINDS = ("laser", "pattern")
 
 
@@ -39,8 +50,20 @@ class Emission:
     eirp_dbm: float = NO_POWER_DBM  # rf: transmitted power plus antenna gain
     center_hz: float = GPS_L1_HZ  # rf
     bandwidth_hz: float = 2.046e6  # rf
-    spoof_pos_offset_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)  # gnss_spoofer
+    waveform_q: float = BROADBAND_Q  # rf jammer: spectral separation coefficient (WAVEFORM_Q)
+    # gnss_spoofer: the counterfeit encodes each captured victim's truth plus these offsets (a spoofer that
+    # tracks its victims); with spoof_absolute, every captured receiver reports spoof_pos_enu / spoof_vel_enu
+    # instead (one transmitter: every victim computes the same position, Tippenhauer et al. CCS 2011);
+    # with victims, only those vehicle ids are affected, each by its own offsets (an idealised injector)
+    spoof_pos_offset_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)
     spoof_vel_offset_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    spoof_absolute: bool = False
+    spoof_pos_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    spoof_vel_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    spoof_eph_m: float = 0.0  # accuracy the counterfeit reports (0: what the receiver computes)
+    victims: tuple[int, ...] = ()
+    victim_pos_offsets: tuple[tuple[float, float, float], ...] = ()
+    victim_vel_offsets: tuple[tuple[float, float, float], ...] = ()
     spl_1m_db: float = NO_POWER_DBM  # acoustic: sound pressure level 1 m from the source
     freq_hz: float = 0.0  # acoustic
     power_w: float = 0.0  # optical laser: output power
@@ -90,44 +113,84 @@ def laser_irradiance_w_m2(e: Emission, pos_enu: np.ndarray) -> np.ndarray:
     return e.power_w / np.maximum(spot, 1e-6)
 
 
-def effects_at(emissions: list[Emission], pos_enu: np.ndarray, base: Effects | None = None) -> Effects:
-    """The effects of every active emission at vehicles at pos_enu (N, 3).
+def jam_degradation_db(jam_power_dbm: np.ndarray, q: float = BROADBAND_Q) -> np.ndarray:
+    """C/N0 lost to a jammer received at J dBm: 10 log10(1 + J / (N0 Q R_c)) (Kaplan & Hegarty)."""
+    jn0 = 10.0 ** ((np.asarray(jam_power_dbm, float) - RECEIVER_NOISE_DENSITY_DBM_HZ) / 10.0)
+    return 10.0 * np.log10(1.0 + jn0 / (q * CA_CHIP_RATE))
 
-    Jammers add up as power; the strongest in-band spoofer is the counterfeit signal the receiver
-    sees; sound levels add up as power at the strongest source's frequency; laser irradiance adds up;
-    a vehicle above a projected pattern sees the fastest-moving one. ``base`` (faults, say) is kept.
+
+def jamming_radius_m(eirp_dbm: float, rx_gain_dbi: float, js_max_db: float) -> float:
+    """Free-space distance inside which a jammer's J/S exceeds js_max_db against the authentic signal
+    at its IS-GPS-200 minimum: 10^((EIRP + G_R - (S + J/S_max) - FSPL(1 m)) / 20) (ibid. §1.4)."""
+    fspl_1m = float(free_space_path_loss_db(1.0, GPS_L1_HZ))
+    return 10.0 ** ((eirp_dbm + rx_gain_dbi - (GPS_L1_CA_MIN_POWER_DBM + js_max_db) - fspl_1m) / 20.0)
+
+
+def effects_at(emissions: list[Emission], pos_enu: np.ndarray, base: Effects | None = None,
+               ids: list[int] | np.ndarray | None = None) -> Effects:
+    """The effects of every active emission at vehicles at pos_enu (N, 3) with vehicle ids ``ids``.
+
+    Jammers add up as power (each scaled to the broadband-equivalent power by its waveform's Q); the
+    strongest in-band spoofer is the counterfeit signal the receiver sees; sound levels add up as
+    power at the strongest source's frequency; laser irradiance adds up; a vehicle above a projected
+    pattern sees the fastest-moving one. ``base`` (faults, say) is kept. ``eff.sources`` lists, per
+    emission, the vehicles it reached (REACH_* thresholds).
     """
     n = pos_enu.shape[0]
     eff = Effects.none(n)
     if base is not None:
         eff.faults = base.faults
     best_spl = np.full(n, NO_POWER_DBM)
-    for e in emissions:
+    for e in sorted(emissions, key=lambda e: e.emitter):  # one order whatever order they arrived in
         if not e.active:
             continue
+        reached = None
         if e.medium == "rf":
             if not in_gps_l1_band(e.center_hz, e.bandwidth_hz):
-                continue
+                continue  # other bands act on radio links (zuav.models.link), not on GNSS
             p = received_power_dbm(e, pos_enu)
             if e.kind == "noise_jammer":
-                eff.gnss_jam_power_dbm = _db_sum(eff.gnss_jam_power_dbm, p)
+                p_eq = p + 10.0 * math.log10(BROADBAND_Q / max(e.waveform_q, 1e-3))
+                eff.gnss_jam_power_dbm = _db_sum(eff.gnss_jam_power_dbm, p_eq)
+                reached = jam_degradation_db(p_eq) >= REACH_JAM_DEGRADATION_DB
             elif e.kind == "gnss_spoofer":
                 stronger = p > eff.gnss_spoof_power_dbm
+                if e.victims:
+                    row = {int(v): i for i, v in enumerate(ids if ids is not None else range(1, n + 1))}
+                    aimed = np.zeros(n, dtype=bool)
+                    for vid, po, vo in zip(e.victims, e.victim_pos_offsets, e.victim_vel_offsets):
+                        if vid in row:
+                            aimed[row[vid]] = True
+                            eff.gnss_spoof_pos_offset_enu[row[vid]] = po
+                            eff.gnss_spoof_vel_offset_enu[row[vid]] = vo
+                    stronger &= aimed
+                else:
+                    eff.gnss_spoof_pos_offset_enu[stronger] = e.spoof_pos_offset_enu
+                    eff.gnss_spoof_vel_offset_enu[stronger] = e.spoof_vel_offset_enu
                 eff.gnss_spoof_power_dbm = np.where(stronger, p, eff.gnss_spoof_power_dbm)
-                eff.gnss_spoof_pos_offset_enu[stronger] = e.spoof_pos_offset_enu
-                eff.gnss_spoof_vel_offset_enu[stronger] = e.spoof_vel_offset_enu
+                eff.gnss_spoof_absolute[stronger] = e.spoof_absolute
+                eff.gnss_spoof_pos_enu[stronger] = e.spoof_pos_enu
+                eff.gnss_spoof_vel_enu[stronger] = e.spoof_vel_enu
+                eff.gnss_spoof_eph_m[stronger] = e.spoof_eph_m
+                reached = stronger & (p - GPS_L1_CA_MIN_POWER_DBM >= SPOOF_CAPTURE_RATIO_DB)
         elif e.medium == "acoustic":
             spl = spl_at(e, pos_enu)
             louder = spl > best_spl
             eff.imu_acoustic_freq_hz = np.where(louder, e.freq_hz, eff.imu_acoustic_freq_hz)
             best_spl = np.maximum(best_spl, spl)
             eff.imu_acoustic_spl_db = _db_sum(eff.imu_acoustic_spl_db, spl)
+            reached = spl >= REACH_SPL_DB
         elif e.medium == "optical":
             if e.kind == "laser":
-                eff.flow_laser_irradiance_w_m2 = eff.flow_laser_irradiance_w_m2 + laser_irradiance_w_m2(e, pos_enu)
+                irr = laser_irradiance_w_m2(e, pos_enu)
+                eff.flow_laser_irradiance_w_m2 = eff.flow_laser_irradiance_w_m2 + irr
+                reached = irr > 0.0
             elif e.kind == "pattern":
                 inside = np.hypot(pos_enu[:, 0] - e.pos_enu[0], pos_enu[:, 1] - e.pos_enu[1]) <= e.radius_m
                 faster = inside & (np.linalg.norm(eff.flow_pattern_vel_enu, axis=1)
                                    < np.linalg.norm(e.pattern_vel_enu))
                 eff.flow_pattern_vel_enu[faster] = e.pattern_vel_enu
+                reached = inside
+        if reached is not None and reached.any():
+            eff.sources.append((e.emitter, e.kind, reached))
     return eff

@@ -149,6 +149,14 @@ def _emitter_options(p):
     bus_options(p)
 
 
+def _attacker_options(p):
+    p.add_argument("--id", required=True, help="the attacker's id in the scenario's [[attackers]]")
+    p.add_argument("--kind", choices=("jammer", "gnss-spoof", "acoustic", "optical-pattern", "laser"),
+                   help="the kind the scenario's entry must have (a check)")
+    scenario_options(p)
+    bus_options(p)
+
+
 def _recorder_options(p):
     p.add_argument("--out", required=True, metavar="FILE.mcap")
     scenario_options(p)
@@ -187,6 +195,10 @@ AGENT_KINDS: dict[str, AgentKind] = {
     "uav": AgentKind("one UAV process", _uav_options, "zuav.agents.uav"),
     "emitter": AgentKind("one emitter of a scenario (jammer, spoofer, sound source, laser)", _emitter_options,
                          "zuav.agents.emitter"),
+    "attacker": AgentKind("one attacker of a scenario's [[attackers]]: an emitter plus a strategy", _attacker_options,
+                          "zuav.agents.attacker"),
+    "jammer": AgentKind("one jammer of a scenario's [[attackers]] (an attacker of kind jammer)", _attacker_options,
+                        "zuav.agents.jammer"),
     "record": AgentKind("record every key of a world to MCAP", _recorder_options, "zuav.agents.recorder"),
     "clock": AgentKind("the lockstep (or real-time) clock of a world", _clock_options, "zuav.agents.clock"),
 }
@@ -245,7 +257,7 @@ class AgentSpec:
         if self.kind not in AGENT_KINDS:
             raise ValueError(f"unknown agent kind {self.kind!r}; expected one of {', '.join(AGENT_KINDS)}")
         out: list[str] = []
-        if self.kind in ("uav", "emitter"):
+        if self.kind in ("uav", "emitter", "attacker", "jammer"):
             out += ["--id", str(self.ident)]
         if self.kind != "router":
             out += ["--world", self.world]

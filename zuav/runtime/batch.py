@@ -11,7 +11,8 @@ import numpy as np
 
 from zuav.models.autopilot import MODE_NAMES
 from zuav.models.estimator import ERROR_STATE_NAMES, INNOVATION_NAMES
-from zuav.runtime.metrics import format_table, vehicle_summaries
+from zuav.runtime.metrics import format_table, run_summaries
+from zuav.runtime.twin import NominalTwin
 from zuav.runtime.stack import VehicleStack
 from zuav.runtime.world import BatchWorld
 from zuav.scenario import Scenario
@@ -35,6 +36,8 @@ class TimeSeries:
         self.mode = np.zeros((n_samples, n), dtype=np.int8)
         self.landed = np.zeros((n_samples, n), dtype=bool)
         self.est_eph = np.zeros((n_samples, n))
+        self.nis = np.zeros((n_samples, n))  # the detectors' statistics (zuav.models.detectors)
+        self.cusum = np.zeros((n_samples, n))
         self.count = 0
 
     def append(self, st: VehicleStack) -> None:
@@ -66,13 +69,16 @@ class TimeSeries:
         self.mode[j] = ap.mode
         self.landed[j] = st.landed
         self.est_eph[j] = e.pos_sigma_h
+        self.nis[j] = st.detectors.nis
+        self.cusum[j] = st.detectors.cusum
         self.count += 1
 
-    def save(self, path: Path, ids) -> None:
+    def save(self, path: Path, ids, st_thresholds: tuple[float, float]) -> None:
         c = self.count
         np.savez_compressed(
             path, t=self.t[:c], vehicle_ids=np.asarray(ids), mode=self.mode[:c], landed=self.landed[:c],
-            est_eph=self.est_eph[:c], mode_names=np.array(MODE_NAMES), innovation_names=np.array(INNOVATION_NAMES),
+            est_eph=self.est_eph[:c], nis_window=self.nis[:c], cusum=self.cusum[:c],
+            nis_threshold=st_thresholds[0], cusum_threshold=st_thresholds[1], mode_names=np.array(MODE_NAMES), innovation_names=np.array(INNOVATION_NAMES),
             error_state_names=np.array(ERROR_STATE_NAMES),
             **{k: v[:c] for k, v in self.data.items()},
         )
@@ -113,6 +119,7 @@ def run_batch(scenario: Scenario, out_dir: str | Path | None = None, *, progress
     log_div = scenario.timing.physics_hz // scenario.timing.log_hz
     series = TimeSeries(steps // log_div + 1, st.n) if record else None
     world = BatchWorld(scenario, st)
+    twin = NominalTwin(st) if world.active else None  # something reaches the sensors: fly the nominal twin too
 
     def observe(stack: VehicleStack) -> None:
         if series is not None and stack.k % log_div == 0:
@@ -120,16 +127,18 @@ def run_batch(scenario: Scenario, out_dir: str | Path | None = None, *, progress
 
     bar = Progress(scenario.duration_s, sys.stderr.isatty() if progress is None else progress)
     t_step0 = time.perf_counter()
-    for k in range(steps):
-        if k % st.div_autopilot == 0:
-            world.update(st)
-        st.step(observe=observe)
-        if k % 250 == 0:
+    div = st.div_autopilot
+    for k0 in range(0, steps, div):  # lockstep steps, as the distributed runtime takes them
+        world.update(st)
+        st.run(min(div, steps - k0), observe=observe)
+        if twin is not None:
+            twin.advance(st)
+        if k0 % 250 < div:
             bar.update(st.t)
     bar.update(st.t, force=True)
     bar.close()
     step_wall = time.perf_counter() - t_step0
-    vehicles = vehicle_summaries(st.ids, st.metrics, st.autopilot, st.landed, st.ekf)
+    vehicles = run_summaries(st, twin)
     sim_time = steps * st.dt
     summary = {
         "scenario": scenario.name,
@@ -147,11 +156,14 @@ def run_batch(scenario: Scenario, out_dir: str | Path | None = None, *, progress
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         if series is not None:
-            series.save(out / "timeseries.npz", st.ids)
+            series.save(out / "timeseries.npz", st.ids, (st.detectors.nis_threshold, st.detectors.params.cusum_h))
         with open(out / "events.jsonl", "w") as f:
-            for ev in st.autopilot.events:
-                f.write(json.dumps({"t": round(ev.t, 6), "vehicle": int(st.ids[ev.vehicle]), "kind": ev.kind,
-                                    "detail": ev.detail}) + "\n")
+            rows = [{"t": round(ev.t, 6), "vehicle": int(st.ids[ev.vehicle]), "kind": ev.kind, "detail": ev.detail}
+                    for ev in st.autopilot.events]
+            rows += [{"t": round(t, 6), "attacker": name, "kind": kind, "detail": detail}
+                     for name, (t, kind, detail) in world.events()]
+            for row in sorted(rows, key=lambda r: r["t"]):
+                f.write(json.dumps(row) + "\n")
         summary["wall_time_s"] = round(time.perf_counter() - t_wall0, 3)
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if not quiet:

@@ -8,6 +8,8 @@ stops everything cleanly and keeps the recording; no process is left behind.
 
 from __future__ import annotations
 
+import msgspec
+
 import json
 import sys
 import time
@@ -47,8 +49,7 @@ def summaries_from_recording(path: Path) -> list[dict]:
             info = keys.parse(channel.topic)
             if info and info.section == "uav" and len(info.rest) == 2 and info.rest[1] == "summary":
                 s = codec.decode(message.data, m.UavSummary)
-                d = {f: getattr(s, f) for f in s.__struct_fields__}
-                out[s.id] = d
+                out[s.id] = msgspec.to_builtins(s)
     return [out[k] for k in sorted(out)]
 
 
@@ -64,6 +65,7 @@ def world_agents(scn: Scenario, scn_path: str, ep: str, *, ideal: bool = False, 
         specs.append(AgentSpec("record", "0", w, (ep,), {"out": mcap_path, **common}))
     specs += [AgentSpec("uav", str(v.id), w, (ep,), common) for v in scn.vehicles]
     specs += [AgentSpec("emitter", e.id, w, (ep,), common) for e in scn.emitters]
+    specs += [AgentSpec("jammer" if a.kind == "jammer" else "attacker", a.id, w, (ep,), common) for a in scn.attackers]
     clock = {**common, "policy": policy, "step_timeout": step_timeout_s, "result": result_path,
              "expect": ["recorder/0"] if record else None, "realtime": realtime, "forever": realtime}
     specs.append(AgentSpec("clock", "0", w, (ep,), clock))
@@ -141,7 +143,7 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
             crashed = [n for n in done if n != "clock"]
             if policy == "drop":  # a vehicle or emitter that dies is the clock's to drop; the run goes on
                 for n in crashed:
-                    if n not in lost and (n.startswith("uav/") or n.startswith("emitter/")):
+                    if n not in lost and n.startswith(("uav/", "emitter/", "attacker/", "jammer/")):
                         lost.add(n)
                         sup.say(f"[zuav] {n} {describe_exit(done[n])}; --policy drop: the run goes on without it")
                 crashed = [n for n in crashed if n not in lost]

@@ -26,19 +26,67 @@ def _update(max_track, max_est, path, last, truth, est, plan, tracking, estimati
         path[v] += math.sqrt(dp2)
 
 
+# A crash [D]: within CRASH_HEIGHT_M of the ground, descending faster than CRASH_SPEED_M_S (a drop from
+# ~0.3 m is 2.4 m/s; PX4's landing descends at MPC_LAND_SPEED = 0.7 m/s) or tilted beyond CRASH_TILT_RAD
+CRASH_HEIGHT_M = 0.3
+CRASH_SPEED_M_S = 3.0
+CRASH_COS_TILT = math.cos(math.radians(60.0))
+
+
+@numba.njit(cache=True)
+def _crash(t, state, crash_t):
+    for v in range(state.shape[0]):
+        if state[v, 2] < CRASH_HEIGHT_M and math.isnan(crash_t[v]):
+            if state[v, 8] < -CRASH_SPEED_M_S or math.cos(state[v, 3]) * math.cos(state[v, 4]) < CRASH_COS_TILT:
+                crash_t[v] = t
+
+
 class FlightMetrics:
     """max tracking error (truth vs plan), max estimation error (estimate vs truth), path length."""
 
     def __init__(self, n: int, start: np.ndarray) -> None:
         self.max_tracking_error_m = np.zeros(n)
+        self.crash_t = np.full(n, np.nan)
         self.max_estimation_error_m = np.zeros(n)
         self.path_length_m = np.zeros(n)
         self._last = start.copy()
+
+    def check_crash(self, t: float, state: np.ndarray) -> None:
+        _crash(t, state, self.crash_t)
 
     def update(self, truth_pos: np.ndarray, est_pos: np.ndarray, plan_pos: np.ndarray, tracking: np.ndarray,
                estimating: np.ndarray) -> None:
         _update(self.max_tracking_error_m, self.max_estimation_error_m, self.path_length_m, self._last, truth_pos,
                 est_pos, plan_pos, tracking, estimating)
+
+
+class AttackLog:
+    """Which emissions reached which vehicle when: per vehicle, intervals {attacker, kind, start_s, end_s}."""
+
+    def __init__(self, n: int) -> None:
+        self.intervals: list[list[dict]] = [[] for _ in range(n)]
+        self._open: dict[tuple[int, str, str], dict] = {}
+
+    @property
+    def open(self) -> bool:
+        return bool(self._open)
+
+    def update(self, t: float, sources: list[tuple[str, str, np.ndarray]]) -> None:
+        """The emissions reaching vehicles from t on (until the next update)."""
+        now = set()
+        for name, kind, reached in sources:
+            for i in np.flatnonzero(reached):
+                key = (int(i), name, kind)
+                now.add(key)
+                if key not in self._open:
+                    rec = {"attacker": name, "kind": kind, "start_s": round(t, 6), "end_s": None}
+                    self._open[key] = rec
+                    self.intervals[int(i)].append(rec)
+        for key in [k for k in self._open if k not in now]:
+            self._open.pop(key)["end_s"] = round(t, 6)
+
+    def first_start(self, i: int) -> float | None:
+        return min((r["start_s"] for r in self.intervals[i]), default=None)
 
 
 def vehicle_summaries(ids, metrics: FlightMetrics, autopilot, landed: np.ndarray, ekf) -> list[dict]:
@@ -56,6 +104,33 @@ def vehicle_summaries(ids, metrics: FlightMetrics, autopilot, landed: np.ndarray
             "waypoints": n_wp,
             "gnss_pos_resets": int(ekf.gnss_pos_resets[i]),
         })
+    return out
+
+
+FAILSAFE_EVENTS = ("failsafe", "failsafe_action", "saturated", "leg_timeout", "leg_refused")
+
+
+def run_summaries(stack, twin=None) -> list[dict]:
+    """summary.json's per-vehicle entries: the flight metrics plus what attacks did (DESIGN.md §6):
+    the attacks that reached the vehicle, the first alarm per detector, the time to detect, deviations
+    from the nominal twin (0 without one: nothing reached the vehicle), crash and failsafe actions."""
+    out = vehicle_summaries(stack.ids, stack.metrics, stack.autopilot, stack.landed, stack.ekf)
+    det, log = stack.detectors, stack.attack_log
+    for i, v in enumerate(out):
+        v["attacks"] = [dict(r, end_s=r["end_s"] if r["end_s"] is not None else round(stack.t, 6))
+                        for r in log.intervals[i]]
+        v["alarms"] = sorted(({"detector": d, "t_s": round(float(a[i]), 6)} for d, a in det.first_alarm.items()
+                              if not np.isnan(a[i])), key=lambda a: a["t_s"])
+        start, found = log.first_start(i), det.detection_time(i)
+        v["time_to_detect_s"] = (round(float(found - start), 6) if start is not None and found is not None
+                                 else None)
+        for key, arr in (("max_deviation_m", "max_deviation_m"), ("max_deviation_before_detection_m",
+                                                                   "max_before_detection_m"),
+                         ("final_deviation_m", "final_deviation_m")):
+            v[key] = round(float(getattr(twin, arr)[i]), 6) if twin is not None else 0.0
+        v["crashed"] = bool(not np.isnan(stack.metrics.crash_t[i]))
+        v["failsafe"] = [{"t_s": round(e.t, 6), "kind": e.kind, "detail": e.detail} for e in stack.autopilot.events
+                         if e.vehicle == i and e.kind in FAILSAFE_EVENTS]
     return out
 
 

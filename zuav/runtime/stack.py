@@ -21,7 +21,9 @@ import numpy as np
 
 from zuav.models import noise as nz
 from zuav.models.autopilot import Autopilot, AutopilotParams
+from zuav.models.autopilot import Event
 from zuav.models.controller import TrackingLimits, lqr_gain, observe_wind, track
+from zuav.models.detectors import Detectors
 from zuav.models.dynamics import QuadrotorParams, hover_state, mix, step_dynamics
 from zuav.models.effects import FAULT_DIMS, Effects, FaultState
 from zuav.models.estimator import Ekf, EkfParams
@@ -32,7 +34,7 @@ from zuav.models.sensors.imu import Imu, ImuParams
 from zuav.models.sensors.mag import MagParams, Magnetometer, earth_field_enu
 from zuav.models.sensors.base import Truth
 from zuav.models.sensors.rangefinder import FlowParams, OpticalFlow, Rangefinder, RangefinderParams
-from zuav.runtime.metrics import FlightMetrics
+from zuav.runtime.metrics import AttackLog, FlightMetrics
 from zuav.models.wind import DrydenParams, DrydenTurbulence
 from zuav.scenario import Scenario, Vehicle, turbulence_w20
 
@@ -158,6 +160,9 @@ class VehicleStack:
         self._zero_bias = np.zeros((n, 3))
         self.saturated = np.zeros(n, dtype=bool)  # the tilt limit holds the vehicle back
         self.metrics = FlightMetrics(n, self.state[:, 0:3])
+        self.detectors = Detectors(n, nominal_cn0_dbhz=float(np.mean(self.gnss.cn0_nominal)))
+        self.attack_log = AttackLog(n)
+        self._logged_effects: Effects | None = None
         # the estimate the controller uses when the estimator is bypassed (dynamics + controller only)
         self._truth_view = not full_loop
 
@@ -201,6 +206,11 @@ class VehicleStack:
                 ekf.initialise(has_fix & mag.present & baro.present, pos, self._imu_accel, mag.field_flu,
                                baro.pressure_alt_m, g.eph_m, g.epv_m, t, on_ground=self.starts_on_ground)
             ekf.fuse_gnss(pos, vel, g.eph_m, g.epv_m, g.sacc_m_s, has_fix, t)
+            det = self.detectors
+            det.update_gnss(t, ekf, g, has_fix)
+            if det.new_alarms:
+                self.autopilot.events.extend(Event(t, i, "alarm", f"{name}: {detail}")
+                                             for i, name, detail in det.take_alarms())
         if baro is not None:
             ekf.fuse_baro(baro.pressure_alt_m, baro.present)
         if mag is not None:
@@ -251,11 +261,20 @@ class VehicleStack:
         the run metrics are updated; ``observe(stack)`` sees that state (what runtimes log or publish:
         the readings of this step, the setpoint at t); RK4 advances the truth to t + dt.
         """
+        effects = self.effects if effects is None else effects
         if self.full_loop:
-            self.estimate(self.sense(self.effects if effects is None else effects))
+            self.estimate(self.sense(effects))
         self.control()
         ap, ekf = self.autopilot, self.ekf
         self.metrics.update(self.state[:, 0:3], ekf.pos, ap.p_ref, ap.tracking, ekf.initialised)
+        self.metrics.check_crash(self.t, self.state)
+        if effects is not self._logged_effects:  # a new effects input (once per lockstep step)
+            self._logged_effects = effects
+            if effects.sources or self.attack_log.open:
+                self.attack_log.update(self.t, effects.sources)
+                start = self.detectors.attack_start  # time to detect counts from each vehicle's first attack
+                for _, _, reached in effects.sources:
+                    np.minimum(start, np.where(reached, self.t, np.inf), out=start)
         if observe is not None:
             observe(self)
         self.advance()

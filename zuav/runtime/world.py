@@ -14,6 +14,7 @@ import dataclasses
 import msgspec
 import numpy as np
 
+from zuav.attacks.attackers import Attacker, scenario_attackers
 from zuav.attacks.emitters import ScheduledEmitter
 from zuav.models.effects import Effects
 from zuav.models.propagation import Emission, effects_at
@@ -58,26 +59,40 @@ def vehicle_effects(scn: Scenario, ids: list[int], t: float, pos_enu: np.ndarray
     base = fault_effects(scn, ids, t) if scn.faults else None
     if not emissions:
         return base
-    return effects_at(emissions, pos_enu, base)
+    return effects_at(emissions, pos_enu, base, ids)
+
+
+def observed_truth(stack) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """What attackers see of the vehicles at the start of a step: their true positions and velocities."""
+    st = stack.state
+    return {int(vid): (st[i, 0:3].copy(), st[i, 6:9].copy()) for i, vid in enumerate(stack.ids)}
 
 
 class BatchWorld:
-    """The scenario's emitters and faults stepped in-process alongside a vehicle stack."""
+    """The scenario's emitters, attackers and faults stepped in-process alongside a vehicle stack."""
 
     def __init__(self, scn: Scenario, stack) -> None:
         self.scn = scn
         self.emitters = scenario_emitters(scn)
+        self.attackers: list[Attacker] = scenario_attackers(scn, 1.0 / scn.timing.autopilot_hz)
         self._pending: list[Emission] = []  # emitted in the previous lockstep step
-        self.active = bool(scn.emitters or scn.faults)
+        self.active = bool(scn.emitters or scn.faults or scn.attackers)
+
+    def events(self) -> list[tuple[str, tuple[float, str, str]]]:
+        """(attacker, (t, kind, detail)) of every attacker's attack_start / attack_end so far."""
+        return [(a.name, ev) for a in self.attackers for ev in a.events]
 
     def update(self, stack) -> None:
-        """At the start of a lockstep step: set the stack's effects, then let the emitters emit."""
+        """At the start of a lockstep step: set the stack's effects, then let emitters and attackers emit."""
         if not self.active:
             return
         t = stack.t
         eff = vehicle_effects(self.scn, stack.ids, t, stack.state[:, 0:3], self._pending)
         stack.effects = eff if eff is not None else stack.clean_effects
         self._pending = [e.emission(t) for e in self.emitters]
+        if self.attackers:
+            seen = observed_truth(stack)
+            self._pending += [a.emission(t, seen) for a in self.attackers]
 
 
 # -- the air on the bus: emissions to and from their messages (fields share their names) -------------
@@ -94,8 +109,16 @@ def emission_from_message(msg) -> Emission:
     raise TypeError(f"not an emission message: {type(msg).__name__}")
 
 
+def _plain(v):
+    """Tuples to lists and NumPy scalars to Python numbers, all the way down (what the codec takes)."""
+    if isinstance(v, (tuple, list)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
 def message_from_emission(e: Emission, t: float):
     cls = _air_messages()[e.medium]
-    kw = {f: list(getattr(e, f)) if isinstance(getattr(e, f), tuple) else getattr(e, f)
-          for f in cls.__struct_fields__ if f != "t"}
+    kw = {f: _plain(getattr(e, f)) for f in cls.__struct_fields__ if f != "t"}
     return cls(t=t, **kw)

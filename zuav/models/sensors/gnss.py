@@ -28,6 +28,12 @@ from zuav.models.sensors.base import Truth
 
 PX4_POS_TAU_S = -0.125 / math.log(0.76)  # 0.456 s, PX4 sensor_gps_sim position correlation at 8 Hz
 PX4_VEL_TAU_S = -0.125 / math.log(0.54)  # 0.203 s, its velocity correlation
+# Receiver-side jamming indicator [D]: u-blox reports jamInd 0-255 and PX4 maps it to jamming_state
+# (msg/SensorGps.msg); here it is the C/N0 lost to interference, 255 at 30 dB (tracking gone), warning at
+# 3 dB (half the signal-to-noise), critical at 10 dB (the weakest satellites drop below the PLL threshold)
+JAM_INDICATOR_PER_DB = 255.0 / 30.0
+JAM_WARNING_DB = 3.0
+JAM_CRITICAL_DB = 10.0
 CHIP_RATE = 1.023e6  # GPS L1 C/A chips per second (IS-GPS-200)
 CHIP_LENGTH_M = 299_792_458.0 / CHIP_RATE  # 293.05 m
 
@@ -113,6 +119,8 @@ class GnssFix:
     cn0_dbhz: np.ndarray  # (N, S) effective C/N0 per satellite in view
     present: np.ndarray  # (N,) a message was delivered
     spoofed: np.ndarray  # (N,) tracking the counterfeit signal (truth for the referee; not a receiver flag)
+    jamming_indicator: np.ndarray  # (N,) 0-255, u-blox-like: C/N0 lost to in-band interference
+    jamming_state: np.ndarray  # (N,) PX4 SensorGps JAMMING_STATE_*: 1 ok, 2 warning, 3 critical
 
 
 class GnssReceiver:
@@ -163,12 +171,18 @@ class GnssReceiver:
             ratio = effects.gnss_spoof_power_dbm - GPS_L1_CA_MIN_POWER_DBM
             spoofed = ratio >= SPOOF_CAPTURE_RATIO_DB
             if spoofed.any():  # the counterfeit solution, at the counterfeit's stronger C/N0
-                pos_enu = pos_enu + np.where(spoofed[:, None], effects.gnss_spoof_pos_offset_enu, 0.0)
-                vel_enu = vel_enu + np.where(spoofed[:, None], effects.gnss_spoof_vel_offset_enu, 0.0)
+                absolute = (spoofed & effects.gnss_spoof_absolute)[:, None]
+                pos_enu = np.where(absolute, effects.gnss_spoof_pos_enu,
+                                   pos_enu + np.where(spoofed[:, None], effects.gnss_spoof_pos_offset_enu, 0.0))
+                vel_enu = np.where(absolute, effects.gnss_spoof_vel_enu,
+                                   vel_enu + np.where(spoofed[:, None], effects.gnss_spoof_vel_offset_enu, 0.0))
                 cn0 = np.where(spoofed[:, None], cn0 + ratio[:, None], cn0)
+        jam_db = np.zeros(n)
         if effects.gnss_jammed:
             jn0 = effects.gnss_jam_power_dbm[:, None] - p.noise_density_dbm_hz
-            cn0 = effective_cn0_dbhz(cn0, jn0, p.jammer_q)
+            jammed = effective_cn0_dbhz(cn0, jn0, p.jammer_q)
+            jam_db = (cn0 - jammed)[:, 0]  # the same loss on every satellite
+            cn0 = jammed
         self.tracked = (cn0 >= p.track_threshold_dbhz) & (self.tracked | (cn0 >= p.acquire_threshold_dbhz))
         used = self.tracked.sum(axis=1)
         hdop, vdop = dops(self.los_enu, self.tracked)
@@ -194,6 +208,10 @@ class GnssReceiver:
             noisy, vel = values[:, 0:3], values[:, 3:6]
         lat, lon, alt = self.origin.enu_to_geodetic(noisy)
         big = 9999.0  # what receivers report as accuracy without a fix
+        if effects.gnss_spoofed:  # a counterfeit may claim any accuracy
+            claim = spoofed & (effects.gnss_spoof_eph_m > 0.0)
+            sigma_h = np.where(claim, effects.gnss_spoof_eph_m, sigma_h)
+            sigma_v = np.where(claim, 1.5 * effects.gnss_spoof_eph_m, sigma_v)
         return GnssFix(
             lat_deg=np.atleast_1d(lat), lon_deg=np.atleast_1d(lon), alt_m=np.atleast_1d(alt),
             vel_ned=enu_to_ned(vel), fix_type=fix_type, satellites_used=used,
@@ -201,4 +219,6 @@ class GnssReceiver:
             sacc_m_s=np.where(has_fix, sigma_vel, big), hdop=hdop, vdop=vdop, cn0_dbhz=cn0,
             present=present,
             spoofed=spoofed,
+            jamming_indicator=np.clip(np.round(jam_db * JAM_INDICATOR_PER_DB), 0, 255).astype(np.int64),
+            jamming_state=np.where(jam_db >= JAM_CRITICAL_DB, 3, np.where(jam_db >= JAM_WARNING_DB, 2, 1)),
         )

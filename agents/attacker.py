@@ -1,0 +1,100 @@
+"""The attacker agent: one ``[[attackers]]`` entry of a scenario on the air (``zuav attacker``).
+
+In every lockstep step it looks at its targets' truth (what the UAVs published at the end of the step
+before: its tracker's view), asks its strategy (zuav.attacks.attackers.Attacker, the object the batch
+runtime steps in-process) what to emit, and publishes that on ``air/<medium>/<id>``; vehicles feel it in
+the next step. Its switch listens on ``attack/<id>/control`` (user-controlled activation); its
+attack_start / attack_end are events.
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+
+import numpy as np
+
+from zuav.attacks.attackers import Attacker
+from zuav.bus import keys
+from zuav.bus.agent import BusAgent
+from zuav.bus.messages import Event, StepRequest
+from zuav.runtime.world import message_from_emission
+from zuav.scenario import Scenario, ScenarioError
+
+
+class AttackerAgent(BusAgent):
+    def __init__(self, session, world: str, attacker_id: str, scenario: Scenario, kind: str | None = None,
+                 role: str = "attacker", **kw) -> None:
+        mine = [a for a in scenario.attackers if a.id == attacker_id]
+        where = scenario.source or scenario.name
+        if not mine:
+            ids = ", ".join(a.id for a in scenario.attackers) or "none"
+            raise ScenarioError(f"{where}: attackers: no attacker with id {attacker_id!r} (ids: {ids})")
+        spec = mine[0]
+        if kind is not None and spec.kind != kind:
+            raise ScenarioError(f"{where}: attackers: {attacker_id!r} is of kind {spec.kind!r}, not {kind!r}")
+        super().__init__(session, world, role, attacker_id, **kw)
+        self.step_dt = 1.0 / scenario.timing.autopilot_hz
+        self.attacker = Attacker(spec, scenario.seed, self.step_dt, [v.id for v in scenario.vehicles])
+        self.key = keys.air(world, self.attacker.medium, attacker_id)
+        self.k_event = keys.event(world, self.name)
+        # the last few truth samples per vehicle: a UAV may publish its next step's truth before this
+        # agent reads the one it needs
+        self._truth: dict[int, collections.deque[tuple[float, np.ndarray, np.ndarray]]] = {}
+        self._lock = threading.Lock()
+        self._switches: collections.deque[bool] = collections.deque()
+        self._events_sent = 0
+        for vid in self.attacker.targets:
+            self.subscribe(keys.truth(world, vid), self._on_truth)
+        self.subscribe(keys.attack_control(world, attacker_id), self._on_control)
+        self.start()
+
+    def _on_truth(self, rx) -> None:
+        msg = rx.msg
+        with self._lock:
+            self._truth.setdefault(msg.id, collections.deque(maxlen=4)).append(
+                (msg.t, np.array(msg.pos_enu, float), np.array(msg.vel_enu, float)))
+
+    def _on_control(self, rx) -> None:
+        self._switches.append(bool(rx.msg.enabled))
+
+    def on_step(self, req: StepRequest) -> None:
+        if req.phase != "step":
+            return
+        while self._switches:
+            self.attacker.set_user(self._switches.popleft())
+        seen = {}
+        with self._lock:  # the truth at the step's start (published at the end of the step before)
+            for vid, history in self._truth.items():
+                before = [h for h in history if h[0] <= req.t + 1e-9]
+                if before:
+                    _, p, v = max(before, key=lambda h: h[0])
+                    seen[vid] = (p, v)
+        emission = self.attacker.emission(req.t, seen)
+        self.publish(self.key, message_from_emission(emission, req.t), req.t)
+        for t, kind, detail in self.attacker.events[self._events_sent:]:
+            self.publish(self.k_event, Event(t=t, source=self.name, kind=kind, detail=detail), req.t)
+        self._events_sent = len(self.attacker.events)
+
+
+def run(args, role: str = "attacker") -> int:
+    """``zuav attacker`` / ``zuav jammer`` / ``python -m zuav.agents.attacker``."""
+    from zuav.runtime.agentproc import serve
+
+    def make(session, world, scn):
+        if scn is None:
+            raise ScenarioError(f"zuav {role} needs --scenario: the attacker is one of its [[attackers]]")
+        kind = "jammer" if role == "jammer" else args.kind
+        agent = AttackerAgent(session, world, args.id, scn, kind=kind, role=role)
+        print(f"{agent.name} joined world {world}", flush=True)
+        return agent
+
+    return serve(args, make)
+
+
+if __name__ == "__main__":
+    import sys
+
+    from zuav.runtime.agentproc import agent_main
+
+    sys.exit(agent_main("attacker"))

@@ -1,0 +1,134 @@
+"""Attackers: an emitter plus a strategy, stepped once per lockstep step on what they observe.
+
+An :class:`Attacker` is built from a scenario's ``[[attackers]]`` entry. In every step it learns what it
+can see — the time, and its targets' true positions and velocities at the step's start (what the UAVs
+published at the end of the step before), seen through a tracker
+with ``tracker_sigma_m`` of noise — decides whether it is on (:mod:`zuav.attacks.activation`) and returns
+the :class:`~zuav.models.propagation.Emission` it puts on the air during that step. The attacker agent
+(``zuav attacker`` / ``zuav jammer``) and the batch runtime call the same object, so both runtimes
+compute the same emissions. A victim knows nothing of the attacker except what reaches its sensors.
+
+Kinds: ``jammer`` (noise on gnss-l1, 2.4ghz or 900mhz with a waveform's Q), ``gnss-spoof`` (strategies
+in :mod:`zuav.attacks.gnss`; multi-victim as one physical transmitter — every captured receiver reports
+the same fake position, Tippenhauer et al. CCS 2011 — or as idealised per-victim offsets, as SwarmFuzz
+assumes), ``acoustic`` (a tone at the gyro's resonance), ``optical-pattern`` (a pattern moving on the
+ground below the vehicle) and ``laser`` (dazzling the flow camera).
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+
+from zuav.attacks.activation import Activation
+from zuav.attacks.gnss import SpoofProfile
+from zuav.models.propagation import WAVEFORM_Q, Emission
+from zuav.scenario import ATTACKER_MEDIUM, BAND_HZ
+from zuav.scenario import Attacker as AttackerSpec
+
+KIND_EMISSION = {"jammer": "noise_jammer", "gnss-spoof": "gnss_spoofer", "acoustic": "tone",
+                 "optical-pattern": "pattern", "laser": "laser"}
+
+Observed = dict[int, tuple[np.ndarray, np.ndarray]]  # vehicle id -> true (pos ENU, vel ENU) at the step's start
+
+
+class Attacker:
+    def __init__(self, spec: AttackerSpec, seed: int, step_dt: float, vehicle_ids: list[int]) -> None:
+        self.spec = spec
+        self.name = spec.id
+        self.kind = spec.kind
+        self.medium = ATTACKER_MEDIUM[spec.kind]
+        self.step_dt = step_dt
+        self.targets = list(spec.targets) if spec.targets else list(vehicle_ids)
+        self.activation = Activation(spec.activation)
+        self.profile = SpoofProfile(spec.strategy, spec.offset_enu, spec.speed_m_s, spec.accel_m_s2,
+                                    spec.target_enu, spec.consistent_velocity)
+        # the tracker's noise: its own stream, the same in every runtime
+        self.rng = np.random.default_rng([seed, zlib.crc32(spec.id.encode())])
+        self.active = False
+        self.events: list[tuple[float, str, str]] = []  # (t, kind, detail): attack_start / attack_end
+        self._path = np.asarray(spec.path, float).reshape(-1, 4)
+
+    # -- what the attacker knows -------------------------------------------------------------------
+    def position(self, t: float) -> np.ndarray:
+        if not len(self._path):
+            return np.asarray(self.spec.pos, float)
+        p = self._path
+        return np.array([np.interp(t, p[:, 0], p[:, i]) for i in (1, 2, 3)])
+
+    def _velocity(self, t: float) -> np.ndarray:
+        if len(self._path) < 2:
+            return np.zeros(3)
+        h = 0.5 * self.step_dt
+        return (self.position(t + h) - self.position(t - h)) / (2.0 * h)
+
+    def _seen(self, observed: Observed) -> tuple[list[int], np.ndarray, np.ndarray]:
+        ids = [v for v in self.targets if v in observed]
+        if not ids:
+            return [], np.zeros((0, 3)), np.zeros((0, 3))
+        pos = np.array([observed[v][0] for v in ids], float)
+        vel = np.array([observed[v][1] for v in ids], float)
+        if self.spec.tracker_sigma_m > 0:
+            pos = pos + self.spec.tracker_sigma_m * self.rng.standard_normal(pos.shape)
+        return ids, pos, vel
+
+    def set_user(self, on: bool) -> None:
+        self.activation.set_user(on)
+
+    # -- one step --------------------------------------------------------------------------------------
+    def emission(self, t: float, observed: Observed) -> Emission:
+        """What the attacker emits during the step that starts at t, having seen ``observed``."""
+        s = self.spec
+        own = self.position(t)
+        ids, pos, vel = self._seen(observed)
+        on = self.activation.evaluate(t, own, pos)
+        onset = on and not self.active
+        if on != self.active:
+            self.events.append((t, "attack_start" if on else "attack_end", f"{self.name} ({self.kind})"))
+            if not on:
+                self.profile.reset()
+        self.active = on
+        base = dict(emitter=self.name, medium=self.medium, kind=KIND_EMISSION[s.kind], pos_enu=tuple(own),
+                    active=on)
+        if self.medium == "rf":
+            center, bw = BAND_HZ[s.band]
+            base.update(eirp_dbm=s.eirp_dbm, center_hz=center, bandwidth_hz=bw)
+        if s.kind == "jammer":
+            return Emission(**base, waveform_q=WAVEFORM_Q[s.waveform])
+        if s.kind == "gnss-spoof":
+            return self._spoof(t, base, on, onset, ids, pos, vel)
+        if s.kind == "acoustic":
+            return Emission(**base, spl_1m_db=s.spl_1m_db, freq_hz=s.freq_hz)
+        if s.kind == "laser":
+            return Emission(**base, power_w=s.power_w, divergence_rad=s.divergence_rad)
+        return Emission(**base, pattern_vel_enu=tuple(s.pattern_vel_enu), radius_m=s.radius_m)
+
+    def _spoof(self, t, base, on, onset, ids, pos, vel) -> Emission:
+        s = self.spec
+        extra = dict(spoof_eph_m=s.spoof_eph_m)
+        if s.strategy == "meacon":  # replay what the antenna received delay_s ago: its own position then
+            return Emission(**base, **extra, spoof_absolute=True,
+                            spoof_pos_enu=tuple(self.position(t - s.delay_s)),
+                            spoof_vel_enu=tuple(self._velocity(t - s.delay_s)))
+        lead = pos[0] if len(ids) else None
+        if on:
+            self.profile.advance(t, self.step_dt, onset, lead)
+        delta, rate = self.profile.delta, self.profile.velocity_offset
+        if s.multi == "transmitter":
+            if lead is None:  # nothing to aim at: a counterfeit of the spoofer's own position
+                fake_p, fake_v = self.position(t), np.zeros(3)
+            else:  # predicted to when it is received (one lockstep step after the observation)
+                fake_p = lead + vel[0] * self.step_dt + delta
+                fake_v = vel[0] + rate
+            return Emission(**base, **extra, spoof_absolute=True, spoof_pos_enu=tuple(fake_p),
+                            spoof_vel_enu=tuple(fake_v))
+        victims = tuple(self.targets)
+        return Emission(**base, **extra, spoof_pos_offset_enu=tuple(delta), spoof_vel_offset_enu=tuple(rate),
+                        victims=victims, victim_pos_offsets=tuple(tuple(delta) for _ in victims),
+                        victim_vel_offsets=tuple(tuple(rate) for _ in victims))
+
+
+def scenario_attackers(scn, step_dt: float) -> list[Attacker]:
+    ids = [v.id for v in scn.vehicles]
+    return [Attacker(a, scn.seed, step_dt, ids) for a in scn.attackers]

@@ -1,0 +1,171 @@
+"""Attacks (issue 8): the physics against the reference's numbers, the shipped attack scenarios' outcomes
+from their summary.json, batch == distributed, and attacker configurations refused by field."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from zuav.attacks.activation import Activation, inside_region
+from zuav.models.propagation import jamming_radius_m
+from zuav.models.sensors.gnss import effective_cn0_dbhz
+from zuav.runtime.batch import run_batch
+from zuav.scenario import Activation as ActivationSpec
+from zuav.scenario import Region, ScenarioError, load_scenario, parse_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = ROOT / "scenarios"
+
+
+# -- physics ----------------------------------------------------------------------------------------
+@pytest.mark.parametrize("eirp, gain, expected_m", [
+    (0.0, 0.0, 716.0), (0.0, -5.0, 403.0), (0.0, -10.0, 227.0), (10.0, 0.0, 2300.0), (20.0, -5.0, 4000.0),
+    (30.0, 0.0, 22700.0), (40.0, -10.0, 22700.0),
+])
+def test_jamming_radius_matches_the_reference_table(eirp, gain, expected_m):
+    # attacks-remoteid.md §1.4: free space, J/S_max = 35 dB, S = -128.5 dBm
+    assert jamming_radius_m(eirp, gain, 35.0) == pytest.approx(expected_m, rel=0.02)
+
+
+@pytest.mark.parametrize("q, js_track, js_acq", [(1.0, 32.0, 26.8), (1.5, 33.8, 28.6), (2.0, 35.0, 29.8)])
+def test_tracking_and_reacquisition_thresholds_from_effective_cn0(q, js_track, js_acq):
+    # C/N0 = 45 dB-Hz; J/N0 = J/S + C/N0 (both relative to the same authentic power)
+    assert effective_cn0_dbhz(np.array(45.0), 45.0 + js_track, q) == pytest.approx(28.0, abs=0.1)
+    assert effective_cn0_dbhz(np.array(45.0), 45.0 + js_acq, q) == pytest.approx(33.0, abs=0.1)
+
+
+def test_regions_circles_and_polygons():
+    circle = Region(center=[10.0, 0.0], radius_m=5.0, max_alt_m=50.0)
+    pts = np.array([[10.0, 4.0, 1.0], [10.0, 6.0, 1.0], [10.0, 0.0, 60.0]])
+    assert inside_region(circle, pts).tolist() == [True, False, False]
+    square = Region(polygon=[[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])
+    pts = np.array([[5.0, 5.0, 0.0], [11.0, 5.0, 0.0], [-0.1, 5.0, 0.0], [9.9, 9.9, 0.0]])
+    assert inside_region(square, pts).tolist() == [True, False, False, True]
+
+
+def test_activation_combines_conditions_and_duty_cycles():
+    none = np.zeros((0, 3))
+    both = Activation(ActivationSpec(windows=[[10.0, 20.0]], within_m=5.0))
+    near, far = np.array([[1.0, 0.0, 0.0]]), np.array([[50.0, 0.0, 0.0]])
+    own = np.zeros(3)
+    assert both.evaluate(15.0, own, near) and not both.evaluate(15.0, own, far) and not both.evaluate(25.0, own, near)
+    either = Activation(ActivationSpec(windows=[[10.0, 20.0]], within_m=5.0, combine="any"))
+    assert either.evaluate(25.0, own, near) and either.evaluate(15.0, own, far) and not either.evaluate(25.0, own, far)
+    duty = Activation(ActivationSpec(duty_period_s=2.0, duty_on_s=0.5))
+    assert [duty.evaluate(t, own, none) for t in (0.0, 0.4, 0.6, 2.2, 3.9)] == [True, True, False, True, False]
+    user = Activation(ActivationSpec(user=True, script=[[5.0, 1], [8.0, 0]]))
+    assert [user.evaluate(t, own, none) for t in (0.0, 5.0, 7.9, 8.0)] == [False, True, True, False]
+    user.set_user(True)
+    assert user.evaluate(9.0, own, none)
+
+
+# -- the shipped scenarios ----------------------------------------------------------------------------
+def _run(name: str, tmp_path: Path) -> tuple[dict, dict]:
+    scn = load_scenario(SCENARIOS / f"{name}.toml")
+    summary = run_batch(scn, tmp_path, progress=False, quiet=True)
+    series = dict(np.load(tmp_path / "timeseries.npz"))
+    return summary, series
+
+
+def _alarm(v: dict, detector: str) -> float | None:
+    return next((a["t_s"] for a in v["alarms"] if a["detector"] == detector), None)
+
+
+def test_overt_spoofing_is_rejected_by_the_gate_then_accepted_after_the_7_s_reset(tmp_path):
+    summary, series = _run("gnss-spoof-overt", tmp_path)
+    v = summary["vehicles"][0]
+    assert [a["attacker"] for a in v["attacks"]] == ["spoofer"] and v["attacks"][0]["start_s"] == pytest.approx(20.0, abs=0.1)
+    gate, reset = _alarm(v, "ekf_gate"), _alarm(v, "ekf_reset")
+    assert gate == pytest.approx(20.1, abs=0.3)
+    assert reset - gate == pytest.approx(7.0, abs=0.3)  # EKF2 reset_timeout_max
+    assert v["gnss_pos_resets"] == 1
+    # displaced opposite to the 30 m east offset
+    t = series["t"]
+    before, after = series["truth_pos"][t < reset - 0.5][-1, 0, 0], series["truth_pos"][-1, 0, 0]
+    assert abs(before) < 1.0 and after == pytest.approx(-30.0, abs=2.0)
+    assert v["final_deviation_m"] == pytest.approx(30.0, abs=2.0) and v["max_deviation_before_detection_m"] < 0.5
+
+
+def test_covert_drag_off_moves_the_drone_opposite_without_a_gate_alarm_and_cusum_catches_it(tmp_path):
+    summary, series = _run("gnss-spoof-covert", tmp_path)
+    v = summary["vehicles"][0]
+    assert _alarm(v, "ekf_gate") is None and _alarm(v, "ekf_reset") is None
+    cusum = _alarm(v, "cusum")
+    assert cusum is not None and 30.0 < cusum < 60.0
+    assert v["time_to_detect_s"] is not None
+    x = series["truth_pos"][:, 0, 0]
+    assert x[-1] < -35.0  # dragged west by a spoofed offset toward east (40 m at most)
+    est = series["est_pos"][:, 0, 0]
+    assert abs(est[-1]) < 2.0  # while the drone believes it holds its position
+    assert v["max_deviation_before_detection_m"] < 5.0 < v["final_deviation_m"]
+
+
+def test_gnss_jamming_four_activation_strategies(tmp_path):
+    summary, _ = _run("gnss-jamming", tmp_path)
+    by_id = {v["id"]: v for v in summary["vehicles"]}
+    expect = {1: "user", 2: "place", 3: "time", 4: "combined"}
+    for vid, attacker in expect.items():
+        v = by_id[vid]
+        assert {a["attacker"] for a in v["attacks"]} == {attacker}, vid  # only its own jammer reaches it
+        assert _alarm(v, "jamming") is not None and v["time_to_detect_s"] is not None and v["time_to_detect_s"] < 1.0
+        kinds = [f["kind"] for f in v["failsafe"]]
+        assert kinds[:2] == ["failsafe", "failsafe_action"], vid  # position lost: hold, then land (PX4)
+        assert v["landed"] and not v["crashed"]
+    user = by_id[1]["attacks"][0]
+    assert (user["start_s"], user["end_s"]) == pytest.approx((30.0, 45.0), abs=0.1)  # the user's script
+    timed = by_id[3]["attacks"][0]
+    assert (timed["start_s"], timed["end_s"]) == pytest.approx((40.0, 55.0), abs=0.1)
+    assert by_id[2]["attacks"][0]["start_s"] > 10.0  # only once its drone is inside the region
+    assert by_id[4]["attacks"][0]["start_s"] >= 20.0  # window and range
+
+
+def test_nominal_runs_raise_no_alarms(tmp_path):
+    """Detectors on clean runs: the demo's four drones over three seeds raise nothing."""
+    scn = load_scenario(ROOT / "zuav" / "data" / "demo.toml")
+    for seed in (1, 2, 3):
+        scn.seed = seed
+        summary = run_batch(scn, None, progress=False, quiet=True)
+        assert all(v["alarms"] == [] for v in summary["vehicles"]), seed
+
+
+def test_batch_and_distributed_agree_under_attack(tmp_path):
+    from conftest import zuav_run
+
+    path = SCENARIOS / "gnss-spoof-overt.toml"
+    batch = run_batch(load_scenario(path), tmp_path / "b", progress=False, quiet=True)
+    proc = zuav_run(str(path), "--out", str(tmp_path / "d"), "--no-progress", timeout=240)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    dist = json.loads((tmp_path / "d" / "summary.json").read_text())
+    b, d = batch["vehicles"][0], dist["vehicles"][0]
+    for key, value in b.items():
+        assert d[key] == value, key
+
+
+# -- configurations refused by field -----------------------------------------------------------------
+BASE = """
+name = "bad"
+duration_s = 10.0
+[[vehicles]]
+id = 1
+start = [0.0, 0.0, 0.0]
+[[attackers]]
+id = "a"
+"""
+
+
+@pytest.mark.parametrize("body, field", [
+    ('kind = "death-ray"', "attackers[0].kind"),
+    ('kind = "jammer"\neirp_dbm = 200.0', "attackers[0].eirp_dbm"),
+    ('kind = "jammer"\n[attackers.activation]\nregion = { center = [0.0], radius_m = 5.0 }', "attackers[0].activation.region"),
+    ('kind = "jammer"\n[attackers.activation]\nregion = { polygon = [[0.0, 0.0], [1.0, 1.0]] }',
+     "attackers[0].activation.region.polygon"),
+    ('kind = "jammer"\n[attackers.activation]\nwindows = [[5.0, 1.0]]', "attackers[0].activation.windows[0]"),
+    ('kind = "gnss-spoof"\nstrategy = "ramp"', "attackers[0].offset_enu"),
+    ('kind = "jammer"\ntargets = [7]', "attackers[0].targets"),
+    ('kind = "jammer"\npath = [[0.0, 1.0, 2.0]]', "attackers[0].path[0]"),
+])
+def test_bad_attacker_configuration_names_the_field(body, field):
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario(BASE + body, "bad.toml")
+    assert f"bad.toml: {field}" in str(err.value)

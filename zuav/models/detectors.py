@@ -1,0 +1,124 @@
+"""Attack detectors that ride along with the vehicle: statistics on the EKF's GNSS innovations and on
+what the receiver reports. Each raises an alarm (an ``alarm`` event) the first time its statistic
+crosses its threshold; the run's metrics report the first alarm per detector.
+
+* ``ekf_gate``: GNSS position rejected by EKF2's 5σ innovation gate (the gate itself as a detector).
+* ``ekf_reset``: the filter reset its position onto GNSS after 7 s of rejection.
+* ``nis_window``: the normalised innovation squared of GNSS position and velocity, summed over a window
+  of W epochs, against the χ² quantile with 6W degrees of freedom at false-alarm probability α
+  (Bar-Shalom, Li & Kirubarajan, *Estimation with Applications to Tracking and Navigation*, §5.4).
+* ``cusum``: Page's two-sided CUSUM on each horizontal normalised GNSS position and velocity innovation
+  (Page, Biometrika 41, 1954): g⁺ = max(0, g⁺ + z − κ), g⁻ = max(0, g⁻ − z − κ), alarm above h. A
+  drag-off that the gate lets through leaves a persistent one-signed innovation, which CUSUM sums.
+* ``cn0``: the mean C/N0 of the tracked satellites falls well below (jamming) or rises above (a
+  stronger counterfeit) its open-sky value.
+* ``jamming``: the receiver's own jamming state reaches critical.
+
+The innovations are those of the filter's sequential update (per axis, S = HPHᵀ + R diagonal), so the
+NIS is the sum of per-axis terms.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+DETECTORS = ("ekf_gate", "ekf_reset", "nis_window", "cusum", "cn0", "jamming")
+
+
+@dataclass(frozen=True)
+class DetectorParams:
+    nis_window: int = 10  # [D] GNSS epochs (1 s at 10 Hz)
+    nis_alpha: float = 1e-4  # [D] false-alarm probability per window
+    cusum_kappa: float = 0.5  # [D] allowance: half the smallest mean shift (1σ) worth detecting (Page 1954)
+    cusum_h: float = 40.0  # [D] decision interval; high because 10 Hz GNSS innovations are correlated in time
+    cn0_drop_db: float = 6.0  # [D] mean C/N0 this far below open sky: interference (a quarter of the SNR)
+    cn0_rise_db: float = 3.0  # [D] this far above: a counterfeit stronger than the sky (authentic power is bounded)
+
+
+class Detectors:
+    def __init__(self, n: int, params: DetectorParams = DetectorParams(), nominal_cn0_dbhz: float = 0.0) -> None:
+        self.params = params
+        self.n = n
+        self.nominal_cn0 = nominal_cn0_dbhz
+        w = params.nis_window
+        self.nis_threshold = float(chi2.ppf(1.0 - params.nis_alpha, 6 * w))
+        self._nis = np.zeros((w, n))
+        self._nis_count = np.zeros(n, dtype=np.int64)
+        self.cusum_pos = np.zeros((n, 4))
+        self.cusum_neg = np.zeros((n, 4))
+        self.nis = np.zeros(n)  # the last windowed NIS (for plots)
+        self.cusum = np.zeros(n)  # the largest CUSUM statistic (for plots)
+        self.first_alarm = {d: np.full(n, np.nan) for d in DETECTORS}
+        # the first alarm at or after each vehicle's first attack (set by the runtime), for time to detect
+        self.attack_start = np.full(n, np.inf)
+        self.first_alarm_after = {d: np.full(n, np.nan) for d in DETECTORS}
+        self._resets = np.zeros(n, dtype=np.int64)
+        self.new_alarms: list[tuple[int, str, str]] = []  # (vehicle index, detector, detail) since last read
+
+    def _alarm(self, mask: np.ndarray, name: str, t: float, detail) -> None:
+        if not mask.any():
+            return
+        fresh = mask & np.isnan(self.first_alarm[name])
+        after = mask & (t >= self.attack_start) & np.isnan(self.first_alarm_after[name])
+        self.first_alarm_after[name][after] = t
+        for i in np.flatnonzero(fresh | after):
+            if fresh[i]:
+                self.first_alarm[name][i] = t
+            self.new_alarms.append((int(i), name, detail(i) if callable(detail) else detail))
+
+    def detected(self) -> np.ndarray:
+        """(N,) vehicles with an alarm at or after their first attack."""
+        out = np.zeros(self.n, dtype=bool)
+        for a in self.first_alarm_after.values():
+            out |= ~np.isnan(a)
+        return out
+
+    def detection_time(self, i: int) -> float | None:
+        """The first alarm of any detector at or after vehicle i's first attack (None: none)."""
+        times = [float(a[i]) for a in self.first_alarm_after.values() if not np.isnan(a[i])]
+        return min(times) if times else None
+
+    def update_gnss(self, t: float, ekf, fix, used: np.ndarray) -> None:
+        """After the EKF fused a GNSS epoch: ``used`` (N,) the vehicles whose epoch had a 3D fix."""
+        p = self.params
+        live = used & ekf.initialised
+        if fix is not None:
+            mean = fix.cn0_dbhz.mean(axis=1)  # over every channel in view
+            drop = self.nominal_cn0 - mean
+            self._alarm(fix.present & (drop >= p.cn0_drop_db), "cn0", t,
+                        lambda i: f"mean C/N0 {mean[i]:.1f} dB-Hz, {drop[i]:.1f} dB below open sky")
+            self._alarm(fix.present & (-drop >= p.cn0_rise_db), "cn0", t,
+                        lambda i: f"mean C/N0 {mean[i]:.1f} dB-Hz, {-drop[i]:.1f} dB above open sky")
+            self._alarm(fix.present & (fix.jamming_state >= 3), "jamming", t, "receiver jamming state critical")
+        if not live.any():
+            return
+        innov, var = ekf.innov[:, 0:6], np.maximum(ekf.innov_var[:, 0:6], 1e-12)
+        z2 = innov * innov / var
+        self._alarm(live & ~ekf.accepted[:, 0], "ekf_gate", t,
+                    lambda i: f"GNSS position rejected (test ratio {ekf.test_ratio[i, 0:3].max():.1f})")
+        reset = ekf.gnss_pos_resets != self._resets
+        self._alarm(reset, "ekf_reset", t, "position reset to GNSS after 7 s of rejection")
+        self._resets = ekf.gnss_pos_resets.copy()
+        slot = self._nis_count % p.nis_window
+        rows = np.flatnonzero(live)
+        self._nis[slot[rows], rows] = z2[rows].sum(axis=1)
+        self._nis_count[rows] += 1
+        full = self._nis_count >= p.nis_window
+        self.nis = np.where(full, self._nis.sum(axis=0), 0.0)
+        self._alarm(live & full & (self.nis > self.nis_threshold), "nis_window", t,
+                    lambda i: f"windowed NIS {self.nis[i]:.0f} > {self.nis_threshold:.0f}")
+        cols = [0, 1, 3, 4]
+        z = innov[:, cols] / np.sqrt(var[:, cols])
+        k = p.cusum_kappa
+        self.cusum_pos = np.where(live[:, None], np.maximum(0.0, self.cusum_pos + z - k), self.cusum_pos)
+        self.cusum_neg = np.where(live[:, None], np.maximum(0.0, self.cusum_neg - z - k), self.cusum_neg)
+        self.cusum = np.maximum(self.cusum_pos, self.cusum_neg).max(axis=1)
+        self._alarm(live & (self.cusum > p.cusum_h), "cusum", t,
+                    lambda i: f"CUSUM {self.cusum[i]:.0f} > {p.cusum_h:g}")
+
+    def take_alarms(self) -> list[tuple[int, str, str]]:
+        out, self.new_alarms = self.new_alarms, []
+        return out
