@@ -61,8 +61,10 @@ def test_activation_combines_conditions_and_duty_cycles():
 
 
 # -- the shipped scenarios ----------------------------------------------------------------------------
-def _run(name: str, tmp_path: Path) -> tuple[dict, dict]:
+def _run(name: str, tmp_path: Path, seed: int | None = None) -> tuple[dict, dict]:
     scn = load_scenario(SCENARIOS / f"{name}.toml")
+    if seed is not None:
+        scn.seed = seed
     summary = run_batch(scn, tmp_path, progress=False, quiet=True)
     series = dict(np.load(tmp_path / "timeseries.npz"))
     return summary, series
@@ -72,8 +74,9 @@ def _alarm(v: dict, detector: str) -> float | None:
     return next((a["t_s"] for a in v["alarms"] if a["detector"] == detector), None)
 
 
-def test_overt_spoofing_is_rejected_by_the_gate_then_accepted_after_the_7_s_reset(tmp_path):
-    summary, series = _run("gnss-spoof-overt", tmp_path)
+@pytest.mark.parametrize("seed", [None, 1, 2])
+def test_overt_spoofing_is_rejected_by_the_gate_then_accepted_after_the_7_s_reset(tmp_path, seed):
+    summary, series = _run("gnss-spoof-overt", tmp_path, seed)
     v = summary["vehicles"][0]
     assert [a["attacker"] for a in v["attacks"]] == ["spoofer"] and v["attacks"][0]["start_s"] == pytest.approx(20.0, abs=0.1)
     gate, reset = _alarm(v, "ekf_gate"), _alarm(v, "ekf_reset")
@@ -87,8 +90,9 @@ def test_overt_spoofing_is_rejected_by_the_gate_then_accepted_after_the_7_s_rese
     assert v["final_deviation_m"] == pytest.approx(30.0, abs=2.0) and v["max_deviation_before_detection_m"] < 0.5
 
 
-def test_covert_drag_off_moves_the_drone_opposite_without_a_gate_alarm_and_cusum_catches_it(tmp_path):
-    summary, series = _run("gnss-spoof-covert", tmp_path)
+@pytest.mark.parametrize("seed", [None, 1, 2, 3])  # the file's seed and three more: not one lucky draw
+def test_covert_drag_off_moves_the_drone_opposite_without_a_gate_alarm_and_cusum_catches_it(tmp_path, seed):
+    summary, series = _run("gnss-spoof-covert", tmp_path, seed)
     v = summary["vehicles"][0]
     assert _alarm(v, "ekf_gate") is None and _alarm(v, "ekf_reset") is None
     cusum = _alarm(v, "cusum")
@@ -118,6 +122,49 @@ def test_gnss_jamming_four_activation_strategies(tmp_path):
     assert (timed["start_s"], timed["end_s"]) == pytest.approx((40.0, 55.0), abs=0.1)
     assert by_id[2]["attacks"][0]["start_s"] > 10.0  # only once its drone is inside the region
     assert by_id[4]["attacks"][0]["start_s"] >= 20.0  # window and range
+
+
+def test_swarm_spoofing_per_victim_keeps_the_formation_one_transmitter_collapses_the_estimates(tmp_path):
+    summary, series = _run("swarm-spoof", tmp_path)
+    t, truth, est = series["t"], series["truth_pos"][:, :, 0:2], series["est_pos"][:, :, 0:2]
+    start = truth[np.searchsorted(t, 19.0)]
+    # per-victim offsets ramped to 10 m north (20-60 s): every drone shifted 10 m south, formation kept
+    shift = truth[np.searchsorted(t, 59.0)] - start
+    assert np.allclose(shift, [0.0, -10.0], atol=1.0), shift
+    # one transmitter (80 s on): after the gate's 7 s every receiver reports the same position
+    collapsed = est[np.searchsorted(t, 88.0)]
+    assert np.ptp(collapsed, axis=0).max() < 1.0 and np.ptp(start, axis=0).min() > 19.0
+    by_id = {v["id"]: v for v in summary["vehicles"]}
+    assert by_id[1]["final_deviation_m"] == pytest.approx(30.0, abs=2.0)  # the lead: displaced by the offset
+    assert all(by_id[i]["max_deviation_m"] > 50.0 for i in (2, 3, 4))  # the others chase a point that stays put
+    for v in summary["vehicles"]:
+        assert [a["attacker"] for a in v["attacks"]] == ["inject", "tx"]
+        assert _alarm(v, "ekf_reset") is not None
+
+
+def test_acoustic_injection_at_resonance_downs_the_drone_and_off_resonance_does_nothing(tmp_path):
+    summary, series = _run("imu-acoustic", tmp_path)
+    by_id = {v["id"]: v for v in summary["vehicles"]}
+    hit, spared = by_id[1], by_id[2]
+    assert [a["attacker"] for a in hit["attacks"]] == ["resonant"]
+    assert [a["attacker"] for a in spared["attacks"]] == ["detuned"]
+    t = series["t"]
+    att_err = np.degrees(np.abs(series["truth_euler"][:, :, 0:2] - series["est_euler"][:, :, 0:2])).max(axis=2)
+    assert att_err[t >= 20.0, 0].max() > 30.0 and att_err[t >= 20.0, 1].max() < 3.0
+    assert hit["crashed"] and hit["alarms"] and hit["max_deviation_m"] > 5.0
+    assert not spared["crashed"] and spared["alarms"] == [] and spared["max_deviation_m"] < 0.1
+
+
+def test_flow_spoofing_drone_follows_the_pattern(tmp_path):
+    summary, series = _run("flow-spoof", tmp_path)
+    t, truth, est = series["t"], series["truth_pos"][:, 0], series["est_pos"][:, 0]
+    at = lambda s: np.searchsorted(t, s)  # noqa: E731
+    moved = truth[at(45.0), 0] - truth[at(25.0), 0]
+    assert moved == pytest.approx(0.3 * 20.0, abs=1.0)  # the pattern's 0.3 m/s east
+    assert abs(truth[at(45.0), 1] - truth[at(25.0), 1]) < 0.5
+    assert abs(est[at(45.0), 0]) < 0.5  # while the drone believes it holds still
+    v = summary["vehicles"][0]
+    assert v["attacks"][0]["attacker"] == "projector" and v["final_deviation_m"] > 9.0
 
 
 def test_nominal_runs_raise_no_alarms(tmp_path):

@@ -375,7 +375,7 @@ class Autopilot:
                 self.failsafe[i] = True
                 self.failsafe_since[i] = t
                 self.events.append(Event(t, i, "saturated", f"tilt limit held for {p.saturation_timeout_s:.0f} s: "
-                                                           "cannot hold against the wind; landing here"))
+                                                           "no headway (wind too strong, or a wrong estimate); landing here"))
                 self._land(i, t, here=est_pos[i])
         overdue = self.armed & self.leg_active & (t > self.t_start + self.duration + p.leg_timeout_s) & ~self.failsafe
         for i in np.flatnonzero(overdue & (self.mode != LAND)):

@@ -29,10 +29,11 @@ RF_KINDS = ("noise_jammer", "gnss_spoofer")
 WAVEFORM_Q = {"cw": 1.0, "matched": 1.5, "broadband": 2.0}
 BROADBAND_Q = WAVEFORM_Q["broadband"]
 # What counts as an emission *reaching* a vehicle (summary.json's ``attacks``) [D]: a jammer that costs
-# at least 1 dB of C/N0, a spoofer that captures the receiver, sound above 80 dB SPL at the IMU (far
-# below the ~100 dB where gyros respond, ibid. §2.5), any laser light on the camera, a pattern below it.
+# at least 1 dB of C/N0, a spoofer that captures the receiver, sound of at least 100 dB SPL at the IMU
+# (the low end of the 100-140 dB at which MEMS gyros respond, ibid. §2.5), any laser light on the
+# camera, a pattern below it.
 REACH_JAM_DEGRADATION_DB = 1.0
-REACH_SPL_DB = 80.0
+REACH_SPL_DB = 100.0
 RECEIVER_NOISE_DENSITY_DBM_HZ = -171.5  # thermal -174 dBm/Hz plus a 2.5 dB noise figure (Kaplan & Hegarty)
 CA_CHIP_RATE = 1.023e6  # chips/s, IS-GPS-200
 OPTICAL_KINDS = ("laser", "pattern")

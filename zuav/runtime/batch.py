@@ -12,8 +12,8 @@ import numpy as np
 from zuav.models.autopilot import MODE_NAMES
 from zuav.models.estimator import ERROR_STATE_NAMES, INNOVATION_NAMES
 from zuav.runtime.metrics import format_table, run_summaries
-from zuav.runtime.twin import NominalTwin
 from zuav.runtime.stack import VehicleStack
+from zuav.runtime.twin import NominalTwin
 from zuav.runtime.world import BatchWorld
 from zuav.scenario import Scenario
 
@@ -73,12 +73,13 @@ class TimeSeries:
         self.cusum[j] = st.detectors.cusum
         self.count += 1
 
-    def save(self, path: Path, ids, st_thresholds: tuple[float, float]) -> None:
+    def save(self, path: Path, ids, detectors) -> None:
         c = self.count
         np.savez_compressed(
             path, t=self.t[:c], vehicle_ids=np.asarray(ids), mode=self.mode[:c], landed=self.landed[:c],
             est_eph=self.est_eph[:c], nis_window=self.nis[:c], cusum=self.cusum[:c],
-            nis_threshold=st_thresholds[0], cusum_threshold=st_thresholds[1], mode_names=np.array(MODE_NAMES), innovation_names=np.array(INNOVATION_NAMES),
+            nis_threshold=detectors.nis_threshold, cusum_threshold=detectors.params.cusum_h,
+            mode_names=np.array(MODE_NAMES), innovation_names=np.array(INNOVATION_NAMES),
             error_state_names=np.array(ERROR_STATE_NAMES),
             **{k: v[:c] for k, v in self.data.items()},
         )
@@ -156,7 +157,7 @@ def run_batch(scenario: Scenario, out_dir: str | Path | None = None, *, progress
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         if series is not None:
-            series.save(out / "timeseries.npz", st.ids, (st.detectors.nis_threshold, st.detectors.params.cusum_h))
+            series.save(out / "timeseries.npz", st.ids, st.detectors)
         with open(out / "events.jsonl", "w") as f:
             rows = [{"t": round(ev.t, 6), "vehicle": int(st.ids[ev.vehicle]), "kind": ev.kind, "detail": ev.detail}
                     for ev in st.autopilot.events]

@@ -20,8 +20,7 @@ from typing import Callable
 import numpy as np
 
 from zuav.models import noise as nz
-from zuav.models.autopilot import Autopilot, AutopilotParams
-from zuav.models.autopilot import Event
+from zuav.models.autopilot import Autopilot, AutopilotParams, Event
 from zuav.models.controller import TrackingLimits, lqr_gain, observe_wind, track
 from zuav.models.detectors import Detectors
 from zuav.models.dynamics import QuadrotorParams, hover_state, mix, step_dynamics
