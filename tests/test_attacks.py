@@ -216,3 +216,57 @@ def test_bad_attacker_configuration_names_the_field(body, field):
     with pytest.raises(ScenarioError) as err:
         parse_scenario(BASE + body, "bad.toml")
     assert f"bad.toml: {field}" in str(err.value)
+
+
+def test_a_killed_attacker_stops_emitting_and_the_run_goes_on(tmp_path):
+    """A real world (router, recorder, UAV, jammer and clock processes); the jammer is SIGKILLed mid-run."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    from conftest import stop_orchestrator
+    from procs import ProcessTree, small_scenario, unique_world
+
+    world = unique_world("killjam")
+    path = tmp_path / "k.toml"
+    small_scenario(path, world, vehicles=1, duration=20.0)
+    path.write_text(path.read_text() + '[[attackers]]\nid = "jam"\nkind = "jammer"\npos = [5.0, 0.0, 0.0]\n'
+                                       'eirp_dbm = -50.0\n')
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "zuav.cli", "run", str(path), "--out", str(out), "--policy", "drop",
+                          "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         env=os.environ | {"PYTHONUNBUFFERED": "1"})
+    p.tree = ProcessTree(p.pid)
+    lines: list[str] = []
+    threading.Thread(target=lambda: [lines.append(x) for x in p.stdout], daemon=True).start()
+
+    def until(cond, timeout):
+        deadline = time.monotonic() + timeout
+        while not cond() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        return cond()
+
+    try:
+        assert until(lambda: sum("joined world" in x for x in lines) >= 2, 60), "".join(lines)
+        rec = out / "run.mcap"
+        assert until(lambda: rec.exists() and rec.stat().st_size > 50_000, 60), "".join(lines)
+        jammer = p.tree.find("zuav.agents.jammer --id jam ")
+        assert jammer, "".join(lines)
+        os.kill(jammer[0], signal.SIGKILL)
+        rc = p.wait(120)
+    finally:
+        stop_orchestrator(p)
+    text = "".join(lines)
+    assert rc in (0, 1), text
+    summary = json.loads((out / "summary.json").read_text())
+    assert "failure" not in summary and list(summary["dropped"]) == ["jammer/jam"], summary
+    dropped_at = summary["dropped"]["jammer/jam"]
+    assert summary["sim_time_s"] == 20.0  # the run went on to its end
+    v = summary["vehicles"][0]
+    (attack,) = v["attacks"]  # jammed from the start, and no more soon after the jammer died
+    assert attack["attacker"] == "jam" and attack["start_s"] < 1.0
+    assert attack["end_s"] < min(dropped_at + 2.0, 19.0), (attack, dropped_at)
+    assert p.survivors == []
