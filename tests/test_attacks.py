@@ -187,6 +187,25 @@ def test_batch_and_distributed_agree_under_attack(tmp_path):
     b, d = batch["vehicles"][0], dist["vehicles"][0]
     for key, value in b.items():
         assert d[key] == value, key
+    # the recording shows the attack: the spoofer drawn with its capture sphere, its start and the alarms
+    from mcap.reader import make_reader
+
+    from zuav.models.propagation import SPOOF_CAPTURE_RATIO_DB, jamming_radius_m
+
+    scenes, events = [], []
+    with open(tmp_path / "d" / "run.mcap", "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            if channel.topic.endswith("/air/rf/spoofer/foxglove/scene"):
+                scenes.append((message.log_time, json.loads(message.data)))
+            elif "/event/" in channel.topic:
+                events.append(json.loads(message.data))
+    assert scenes, "no scene entity for the spoofer"
+    first = scenes[0][1]["entities"][0]
+    radius = jamming_radius_m(-48.0, 0.0, SPOOF_CAPTURE_RATIO_DB)  # the scenario's EIRP, capture at eta = 1
+    assert first["id"] == "emitter/spoofer" and first["spheres"][0]["size"]["x"] == pytest.approx(2 * radius)
+    assert scenes[0][0] == pytest.approx(20e9, abs=1e8)  # drawn when it switches on
+    kinds = [(e["source"], e["kind"]) for e in events]
+    assert ("attacker/spoofer", "attack_start") in kinds and ("uav/1", "alarm") in kinds
 
 
 # -- configurations refused by field -----------------------------------------------------------------

@@ -39,6 +39,7 @@ ROWS: tuple[KeyRow, ...] = (
     KeyRow("uav/*/foxglove/pose", m.PoseInFrame, "recorder", doc="recording only"),
     KeyRow("uav/*/foxglove/location", m.LocationFix, "recorder", doc="recording only"),
     KeyRow("uav/*/foxglove/scene", m.SceneUpdate, "recorder", doc="recording only"),
+    KeyRow("air/*/*/foxglove/scene", m.SceneUpdate, "recorder", doc="recording only: emitters and their reach"),
     KeyRow("air/rf/*", m.RfEmission, "any", doc="RF emitters: jammers, spoofers"),
     KeyRow("air/acoustic/*", m.AcousticEmission, "any", doc="sound sources"),
     KeyRow("air/optical/*", m.OpticalEmission, "any", doc="lasers and projected patterns"),

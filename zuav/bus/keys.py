@@ -86,6 +86,11 @@ def air(w: str, medium: str, emitter: str) -> str:
     return f"{world(w)}/air/{medium}/{_chunk(emitter, 'emitter id')}"
 
 
+def emitter_scene(w: str, medium: str, emitter: str) -> str:
+    """The recording's drawing of an emitter: ``air/<medium>/<emitter>/foxglove/scene``."""
+    return f"{air(w, medium, emitter)}/foxglove/scene"
+
+
 def air_all(w: str, medium: str) -> str:
     if medium not in AIR_MEDIA:
         raise ValueError(f"unknown medium {medium!r}; expected one of {', '.join(AIR_MEDIA)}")

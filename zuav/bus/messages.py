@@ -393,6 +393,18 @@ class TextPrimitive(msgspec.Struct, kw_only=True):
     text: str
 
 
+class SpherePrimitive(msgspec.Struct, kw_only=True):
+    pose: Pose
+    size: Vector3  # diameters
+    color: Color
+
+
+class SceneEntityDeletion(msgspec.Struct, kw_only=True):
+    timestamp: Time
+    type: int  # 0 MATCHING_ID, 1 ALL
+    id: str
+
+
 class SceneEntity(msgspec.Struct, kw_only=True):
     """foxglove.SceneEntity; the primitive kinds zuav does not draw are present and empty."""
 
@@ -404,7 +416,7 @@ class SceneEntity(msgspec.Struct, kw_only=True):
     metadata: list[KeyValuePair]
     arrows: list[ArrowPrimitive]
     cubes: list[CubePrimitive]
-    spheres: list[dict] = []
+    spheres: list[SpherePrimitive] = []
     cylinders: list[dict] = []
     lines: list[dict] = []
     triangles: list[dict] = []
@@ -415,7 +427,7 @@ class SceneEntity(msgspec.Struct, kw_only=True):
 class SceneUpdate(msgspec.Struct, kw_only=True):
     """foxglove.SceneUpdate (Foxglove well-known schema)."""
 
-    deletions: list[dict] = []
+    deletions: list[SceneEntityDeletion] = []
     entities: list[SceneEntity]
 
 

@@ -127,6 +127,26 @@ def jamming_radius_m(eirp_dbm: float, rx_gain_dbi: float, js_max_db: float) -> f
     return 10.0 ** ((eirp_dbm + rx_gain_dbi - (GPS_L1_CA_MIN_POWER_DBM + js_max_db) - fspl_1m) / 20.0)
 
 
+def tracking_loss_js_db(q: float, cn0_dbhz: float = 45.0, threshold_dbhz: float = 28.0) -> float:
+    """J/S [dB] at which (C/N0)_eff falls to the PLL threshold: 10 log10(Q R_c (1/thr - 1/(C/N0)))
+    (32.0 / 33.8 / 35.0 dB for CW / matched / broadband at 45 dB-Hz, ibid. §1.4)."""
+    return 10.0 * math.log10(q * CA_CHIP_RATE * (10.0 ** (-threshold_dbhz / 10.0) - 10.0 ** (-cn0_dbhz / 10.0)))
+
+
+def effect_radius_m(e: Emission) -> float:
+    """How far an emission does what it is for, in free space (the sphere a recording draws around it):
+    a jammer breaks GNSS tracking, a spoofer captures receivers, a sound source reaches REACH_SPL_DB, a
+    pattern covers its radius; 0 for what does not act on GNSS out of band, and for lasers (aimed)."""
+    if e.medium == "rf":
+        if not in_gps_l1_band(e.center_hz, e.bandwidth_hz) or not math.isfinite(e.eirp_dbm):
+            return 0.0
+        js = tracking_loss_js_db(e.waveform_q) if e.kind == "noise_jammer" else SPOOF_CAPTURE_RATIO_DB
+        return jamming_radius_m(e.eirp_dbm, GNSS_ANTENNA_GAIN_DBI, js)
+    if e.medium == "acoustic":
+        return 10.0 ** ((e.spl_1m_db - REACH_SPL_DB) / 20.0) if math.isfinite(e.spl_1m_db) else 0.0
+    return e.radius_m if e.kind == "pattern" else 0.0
+
+
 def effects_at(emissions: list[Emission], pos_enu: np.ndarray, base: Effects | None = None,
                ids: list[int] | np.ndarray | None = None) -> Effects:
     """The effects of every active emission at vehicles at pos_enu (N, 3) with vehicle ids ``ids``.
