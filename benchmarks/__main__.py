@@ -26,6 +26,11 @@ def main(argv: list[str]) -> int:
         emit(f"batch_dynamics_controller_n{n}", batch.stack_throughput(n, False), "drone-s/s", seed,
              baseline_name="seed_style_scalar_python_dynamics_only_rk4_250hz",
              contains="dynamics, autopilot, planner, LQR, mixer on true state")
+    for n in (1, 1000):
+        clean = batch.attacked_throughput(n, False)
+        emit(f"batch_loop_under_attack_n{n}", batch.attacked_throughput(n, True), "drone-s/s", clean,
+             baseline_name="same_loop_without_attackers",
+             note="GNSS jammer and drag-off spoofer reaching every vehicle; target ratio >= 0.67 (within 1.5x)")
     rates = batch.planner_rates()
     emit("planner_primitives", rates["generate"], "primitives/s", rates["baseline_python_loop"],
          baseline_name="same_closed_form_python_loop")

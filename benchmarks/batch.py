@@ -41,6 +41,50 @@ def stack_throughput(n: int, full_loop: bool, warmup_s: float = 2.0, window_s: f
     return float(np.median(rates))
 
 
+def under_attack(scn: Scenario) -> Scenario:
+    """The same scenario with a GNSS jammer and a drag-off spoofer that reach every vehicle (a 1 uW jammer that degrades C/N0 without denying the fix beyond ~15 m,
+    and a -5 dBm spoofer in the middle of the grid, on from the start)."""
+    from zuav.scenario import Attacker
+
+    xs = [v.start[0] for v in scn.vehicles]
+    ys = [v.start[1] for v in scn.vehicles]
+    centre = [0.5 * (min(xs) + max(xs)), 0.5 * (min(ys) + max(ys)), 2.0]
+    scn.attackers = [Attacker(id="jam", kind="jammer", pos=centre, eirp_dbm=-30.0),
+                     Attacker(id="drag", kind="gnss-spoof", pos=centre, eirp_dbm=-5.0, strategy="ramp",
+                              offset_enu=[50.0, 0.0, 0.0], multi="per-victim")]
+    return scn
+
+
+def attacked_throughput(n: int, attacked: bool, warmup_s: float = 2.0, window_s: float = 0.7) -> float:
+    """Drone-seconds per wall second of the batch runtime's loop (world update at each lockstep step,
+    then the stack's physics steps), with or without the attackers of :func:`under_attack`. The nominal
+    twin the batch runtime flies for summary.json is left out: it is a second, clean stack."""
+    from zuav.runtime.world import BatchWorld
+
+    scn = grid_scenario(n)
+    if attacked:
+        scn = under_attack(scn)
+    st = VehicleStack(scn)
+    world = BatchWorld(scn, st)
+    div = st.div_autopilot
+
+    def lockstep() -> None:
+        world.update(st)
+        st.run(div)
+
+    while st.t < warmup_s:
+        lockstep()
+    rates = []
+    for _ in range(3):
+        steps = 0
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < window_s:
+            lockstep()
+            steps += div
+        rates.append(n * steps * st.dt / (time.perf_counter() - t0))
+    return float(np.median(rates))
+
+
 def seed_style_dynamics(min_wall_s: float = 0.5) -> float:
     """Baseline: the seed's 12-state model (Sabatino eq. 2.22) in scalar Python with a hand RK4 at
     250 Hz and a constant hover input, the way one vehicle is simulated in a plain Python loop."""
