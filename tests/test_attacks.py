@@ -206,6 +206,20 @@ def test_batch_and_distributed_agree_under_attack(tmp_path):
     assert scenes[0][0] == pytest.approx(20e9, abs=1e8)  # drawn when it switches on
     kinds = [(e["source"], e["kind"]) for e in events]
     assert ("attacker/spoofer", "attack_start") in kinds and ("uav/1", "alarm") in kinds
+    # zuav report on both directories: one PNG per vehicle and the metrics table
+    from zuav.cli import main
+
+    for run_dir in (tmp_path / "b", tmp_path / "d"):
+        assert main(["report", str(run_dir)]) == 0
+        png = run_dir / "report-uav1.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+
+
+def test_report_of_a_directory_without_a_run_says_what_is_missing(tmp_path, capsys):
+    from zuav.cli import main
+
+    assert main(["report", str(tmp_path)]) == 2
+    assert "summary.json" in capsys.readouterr().err
 
 
 # -- configurations refused by field -----------------------------------------------------------------

@@ -146,6 +146,14 @@ def cmd_attack(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from zuav.report import report
+
+    for path in report(args.dir):
+        print(f"plot: {path}")
+    return EXIT_OK
+
+
 def cmd_status(args: argparse.Namespace) -> int:
     from zuav.bus.tools import status_lines
 
@@ -228,6 +236,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=5.0, help="how long to wait for the attacker")
     bus(p)
     p.set_defaults(func=cmd_attack)
+
+    p = sub.add_parser("report", help="plots (PNG) and the attack metrics table of a finished run's directory")
+    p.add_argument("dir", metavar="DIR", help="what zuav run --out wrote (batch or distributed)")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("status", help="list the live agents of a world")
     p.add_argument("--world", required=True)

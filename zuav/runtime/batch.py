@@ -158,6 +158,8 @@ def run_batch(scenario: Scenario, out_dir: str | Path | None = None, *, progress
         out.mkdir(parents=True, exist_ok=True)
         if series is not None:
             series.save(out / "timeseries.npz", st.ids, st.detectors)
+        if scenario.source and Path(scenario.source).is_file():  # what was run, for zuav report and reruns
+            (out / "scenario.toml").write_text(Path(scenario.source).read_text())
         with open(out / "events.jsonl", "w") as f:
             rows = [{"t": round(ev.t, 6), "vehicle": int(st.ids[ev.vehicle]), "kind": ev.kind, "detail": ev.detail}
                     for ev in st.autopilot.events]

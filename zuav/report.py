@@ -1,0 +1,175 @@
+"""``zuav report DIR``: plots and a metrics table of a finished run (batch or distributed).
+
+For each vehicle one PNG, ``DIR/report-uav<id>.png``: the true, estimated and nominal paths on the
+ground with the attackers' positions; the deviation from the nominal twin and the estimation error over
+time with the attack windows shaded and the alarms marked; the detectors' statistics (windowed NIS,
+CUSUM) against their thresholds. The nominal path is the same scenario flown in the batch runtime
+with nothing reaching the sensors from outside (no attackers, emitters or faults): lockstep determinism
+makes it the twin the run's deviations were measured against.
+
+A batch run's directory has ``timeseries.npz``, ``summary.json`` and ``scenario.toml``; a distributed
+one has ``run.mcap`` (truth and estimate channels, the scenario as an attachment) and ``summary.json``.
+The detectors' statistics are in the batch time series only.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from zuav.scenario import ScenarioError, parse_scenario
+
+
+def _scenario_text(run_dir: Path) -> str:
+    if (run_dir / "scenario.toml").exists():
+        return (run_dir / "scenario.toml").read_text()
+    mcap_path = run_dir / "run.mcap"
+    if mcap_path.exists():
+        from mcap.reader import make_reader
+
+        with open(mcap_path, "rb") as f:
+            for att in make_reader(f).iter_attachments():
+                if att.name == "scenario.toml":
+                    return att.data.decode()
+    raise ScenarioError(f"{run_dir}: no scenario.toml and no run.mcap with the scenario attached")
+
+
+def _series_from_recording(path: Path, ids: list[int]) -> dict:
+    """Truth and estimate per vehicle from a recording, on the first vehicle's truth times."""
+    from mcap.reader import make_reader
+
+    from zuav.bus import keys
+
+    truth: dict[int, list] = {i: [] for i in ids}
+    est: dict[int, list] = {i: [] for i in ids}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            info = keys.parse(channel.topic)
+            if not info or info.section != "uav" or len(info.rest) != 2 or info.rest[1] not in ("truth", "estimate"):
+                continue
+            d = json.loads(message.data)
+            if d["id"] not in truth:
+                continue
+            (truth if info.rest[1] == "truth" else est)[d["id"]].append((d["t"], d["pos_enu"]))
+    t = np.array(sorted({x[0] for x in truth[ids[0]]}))
+
+    def sample(rows):
+        if not rows:
+            return np.full((t.size, 3), np.nan)
+        rt = np.array([r[0] for r in rows])
+        rp = np.array([r[1] for r in rows], float)
+        return np.stack([np.interp(t, rt, rp[:, k]) for k in range(3)], axis=1)
+
+    return {"t": t, "truth_pos": np.stack([sample(truth[i]) for i in ids], axis=1),
+            "est_pos": np.stack([sample(est[i]) for i in ids], axis=1)}
+
+
+def _nominal(text: str, where: str) -> dict:
+    from zuav.runtime.batch import run_batch
+
+    scn = parse_scenario(text, where)
+    scn.attackers, scn.emitters, scn.faults = [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        run_batch(scn, tmp, progress=False, quiet=True)
+        return dict(np.load(Path(tmp) / "timeseries.npz"))
+
+
+def metrics_table(vehicles: list[dict]) -> str:
+    head = (f"{'id':>4} {'attacks':<22} {'first alarm':<20} {'t detect s':>10} {'max dev m':>9} "
+            f"{'dev<det m':>9} {'final m':>8} {'crash':>5}  failsafe")
+    rows = [head, "-" * len(head)]
+    for v in vehicles:
+        names = ",".join(sorted({a["attacker"] for a in v.get("attacks", [])})) or "-"
+        first = v["alarms"][0] if v.get("alarms") else None
+        alarm = f"{first['detector']}@{first['t_s']:.1f}" if first else "-"
+        ttd = v.get("time_to_detect_s")
+        rows.append(f"{v['id']:>4} {names[:22]:<22} {alarm:<20} {('-' if ttd is None else f'{ttd:.2f}'):>10} "
+                    f"{v.get('max_deviation_m', 0.0):>9.2f} {v.get('max_deviation_before_detection_m', 0.0):>9.2f} "
+                    f"{v.get('final_deviation_m', 0.0):>8.2f} {('yes' if v.get('crashed') else 'no'):>5}  "
+                    + (",".join(f["kind"] for f in v.get("failsafe", [])) or "-"))
+    return "\n".join(rows)
+
+
+def report(run_dir: str | Path) -> list[Path]:
+    """Write the report's PNGs into run_dir, print the metrics table, return the files written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dir = Path(run_dir)
+    try:
+        summary = json.loads((run_dir / "summary.json").read_text())
+    except (OSError, ValueError) as e:
+        raise ScenarioError(f"{run_dir}: no readable summary.json ({e})") from None
+    vehicles = summary.get("vehicles", [])
+    if not vehicles:
+        raise ScenarioError(f"{run_dir}/summary.json: no vehicles (did the run fail?)")
+    ids = [v["id"] for v in vehicles]
+    text = _scenario_text(run_dir)
+    scn = parse_scenario(text, str(run_dir / "scenario.toml"))
+    if (run_dir / "timeseries.npz").exists():
+        series = dict(np.load(run_dir / "timeseries.npz"))
+        cols = [list(series["vehicle_ids"]).index(i) for i in ids]
+    else:
+        series = _series_from_recording(run_dir / "run.mcap", ids)
+        cols = list(range(len(ids)))
+    nominal = _nominal(text, str(run_dir))
+    ncol = {int(v): j for j, v in enumerate(nominal["vehicle_ids"])}
+    t = series["t"]
+    written = []
+    for v, col in zip(vehicles, cols):
+        vid = v["id"]
+        has_stats = "nis_window" in series
+        fig, axes = plt.subplots(1, 3 if has_stats else 2, figsize=(16 if has_stats else 11, 4.8))
+        ax = axes[0]
+        nom_t = nominal["t"]
+        nom = np.stack([np.interp(t, nom_t, nominal["truth_pos"][:, ncol[vid], k]) for k in range(3)], axis=1)
+        ax.plot(series["truth_pos"][:, col, 0], series["truth_pos"][:, col, 1], label="true", color="k")
+        ax.plot(series["est_pos"][:, col, 0], series["est_pos"][:, col, 1], label="estimated", color="tab:blue", ls="--")
+        ax.plot(nom[:, 0], nom[:, 1], label="nominal (no attack)", color="tab:green", ls=":")
+        for a in scn.attackers:
+            ax.plot(a.pos[0], a.pos[1], marker="*", ms=12, ls="none", color="tab:red")
+            ax.annotate(a.id, (a.pos[0], a.pos[1]), textcoords="offset points", xytext=(4, 4), fontsize=8)
+        ax.set_xlabel("east m")
+        ax.set_ylabel("north m")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.legend(fontsize=8)
+        ax.set_title(f"uav/{vid}: paths")
+        ax = axes[1]
+        dev = np.linalg.norm(series["truth_pos"][:, col] - nom, axis=1)
+        err = np.linalg.norm(series["est_pos"][:, col] - series["truth_pos"][:, col], axis=1)
+        ax.plot(t, dev, label="deviation from nominal", color="tab:red")
+        ax.plot(t, err, label="estimation error", color="tab:blue")
+        _shade(ax, v)
+        ax.set_xlabel("t s")
+        ax.set_ylabel("m")
+        ax.legend(fontsize=8)
+        ax.set_title("deviation and estimate (attacks shaded, alarms dashed)")
+        if has_stats:
+            ax = axes[2]
+            ax.semilogy(t, np.maximum(series["nis_window"][:, col], 1e-3), label="windowed NIS", color="tab:purple")
+            ax.axhline(float(series["nis_threshold"]), color="tab:purple", ls="--", lw=0.8)
+            ax.semilogy(t, np.maximum(series["cusum"][:, col], 1e-3), label="CUSUM", color="tab:orange")
+            ax.axhline(float(series["cusum_threshold"]), color="tab:orange", ls="--", lw=0.8)
+            _shade(ax, v)
+            ax.set_xlabel("t s")
+            ax.legend(fontsize=8)
+            ax.set_title("detector statistics and thresholds")
+        fig.tight_layout()
+        out = run_dir / f"report-uav{vid}.png"
+        fig.savefig(out, dpi=90)
+        plt.close(fig)
+        written.append(out)
+    print(metrics_table(vehicles))
+    return written
+
+
+def _shade(ax, v: dict) -> None:
+    for a in v.get("attacks", []):
+        ax.axvspan(a["start_s"], a["end_s"], color="tab:red", alpha=0.12, lw=0)
+    for a in v.get("alarms", []):
+        ax.axvline(a["t_s"], color="k", ls="--", lw=0.7)
