@@ -9,7 +9,7 @@ import sys
 import threading
 import time
 
-from conftest import start_zuav_run, stop_orchestrator
+from conftest import start_zuav_run, stop_orchestrator, wait_for_recording
 from procs import ProcessTree, small_scenario, unique_world
 from zuav.bus.session import free_tcp_port, wait_for_tcp
 
@@ -28,6 +28,7 @@ def test_sigkilled_zuav_run_leaves_no_process_behind(tmp_path):
     p, lines = start_zuav_run(scn, tmp_path / "out", joined=2)
     try:
         assert len(p.tree.find("zuav.agents.")) >= 5, "".join(lines)  # router, clock, 2 UAVs, recorder
+        wait_for_recording(tmp_path / "out")  # stepping, with messages in the file: then pull the plug
         p.kill()  # SIGKILL: no chance to stop its children itself
         p.wait(10)
         assert wait_until(lambda: not p.tree.alive(), 10.0), p.tree.alive()
