@@ -153,6 +153,29 @@ def test_acoustic_injection_at_resonance_downs_the_drone_and_off_resonance_does_
     assert att_err[t >= 20.0, 0].max() > 30.0 and att_err[t >= 20.0, 1].max() < 3.0
     assert hit["crashed"] and hit["alarms"] and hit["max_deviation_m"] > 5.0
     assert not spared["crashed"] and spared["alarms"] == [] and spared["max_deviation_m"] < 0.1
+    voted = by_id[3]  # two IMUs of different makes, the same resonant tone beside it: the vote saves it
+    assert not voted["crashed"] and voted["max_deviation_m"] < 10.0
+    assert _alarm(voted, "imu_vote") == pytest.approx(20.05, abs=0.05)
+    events = [json.loads(x) for x in (tmp_path / "events.jsonl").read_text().splitlines()]
+    switches = [e for e in events if e["kind"] == "imu_switch"]
+    assert [(e["vehicle"], e["detail"][:8]) for e in switches] == [(3, "to IMU 2")]
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_two_imus_in_clean_flight_never_vote(seed):
+    scn = parse_scenario(f"""
+name = "two-imus"
+duration_s = 60.0
+seed = {seed}
+[[vehicles]]
+id = 1
+start = [0.0, 0.0, 0.0]
+redundant_imu = true
+mission = [[20.0, 0.0, 10.0], [20.0, 20.0, 12.0]]
+""", "two-imus.toml")
+    summary = run_batch(scn, None, progress=False, quiet=True)
+    v = summary["vehicles"][0]
+    assert v["alarms"] == [] and v["mission_complete"], v
 
 
 def test_flow_spoofing_drone_follows_the_pattern(tmp_path):
@@ -303,3 +326,11 @@ def test_a_killed_attacker_stops_emitting_and_the_run_goes_on(tmp_path):
     assert attack["attacker"] == "jam" and attack["start_s"] < 1.0
     assert attack["end_s"] < min(dropped_at + 2.0, 19.0), (attack, dropped_at)
     assert p.survivors == []
+
+
+def test_a_fault_on_a_second_imu_the_vehicle_lacks_names_the_field():
+    text = ('name = "x"\nduration_s = 5.0\n[[vehicles]]\nid = 1\nstart = [0.0, 0.0, 0.0]\n'
+            '[[faults]]\nvehicle = 1\nsensor = "imu2"\nmode = "off"\n')
+    with pytest.raises(ScenarioError, match=r"x.toml: faults\[0\].sensor: vehicle 1 has no second IMU"):
+        parse_scenario(text, "x.toml")
+    parse_scenario(text.replace("start = [0.0, 0.0, 0.0]\n", "start = [0.0, 0.0, 0.0]\nredundant_imu = true\n"), "x.toml")

@@ -50,6 +50,7 @@ class Vehicle(msgspec.Struct, forbid_unknown_fields=True):
     takeoff_alt_m: float | None = None  # default: the first waypoint's altitude
     mission: list[list[float]] = []
     mission_end: Literal["land", "rtl", "hold"] = "land"
+    redundant_imu: bool = False  # a second IMU of another make, and voting between the two (zuav.runtime.stack)
 
 
 class GeofenceSpec(msgspec.Struct, forbid_unknown_fields=True):
@@ -88,7 +89,7 @@ class Fault(msgspec.Struct, forbid_unknown_fields=True):
     """A sensor fault of one vehicle during ``[start_s, stop_s)`` (``[[faults]]``)."""
 
     vehicle: int
-    sensor: Literal["imu", "gnss", "baro", "mag", "range", "flow"]
+    sensor: Literal["imu", "gnss", "baro", "mag", "range", "flow", "imu2"]
     mode: Literal["off", "stuck", "offset", "noise", "delay", "intermittent"]
     start_s: float = 0.0
     stop_s: float = 1e12
@@ -343,6 +344,8 @@ def _check_attacks(scn: Scenario, fail) -> None:
         here = f"faults[{i}]"
         if f.vehicle not in ids:
             fail(f"{here}.vehicle", f"no vehicle with id {f.vehicle}")
+        if f.sensor == "imu2" and not any(v.redundant_imu for v in scn.vehicles if v.id == f.vehicle):
+            fail(f"{here}.sensor", f"vehicle {f.vehicle} has no second IMU (set redundant_imu = true)")
         if len(f.value) not in (1, FAULT_DIMS[f.sensor]):
             fail(f"{here}.value", f"expected 1 or {FAULT_DIMS[f.sensor]} values for {f.sensor}, got {len(f.value)}")
         if not 0.0 <= f.drop_probability <= 1.0:

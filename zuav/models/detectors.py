@@ -13,6 +13,7 @@ crosses its threshold; the run's metrics report the first alarm per detector.
 * ``cn0``: the mean C/N0 of the tracked satellites falls well below (jamming) or rises above (a
   stronger counterfeit) its open-sky value.
 * ``jamming``: the receiver's own jamming state reaches critical.
+* ``imu_vote``: a vehicle with two IMUs found their gyros disagreeing (zuav.models.imu_vote).
 
 The innovations are those of the filter's sequential update (per axis, S = HPHᵀ + R diagonal), so the
 NIS is the sum of per-axis terms.
@@ -25,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2
 
-DETECTORS = ("ekf_gate", "ekf_reset", "nis_window", "cusum", "cn0", "jamming")
+DETECTORS = ("ekf_gate", "ekf_reset", "nis_window", "cusum", "cn0", "jamming", "imu_vote")
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,10 @@ class Detectors:
         self.first_alarm_after = {d: np.full(n, np.nan) for d in DETECTORS}
         self._resets = np.zeros(n, dtype=np.int64)
         self.new_alarms: list[tuple[int, str, str]] = []  # (vehicle index, detector, detail) since last read
+
+    def alarm(self, mask: np.ndarray, name: str, t: float, detail) -> None:
+        """Raise detector ``name`` for the vehicles in mask (once each; again after their first attack)."""
+        self._alarm(mask, name, t, detail)
 
     def _alarm(self, mask: np.ndarray, name: str, t: float, detail) -> None:
         if not mask.any():

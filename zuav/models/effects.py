@@ -53,7 +53,7 @@ class SensorFault:
 
 # Dimension of the signal a fault acts on, per sensor (imu: gyro then accel; gnss: ENU position then
 # velocity; baro: pressure; mag: field; range: distance; flow: flow rates).
-FAULT_DIMS = {"imu": 6, "gnss": 6, "baro": 1, "mag": 3, "range": 1, "flow": 2}
+FAULT_DIMS = {"imu": 6, "gnss": 6, "baro": 1, "mag": 3, "range": 1, "flow": 2, "imu2": 6}
 
 
 @dataclass

@@ -26,10 +26,11 @@ from zuav.models.detectors import Detectors
 from zuav.models.dynamics import QuadrotorParams, hover_state, mix, step_dynamics
 from zuav.models.effects import FAULT_DIMS, Effects, FaultState
 from zuav.models.estimator import Ekf, EkfParams
+from zuav.models.imu_vote import ImuSelector
 from zuav.models.frames import GeodeticOrigin, ned_to_enu, rotation_matrices
 from zuav.models.sensors.baro import Barometer, BaroParams
 from zuav.models.sensors.gnss import PX4_POS_TAU_S, PX4_VEL_TAU_S, GnssParams, GnssReceiver
-from zuav.models.sensors.imu import Imu, ImuParams
+from zuav.models.sensors.imu import SECOND_IMU_RESONANCE_HZ, Imu, ImuParams
 from zuav.models.sensors.mag import MagParams, Magnetometer, earth_field_enu
 from zuav.models.sensors.base import Truth
 from zuav.models.sensors.rangefinder import FlowParams, OpticalFlow, Rangefinder, RangefinderParams
@@ -56,6 +57,16 @@ def _imu(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
     p = ImuParams.ideal() if scn.sensors.ideal else ImuParams()
     return Imu(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_IMU, 12), nz.turn_on_draw(scn.seed, ids, nz.STREAM_IMU_TURN_ON, 6),
                _fault_state(scn, ids, "imu"))
+
+
+def _imu2(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
+    """A second IMU of another make, built for every vehicle when any has ``redundant_imu``."""
+    if not any(v.redundant_imu for v in scn.vehicles):
+        return None
+    p = ImuParams.ideal() if scn.sensors.ideal else ImuParams()
+    p = dataclasses.replace(p, gyro_resonance_hz=SECOND_IMU_RESONANCE_HZ)
+    return Imu(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_IMU2, 12), nz.turn_on_draw(scn.seed, ids, nz.STREAM_IMU2_TURN_ON, 6),
+               _fault_state(scn, ids, "imu2"), name="imu2")
 
 
 def _gnss(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
@@ -89,8 +100,9 @@ def _flow(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
     return OpticalFlow(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_FLOW, 2, chunk=64), _fault_state(scn, ids, "flow"))
 
 
+# a builder may return None: that sensor is not fitted (imu2 without redundant IMUs)
 SENSOR_TABLE: dict[str, Callable] = {"imu": _imu, "gnss": _gnss, "baro": _baro, "mag": _mag, "range": _range,
-                                     "flow": _flow}
+                                     "flow": _flow, "imu2": _imu2}
 SENSOR_ORDER = tuple(SENSOR_TABLE)
 
 
@@ -131,7 +143,8 @@ class VehicleStack:
         self.rot = rotation_matrices(self.state[:, 3:6])
         # sensors, from the table; each samples every `dividers[name]` physics steps
         self.origin = GeodeticOrigin(scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.alt_m)
-        self.sensors = {name: build(scenario, ids, self.origin, n) for name, build in SENSOR_TABLE.items()}
+        self.sensors = {name: s for name, build in SENSOR_TABLE.items()
+                        if (s := build(scenario, ids, self.origin, n)) is not None}
         self.dividers = {name: _divider(hz, s.rate_hz) for name, s in self.sensors.items()}
         self.imu, self.gnss, self.mag = self.sensors["imu"], self.sensors["gnss"], self.sensors["mag"]
         self.field_enu = self.mag.field_enu
@@ -142,6 +155,8 @@ class VehicleStack:
         self._imu_gyro = np.zeros((n, 3))  # the last IMU sample delivered (held while the IMU is off)
         self._imu_accel = np.zeros((n, 3))
         self._imu_accel[:, 2] = self.params.gravity
+        redundant = np.array([v.redundant_imu for v in vehicles])
+        self.imu_selector = ImuSelector(redundant) if "imu2" in self.sensors else None
         # estimator, autopilot
         self.ekf = Ekf(ekf_params or EkfParams(), n, math.radians(scenario.sensors.mag_declination_deg))
         self.autopilot = Autopilot(AutopilotParams(), start, self.state[:, 5].copy(), self.params.hover_thrust)
@@ -187,12 +202,15 @@ class VehicleStack:
         ekf, t = self.ekf, self.t
         imu = readings.get("imu")
         if imu is not None:
-            if imu.present is self.imu.all_present or imu.present.all():
-                self._imu_gyro[:] = imu.gyro
-                self._imu_accel[:] = imu.accel
+            gyro, accel, present = imu.gyro, imu.accel, imu.present
+            if self.imu_selector is not None:
+                gyro, accel, present = self._vote(imu, readings["imu2"])
+            if present is self.imu.all_present or present.all():
+                self._imu_gyro[:] = gyro
+                self._imu_accel[:] = accel
             else:  # an IMU that delivered nothing: the filter predicts on its last sample
-                np.copyto(self._imu_gyro, imu.gyro, where=imu.present[:, None])
-                np.copyto(self._imu_accel, imu.accel, where=imu.present[:, None])
+                np.copyto(self._imu_gyro, gyro, where=present[:, None])
+                np.copyto(self._imu_accel, accel, where=present[:, None])
         if self.k > 0:
             ekf.predict(self._imu_gyro, self._imu_accel, self.dt)
         g, baro, mag = readings.get("gnss"), readings.get("baro"), readings.get("mag")
@@ -205,11 +223,8 @@ class VehicleStack:
                 ekf.initialise(has_fix & mag.present & baro.present, pos, self._imu_accel, mag.field_flu,
                                baro.pressure_alt_m, g.eph_m, g.epv_m, t, on_ground=self.starts_on_ground)
             ekf.fuse_gnss(pos, vel, g.eph_m, g.epv_m, g.sacc_m_s, has_fix, t)
-            det = self.detectors
-            det.update_gnss(t, ekf, g, has_fix)
-            if det.new_alarms:
-                self.autopilot.events.extend(Event(t, i, "alarm", f"{name}: {detail}")
-                                             for i, name, detail in det.take_alarms())
+            self.detectors.update_gnss(t, ekf, g, has_fix)
+            self._detector_events()
         if baro is not None:
             ekf.fuse_baro(baro.pressure_alt_m, baro.present)
         if mag is not None:
@@ -218,6 +233,22 @@ class VehicleStack:
             ekf.fuse_range(rng.distance_m, rng.valid)
         if flow is not None and rng is not None:
             ekf.fuse_flow(flow.flow_rad_s, flow.quality, rng.distance_m, rng.valid)
+
+    def _vote(self, a, b):
+        sel = self.imu_selector
+        out = sel.choose(self.dt, a, b)
+        if sel.disagreeing.any():
+            self.detectors.alarm(sel.disagreeing, "imu_vote", self.t, "the IMUs' gyros disagree beyond EKF2_SEL_IMU_RAT")
+        for i, which, why in sel.switches:
+            self.autopilot.events.append(Event(self.t, i, "imu_switch", f"to IMU {which + 1}: {why}"))
+        sel.switches.clear()
+        self._detector_events()
+        return out
+
+    def _detector_events(self) -> None:
+        if self.detectors.new_alarms:
+            self.autopilot.events.extend(Event(self.t, i, "alarm", f"{name}: {detail}")
+                                         for i, name, detail in self.detectors.take_alarms())
 
     def control(self) -> None:
         ap, p = self.autopilot, self.params

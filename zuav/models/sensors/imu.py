@@ -63,6 +63,10 @@ class ImuParams:
                          accel_noise_density=0.0, accel_random_walk=0.0, accel_turn_on_bias_sigma=0.0)
 
 
+# A second IMU of another make for redundancy: an ST L3GD20-class gyro, drive resonance ~20 kHz (Son et al.,
+# USENIX Security 2015, via ../shared/reference/attacks-remoteid.md §2.1 [M]); otherwise the same model
+SECOND_IMU_RESONANCE_HZ = 20.0e3
+
 P_REF_PA = 20e-6  # reference sound pressure of dB SPL (ISO 1683)
 
 
@@ -92,7 +96,9 @@ class Imu:
     name = "imu"
     rate_hz = None  # every physics step
 
-    def __init__(self, params: ImuParams, noise: NoiseBank, turn_on: np.ndarray, faults: FaultState) -> None:
+    def __init__(self, params: ImuParams, noise: NoiseBank, turn_on: np.ndarray, faults: FaultState,
+                 name: str = "imu") -> None:
+        self.name = name  # "imu2": a vehicle's second IMU (its own faults, noise and resonance)
         self.params = params
         self.faults = faults
         self.noise = noise  # dim 12: gyro white, accel white, gyro walk, accel walk
@@ -115,7 +121,7 @@ class Imu:
             amp = acoustic_gyro_amplitude(p, effects.imu_acoustic_spl_db, effects.imu_acoustic_freq_hz)
             tone = amp * np.sin(2.0 * np.pi * aliased_hz(effects.imu_acoustic_freq_hz, p.internal_sample_hz) * truth.t)
             gyro = np.clip(gyro + tone[:, None], -p.gyro_range, p.gyro_range)
-        fault = effects.fault("imu")
+        fault = effects.fault(self.name)
         if fault is not None or self.faults.tracking:
             values, present = self.faults.apply(fault, np.concatenate([gyro, accel], axis=1), present)
             gyro, accel = values[:, 0:3], values[:, 3:6]
