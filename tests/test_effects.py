@@ -279,3 +279,33 @@ def test_a_vehicles_fault_does_not_depend_on_the_other_vehicles_faults_in_a_batc
             got_alone.append(alone.readings["baro"].pressure_pa[0])
     assert got_pair == got_alone
     assert len(set(got_pair[-100:])) == 1  # and it is stuck
+
+
+def test_garbage_wrong_and_slow_faults_px4s_vocabulary_on_the_magnetometer():
+    n = 150
+    st = VehicleStack(hover_scenario(n, seed=12, takeoff_time_s=1e9))
+    clean = VehicleStack(hover_scenario(n, seed=12, takeoff_time_s=1e9))
+    st.run(500)
+    clean.run(500)
+    kinds = {"garbage": slice(0, 50), "wrong": slice(50, 100), "slow": slice(100, 150)}
+    eff = Effects.none(n)
+    for v in range(0, 50):
+        eff.set_fault("mag", v, "garbage", value=[1e-4, 2e-4, 3e-4])
+    for v in range(50, 100):
+        eff.set_fault("mag", v, "wrong", value=[-1.0, 0.5, 2.0])
+    for v in range(100, 150):
+        eff.set_fault("mag", v, "slow", every_samples=4)
+    got, want, present = [], [], []
+    for _ in range(2000):
+        st.step(eff)
+        clean.step()
+        if "mag" in st.readings:
+            got.append(st.readings["mag"].field_flu.copy())
+            want.append(clean.readings["mag"].field_flu.copy())
+            present.append(st.readings["mag"].present.copy())
+    g, w, p = np.array(got), np.array(want), np.array(present)
+    garbage = g[:, kinds["garbage"]]
+    assert np.all(np.abs(garbage) <= [1e-4, 2e-4, 3e-4]) and np.std(garbage[..., 2]) == pytest.approx(3e-4 / 3 ** 0.5, rel=0.1)
+    assert np.allclose(g[:, kinds["wrong"]], w[:, kinds["wrong"]] * [-1.0, 0.5, 2.0])
+    assert p[:, kinds["slow"]].mean() == pytest.approx(0.25, abs=0.01) and p[:, 0:100].all()
+    assert np.array_equal(g[p[:, 100], 100], w[p[:, 100], 100])  # what a slow sensor delivers is true

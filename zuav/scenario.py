@@ -90,12 +90,13 @@ class Fault(msgspec.Struct, forbid_unknown_fields=True):
 
     vehicle: int
     sensor: Literal["imu", "gnss", "baro", "mag", "range", "flow", "imu2"]
-    mode: Literal["off", "stuck", "offset", "noise", "delay", "intermittent"]
+    mode: Literal["off", "stuck", "offset", "noise", "delay", "intermittent", "garbage", "wrong", "slow"]
     start_s: float = 0.0
     stop_s: float = 1e12
     value: list[float] = msgspec.field(default_factory=lambda: [0.0])  # offset or noise sigma, per component
     delay_samples: int = 0
     drop_probability: float = 0.0
+    every_samples: int = 1  # slow: one sample delivered in so many
 
 
 class Region(msgspec.Struct, forbid_unknown_fields=True):
@@ -352,6 +353,8 @@ def _check_attacks(scn: Scenario, fail) -> None:
             fail(f"{here}.drop_probability", f"must be in [0, 1], got {f.drop_probability}")
         if not 0 <= f.delay_samples <= 64:
             fail(f"{here}.delay_samples", f"must be in 0..64, got {f.delay_samples}")
+        if not 1 <= f.every_samples <= 10_000:
+            fail(f"{here}.every_samples", f"must be in 1..10000, got {f.every_samples}")
         if not f.stop_s > f.start_s:
             fail(f"{here}.stop_s", f"must be after start_s = {f.start_s}")
 

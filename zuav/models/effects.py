@@ -23,8 +23,12 @@ import numpy as np
 NO_POWER_DBM = -np.inf
 
 # Fault modes, per sensor and vehicle. Never renumber: scenario files and messages use the names.
-FAULT_NONE, FAULT_OFF, FAULT_STUCK, FAULT_OFFSET, FAULT_NOISE, FAULT_DELAY, FAULT_INTERMITTENT = range(7)
-FAULT_MODES = ("none", "off", "stuck", "offset", "noise", "delay", "intermittent")
+# With PX4's failure-injection vocabulary (`failure <unit> <type>`: off, stuck, garbage, wrong, slow, delayed,
+# intermittent): garbage is uniform random data of amplitude value, wrong is the true data scaled by value,
+# slow delivers one sample in every_samples.
+(FAULT_NONE, FAULT_OFF, FAULT_STUCK, FAULT_OFFSET, FAULT_NOISE, FAULT_DELAY, FAULT_INTERMITTENT, FAULT_GARBAGE,
+ FAULT_WRONG, FAULT_SLOW) = range(10)
+FAULT_MODES = ("none", "off", "stuck", "offset", "noise", "delay", "intermittent", "garbage", "wrong", "slow")
 
 
 @dataclass
@@ -32,14 +36,20 @@ class SensorFault:
     """Faults of one sensor for N vehicles.
 
     mode (N,) int, one of FAULT_MODES; value (N, dim): the offset for ``offset``, the standard deviation
-    for ``noise`` (per component); delay_samples (N,) the age in samples of what ``delay`` delivers;
-    drop_probability (N,) the chance that ``intermittent`` loses a sample.
+    for ``noise``, the amplitude for ``garbage``, the scale for ``wrong`` (per component); delay_samples
+    (N,) the age in samples of what ``delay`` delivers; drop_probability (N,) the chance that
+    ``intermittent`` loses a sample; every_samples (N,) ``slow``: one sample delivered in so many.
     """
 
     mode: np.ndarray
     value: np.ndarray
     delay_samples: np.ndarray
     drop_probability: np.ndarray
+    every_samples: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.every_samples is None:
+            self.every_samples = np.ones(self.mode.shape[0], dtype=np.int64)
 
     @staticmethod
     def none(n: int, dim: int) -> "SensorFault":
@@ -110,7 +120,7 @@ class Effects:
         return f if f is not None and f.active else None
 
     def set_fault(self, sensor: str, vehicle: int, mode: str, value=0.0, delay_samples: int = 0,
-                  drop_probability: float = 0.0) -> None:
+                  drop_probability: float = 0.0, every_samples: int = 1) -> None:
         """Set one vehicle's fault on one sensor (mode a name from FAULT_MODES)."""
         if sensor not in FAULT_DIMS:
             raise ValueError(f"unknown sensor {sensor!r}; expected one of {', '.join(FAULT_DIMS)}")
@@ -121,12 +131,13 @@ class Effects:
         f.value[vehicle] = np.broadcast_to(np.asarray(value, float), (FAULT_DIMS[sensor],))
         f.delay_samples[vehicle] = int(delay_samples)
         f.drop_probability[vehicle] = float(drop_probability)
+        f.every_samples[vehicle] = max(int(every_samples), 1)
 
     def rows(self, idx: np.ndarray | list[int]) -> "Effects":
         """The effects of a subset of vehicles (in that order)."""
         idx = np.asarray(idx, dtype=np.int64)
-        faults = {k: SensorFault(f.mode[idx], f.value[idx], f.delay_samples[idx], f.drop_probability[idx])
-                  for k, f in self.faults.items()}
+        faults = {k: SensorFault(f.mode[idx], f.value[idx], f.delay_samples[idx], f.drop_probability[idx],
+                                 f.every_samples[idx]) for k, f in self.faults.items()}
         return Effects(idx.size, self.gnss_jam_power_dbm[idx], self.gnss_spoof_power_dbm[idx],
                        self.gnss_spoof_pos_offset_enu[idx], self.gnss_spoof_vel_offset_enu[idx],
                        self.gnss_spoof_absolute[idx], self.gnss_spoof_pos_enu[idx], self.gnss_spoof_vel_enu[idx],
@@ -223,6 +234,12 @@ class FaultState:
             elif mode == FAULT_INTERMITTENT:
                 if self.gens[v].random() < fault.drop_probability[v]:
                     present[v] = False
+            elif mode == FAULT_GARBAGE:
+                values[v] = fault.value[v] * self.gens[v].uniform(-1.0, 1.0, self.dim)
+            elif mode == FAULT_WRONG:
+                values[v] *= fault.value[v]
+            elif mode == FAULT_SLOW:
+                present[v] = present[v] and (self.samples[v] - 1) % fault.every_samples[v] == 0
         keep = present & (fault.mode != FAULT_STUCK) & self.tracked
         self.last[keep] = values[keep]
         self.have_last |= keep

@@ -48,7 +48,8 @@ def fault_effects(scn: Scenario, ids: list[int], t: float) -> Effects:
     row = {vid: i for i, vid in enumerate(ids)}
     for f in scn.faults:
         if f.vehicle in row and f.start_s <= t < f.stop_s:
-            eff.set_fault(f.sensor, row[f.vehicle], f.mode, f.value, f.delay_samples, f.drop_probability)
+            eff.set_fault(f.sensor, row[f.vehicle], f.mode, f.value, f.delay_samples, f.drop_probability,
+                          f.every_samples)
     return eff
 
 
