@@ -48,6 +48,7 @@ def _finite(x: float, big: float = 99.99) -> float:
 # One message builder per sensor of the stack's sensor table (row 0: this agent's only vehicle).
 SENSOR_MESSAGES = {
     "imu": lambda r, t, i: m.ImuSample(t=t, id=i, gyro_flu=_l(r.gyro[0]), accel_flu=_l(r.accel[0])),
+    "imu2": lambda r, t, i: m.ImuSample(t=t, id=i, gyro_flu=_l(r.gyro[0]), accel_flu=_l(r.accel[0])),
     "gnss": lambda g, t, i: m.GnssSample(
         t=t, id=i, lat_deg=float(g.lat_deg[0]), lon_deg=float(g.lon_deg[0]), alt_m=float(g.alt_m[0]),
         vel_ned=_l(g.vel_ned[0]), fix_type=int(g.fix_type[0]), satellites_used=int(g.satellites_used[0]),

@@ -199,14 +199,32 @@ def test_nominal_runs_raise_no_alarms(tmp_path):
         assert all(v["alarms"] == [] for v in summary["vehicles"]), seed
 
 
-def test_batch_and_distributed_agree_under_attack(tmp_path):
+ATTACK_SCENARIOS = ("gnss-spoof-overt", "gnss-spoof-covert", "gnss-jamming", "swarm-spoof", "imu-acoustic", "flow-spoof")
+
+
+def _batch_and_distributed(name: str, tmp_path: Path) -> tuple[dict, dict]:
     from conftest import zuav_run
 
-    path = SCENARIOS / "gnss-spoof-overt.toml"
+    path = SCENARIOS / f"{name}.toml"
     batch = run_batch(load_scenario(path), tmp_path / "b", progress=False, quiet=True)
-    proc = zuav_run(str(path), "--out", str(tmp_path / "d"), "--no-progress", timeout=240)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    proc = zuav_run(str(path), "--out", str(tmp_path / "d"), "--no-progress", timeout=400)
+    assert proc.returncode in (0, 1), proc.stdout + proc.stderr  # 1: missions cut short by the attack
     dist = json.loads((tmp_path / "d" / "summary.json").read_text())
+    assert "failure" not in dist, dist
+    return batch, dist
+
+
+@pytest.mark.parametrize("name", [n for n in ATTACK_SCENARIOS if n != "gnss-spoof-overt"])
+def test_every_attack_scenario_gives_the_same_summary_distributed_and_batch(name, tmp_path):
+    batch, dist = _batch_and_distributed(name, tmp_path)
+    assert len(dist["vehicles"]) == len(batch["vehicles"])
+    for b, d in zip(batch["vehicles"], dist["vehicles"]):
+        for key, value in b.items():
+            assert d[key] == value, (b["id"], key)
+
+
+def test_batch_and_distributed_agree_under_attack(tmp_path):
+    batch, dist = _batch_and_distributed("gnss-spoof-overt", tmp_path)
     b, d = batch["vehicles"][0], dist["vehicles"][0]
     for key, value in b.items():
         assert d[key] == value, key

@@ -439,7 +439,7 @@ BUS_TYPES: tuple[type, ...] = (
 FOXGLOVE_TYPES: dict[str, type] = {"foxglove.PoseInFrame": PoseInFrame, "foxglove.LocationFix": LocationFix,
                                    "foxglove.SceneUpdate": SceneUpdate}
 SENSOR_TYPES = {"imu": ImuSample, "gnss": GnssSample, "baro": BaroSample, "mag": MagSample, "range": RangeSample,
-                "flow": FlowSample}
+                "flow": FlowSample, "imu2": ImuSample}
 
 
 def schema_name(cls: type) -> str:
