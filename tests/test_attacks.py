@@ -190,6 +190,33 @@ def test_flow_spoofing_drone_follows_the_pattern(tmp_path):
     assert v["attacks"][0]["attacker"] == "projector" and v["final_deviation_m"] > 9.0
 
 
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_consistent_drag_off_under_the_stealth_cap_evades_the_innovation_tests_and_above_it_gnss_imu_catches_it(seed):
+    """With spoofed velocity consistent with the offset, only the offset's acceleration disagrees with the
+    IMU: at 0.05 m/s^2 (<< EKF2_ABL_LIM) no innovation test fires; at 0.5 m/s^2 the GNSS-IMU test does."""
+    results = {}
+    for accel in (0.05, 0.5):
+        scn = load_scenario(SCENARIOS / "gnss-spoof-covert.toml")
+        scn.seed = seed
+        a = scn.attackers[0]
+        a.consistent_velocity, a.accel_m_s2, a.speed_m_s = True, accel, 2.0
+        v = run_batch(scn, None, progress=False, quiet=True)["vehicles"][0]
+        results[accel] = v
+        assert v["final_deviation_m"] > 35.0  # dragged either way
+    quiet = {a["detector"] for a in results[0.05]["alarms"]}
+    assert not quiet & {"ekf_gate", "ekf_reset", "nis_window", "cusum", "gnss_imu"}, quiet
+    assert _alarm(results[0.5], "gnss_imu") is not None and _alarm(results[0.5], "gnss_imu") < 35.0
+
+
+def test_flow_spoofing_with_gnss_healthy_is_caught_by_the_gnss_flow_check():
+    scn = load_scenario(SCENARIOS / "flow-spoof.toml")
+    scn.faults = []  # GNSS stays: the filter fuses both, and flow disagrees with GNSS
+    v = run_batch(scn, None, progress=False, quiet=True)["vehicles"][0]
+    found = _alarm(v, "gnss_flow")
+    assert found is not None and 25.0 < found < 35.0
+    assert v["max_deviation_m"] < 3.0
+
+
 def test_nominal_runs_raise_no_alarms(tmp_path):
     """Detectors on clean runs: the demo's four drones over three seeds raise nothing."""
     scn = load_scenario(ROOT / "zuav" / "data" / "demo.toml")

@@ -14,6 +14,11 @@ crosses its threshold; the run's metrics report the first alarm per detector.
   stronger counterfeit) its open-sky value.
 * ``jamming``: the receiver's own jamming state reaches critical.
 * ``imu_vote``: a vehicle with two IMUs found their gyros disagreeing (zuav.models.imu_vote).
+* ``gnss_imu``: GNSS velocity against the IMU: between fusions the filter's velocity is the IMU's dead
+  reckoning, so the horizontal GNSS velocity innovation is their disagreement; its mean over W epochs
+  beyond z·sqrt(S/W) (a mean-shift test; the NIS looks at energy, CUSUM at accumulation).
+* ``gnss_flow``: GNSS velocity against optical flow: flow × distance is the body-frame horizontal
+  velocity; its running mean difference from the GNSS velocity (in the body frame) beyond a bound.
 
 The innovations are those of the filter's sequential update (per axis, S = HPHᵀ + R diagonal), so the
 NIS is the sum of per-axis terms.
@@ -26,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2
 
-DETECTORS = ("ekf_gate", "ekf_reset", "nis_window", "cusum", "cn0", "jamming", "imu_vote")
+DETECTORS = ("ekf_gate", "ekf_reset", "nis_window", "cusum", "cn0", "jamming", "imu_vote", "gnss_imu", "gnss_flow")
 
 
 @dataclass(frozen=True)
@@ -37,6 +42,10 @@ class DetectorParams:
     cusum_h: float = 40.0  # [D] decision interval; high because 10 Hz GNSS innovations are correlated in time
     cn0_drop_db: float = 6.0  # [D] mean C/N0 this far below open sky: interference (a quarter of the SNR)
     cn0_rise_db: float = 3.0  # [D] this far above: a counterfeit stronger than the sky (authentic power is bounded)
+    gnss_imu_z: float = 4.0  # [D] mean velocity innovation this many standard errors away from zero
+    gnss_flow_tau_s: float = 2.0  # [D] running mean of the GNSS-flow velocity difference
+    gnss_flow_bound_m_s: float = 0.3  # [D] ~6x the GNSS velocity accuracy plus flow noise x 2 m, averaged
+    gnss_fresh_s: float = 0.3  # a GNSS velocity older than this is not compared with flow
 
 
 class Detectors:
@@ -57,6 +66,11 @@ class Detectors:
         self.attack_start = np.full(n, np.inf)
         self.first_alarm_after = {d: np.full(n, np.nan) for d in DETECTORS}
         self._resets = np.zeros(n, dtype=np.int64)
+        self._vinn = np.zeros((w, n, 2))  # horizontal GNSS velocity innovations and their variances
+        self._vvar = np.ones((w, n, 2))
+        self._gnss_vel = np.zeros((n, 3))  # the last GNSS velocity (ENU) and when it came
+        self._gnss_t = np.full(n, -np.inf)
+        self.flow_residual = np.zeros((n, 2))  # running mean of flow-implied minus GNSS body velocity
         self.new_alarms: list[tuple[int, str, str]] = []  # (vehicle index, detector, detail) since last read
 
     def alarm(self, mask: np.ndarray, name: str, t: float, detail) -> None:
@@ -91,6 +105,10 @@ class Detectors:
         p = self.params
         live = used & ekf.initialised
         if fix is not None:
+            fresh = fix.present & (fix.fix_type >= 3)
+            vel = np.stack([fix.vel_ned[:, 1], fix.vel_ned[:, 0], -fix.vel_ned[:, 2]], axis=1)  # NED -> ENU
+            self._gnss_vel = np.where(fresh[:, None], vel, self._gnss_vel)
+            self._gnss_t = np.where(fresh, t, self._gnss_t)
             mean = fix.cn0_dbhz.mean(axis=1)  # over every channel in view
             drop = self.nominal_cn0 - mean
             self._alarm(fix.present & (drop >= p.cn0_drop_db), "cn0", t,
@@ -110,11 +128,19 @@ class Detectors:
         slot = self._nis_count % p.nis_window
         rows = np.flatnonzero(live)
         self._nis[slot[rows], rows] = z2[rows].sum(axis=1)
+        self._vinn[slot[rows], rows] = innov[rows, 3:5]
+        self._vvar[slot[rows], rows] = var[rows, 3:5]
         self._nis_count[rows] += 1
         full = self._nis_count >= p.nis_window
         self.nis = np.where(full, self._nis.sum(axis=0), 0.0)
         self._alarm(live & full & (self.nis > self.nis_threshold), "nis_window", t,
                     lambda i: f"windowed NIS {self.nis[i]:.0f} > {self.nis_threshold:.0f}")
+        w = p.nis_window
+        mean_v = self._vinn.mean(axis=0)
+        bound = p.gnss_imu_z * np.sqrt(self._vvar.mean(axis=0) / w)
+        self._alarm(live & full & (np.abs(mean_v) > bound).any(axis=1), "gnss_imu", t,
+                    lambda i: f"mean GNSS velocity innovation {np.round(mean_v[i], 2).tolist()} m/s beyond "
+                              f"{np.round(bound[i], 2).tolist()}")
         cols = [0, 1, 3, 4]
         z = innov[:, cols] / np.sqrt(var[:, cols])
         k = p.cusum_kappa
@@ -123,6 +149,21 @@ class Detectors:
         self.cusum = np.maximum(self.cusum_pos, self.cusum_neg).max(axis=1)
         self._alarm(live & (self.cusum > p.cusum_h), "cusum", t,
                     lambda i: f"CUSUM {self.cusum[i]:.0f} > {p.cusum_h:g}")
+
+    def update_flow(self, t: float, dt: float, flow, distance: np.ndarray, used: np.ndarray, rot: np.ndarray) -> None:
+        """After a flow sample the filter could use (``used`` (N,)): compare it with the last GNSS velocity."""
+        p = self.params
+        live = used & (t - self._gnss_t <= p.gnss_fresh_s)
+        if not live.any():
+            return
+        v_flow = flow.flow_rad_s * distance[:, None]
+        v_gnss = np.einsum("nji,nj->ni", rot, self._gnss_vel)[:, 0:2]
+        k = min(dt / p.gnss_flow_tau_s, 1.0)
+        self.flow_residual = np.where(live[:, None], self.flow_residual + k * (v_flow - v_gnss - self.flow_residual),
+                                      self.flow_residual)
+        off = np.linalg.norm(self.flow_residual, axis=1)
+        self._alarm(live & (off > p.gnss_flow_bound_m_s), "gnss_flow", t,
+                    lambda i: f"flow and GNSS velocities differ by {off[i]:.2f} m/s")
 
     def take_alarms(self) -> list[tuple[int, str, str]]:
         out, self.new_alarms = self.new_alarms, []

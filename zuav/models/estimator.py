@@ -282,10 +282,14 @@ class Ekf:
         var = np.full((self.n, 1), p.range_noise ** 2)
         self._fuse(self._h(1, ((0, 2, 1.0),)), innov, var, (p.range_gate,), (0,), use, C_RANGE)
 
+    def flow_usable(self, quality: np.ndarray, distance: np.ndarray, range_valid: np.ndarray) -> np.ndarray:
+        p = self.params
+        return (quality > 0) & range_valid & (distance < p.range_max_height) & (distance > 0.3)
+
     def fuse_flow(self, flow: np.ndarray, quality: np.ndarray, distance: np.ndarray, range_valid: np.ndarray):
         """Translational flow = (R^T v)_xy / distance; fused with the rangefinder's distance."""
         p = self.params
-        use = (quality > 0) & range_valid & (distance < p.range_max_height) & (distance > 0.3)
+        use = self.flow_usable(quality, distance, range_valid)
         d = np.where(use, distance, 1.0)
         v_body = np.einsum("nji,nj->ni", self.rot, self.vel)
         innov = flow - v_body[:, 0:2] / d[:, None]

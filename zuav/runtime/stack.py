@@ -233,6 +233,9 @@ class VehicleStack:
             ekf.fuse_range(rng.distance_m, rng.valid)
         if flow is not None and rng is not None:
             ekf.fuse_flow(flow.flow_rad_s, flow.quality, rng.distance_m, rng.valid)
+            used = ekf.flow_usable(flow.quality, rng.distance_m, rng.valid) & flow.present
+            self.detectors.update_flow(t, self.dividers["flow"] * self.dt, flow, rng.distance_m, used, ekf.rot)
+            self._detector_events()
 
     def _vote(self, a, b):
         sel = self.imu_selector
