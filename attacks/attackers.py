@@ -99,7 +99,8 @@ class Attacker:
         if s.kind == "gnss-spoof":
             return self._spoof(t, base, on, onset, ids, pos, vel)
         if s.kind == "acoustic":
-            return Emission(**base, spl_1m_db=s.spl_1m_db, freq_hz=s.freq_hz)
+            keying = {"dos": 1.0, "switching": 0.0, "side-swing": s.swing_asymmetry}[s.acoustic_mode]
+            return Emission(**base, spl_1m_db=s.spl_1m_db, freq_hz=s.freq_hz, keying=keying)
         if s.kind == "laser":
             return Emission(**base, power_w=s.power_w, divergence_rad=s.divergence_rad)
         return Emission(**base, pattern_vel_enu=tuple(s.pattern_vel_enu), radius_m=s.radius_m)

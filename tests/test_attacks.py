@@ -379,3 +379,12 @@ def test_a_fault_on_a_second_imu_the_vehicle_lacks_names_the_field():
     with pytest.raises(ScenarioError, match=r"x.toml: faults\[0\].sensor: vehicle 1 has no second IMU"):
         parse_scenario(text, "x.toml")
     parse_scenario(text.replace("start = [0.0, 0.0, 0.0]\n", "start = [0.0, 0.0, 0.0]\nredundant_imu = true\n"), "x.toml")
+
+
+def test_acoustic_modes_key_the_tone():
+    from zuav.attacks.attackers import Attacker
+    from zuav.scenario import Attacker as Spec
+
+    keying = {mode: Attacker(Spec(id="s", kind="acoustic", acoustic_mode=mode, swing_asymmetry=0.3), 0, 0.04, [1])
+              .emission(0.0, {}).keying for mode in ("dos", "switching", "side-swing")}
+    assert keying == {"dos": 1.0, "switching": 0.0, "side-swing": 0.3}

@@ -309,3 +309,20 @@ def test_garbage_wrong_and_slow_faults_px4s_vocabulary_on_the_magnetometer():
     assert np.allclose(g[:, kinds["wrong"]], w[:, kinds["wrong"]] * [-1.0, 0.5, 2.0])
     assert p[:, kinds["slow"]].mean() == pytest.approx(0.25, abs=0.01) and p[:, 0:100].all()
     assert np.array_equal(g[p[:, 100], 100], w[p[:, 100], 100])  # what a slow sensor delivers is true
+
+
+@pytest.mark.parametrize("keying, mean_fraction", [(1.0, 0.0), (0.0, 1.0 / math.pi), (0.5, 0.5 / math.pi)])
+def test_switching_and_side_swing_keying_bias_the_gyro_by_the_kept_half_cycles(keying, mean_fraction):
+    """Tu et al. 2018: a tone keyed to one polarity (switching) leaves a mean of A/pi; side-swing keeps
+    part of the other half-cycles, (1 - k) A / pi; a plain tone averages out."""
+    p = ImuParams()
+    st = hovering(seconds=6.0)
+    tone = Emission("s", "acoustic", "tone", tuple(st.state[0, 0:3] + [0.1, 0.0, 0.0]), spl_1m_db=110.0,
+                    freq_hz=p.gyro_resonance_hz + 3.0, keying=keying)
+    eff = effects_at([tone], st.state[:, 0:3])
+    amp = acoustic_gyro_amplitude(p, eff.imu_acoustic_spl_db, eff.imu_acoustic_freq_hz)[0]
+    injected = []
+    for _ in range(2000):
+        st.step(eff)
+        injected.append(st.readings["imu"].gyro[0, 0] - st.imu.gyro[0, 0])  # what the sound added
+    assert np.mean(injected) == pytest.approx(mean_fraction * amp, abs=0.02 * amp)

@@ -151,6 +151,8 @@ class Attacker(msgspec.Struct, forbid_unknown_fields=True):
     # acoustic
     spl_1m_db: float = 130.0
     freq_hz: float = 27_000.0
+    acoustic_mode: Literal["dos", "switching", "side-swing"] = "dos"  # Son et al. 2015; Tu et al. 2018
+    swing_asymmetry: float = 0.5  # side-swing: the negative half-cycles' relative amplitude
     # optical
     power_w: float = 0.005  # laser
     divergence_rad: float = 1e-3
@@ -393,7 +395,7 @@ def _check_attacker(a: Attacker, here: str, names: set[str], ids: set[int], dura
     for fld, lo, hi in (("eirp_dbm", -100.0, 90.0), ("speed_m_s", 0.0, 1e3), ("accel_m_s2", 1e-6, 1e3),
                         ("delay_s", 0.0, 10.0), ("spoof_eph_m", 0.0, 1e4), ("spl_1m_db", 0.0, 200.0),
                         ("freq_hz", 0.0, 1e6), ("power_w", 0.0, 1e5), ("divergence_rad", 1e-9, 3.2),
-                        ("radius_m", 0.0, 1e4), ("tracker_sigma_m", 0.0, 1e4)):
+                        ("radius_m", 0.0, 1e4), ("tracker_sigma_m", 0.0, 1e4), ("swing_asymmetry", 0.0, 1.0)):
         if not lo <= getattr(a, fld) <= hi:
             fail(f"{here}.{fld}", f"{getattr(a, fld)} is impossible here; must be in [{lo:g}, {hi:g}]")
     if a.kind == "gnss-spoof" and a.band != "gnss-l1":

@@ -255,6 +255,7 @@ class AcousticEmission(Message):
     pos_enu: Position
     spl_1m_db: Annotated[float, msgspec.Meta(ge=-1e9, le=200.0)]  # dB SPL at 1 m
     freq_hz: Annotated[float, msgspec.Meta(ge=0.0, le=1e6)]
+    keying: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 1.0  # 1 tone, 0 switching, between side-swing
 
 
 class OpticalEmission(Message):

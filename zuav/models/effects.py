@@ -81,6 +81,7 @@ class Effects:
     gnss_spoof_eph_m: np.ndarray  # (N,) accuracy the counterfeit reports; 0: the receiver's own
     imu_acoustic_spl_db: np.ndarray  # (N,) sound pressure level at the IMU, dB re 20 uPa; -inf: none
     imu_acoustic_freq_hz: np.ndarray  # (N,) its frequency
+    imu_acoustic_keying: np.ndarray  # (N,) negative half-cycles relative to positive (1: a plain tone)
     flow_laser_irradiance_w_m2: np.ndarray  # (N,) laser irradiance at the flow camera's aperture
     flow_pattern_vel_enu: np.ndarray  # (N, 3) m/s, velocity of a pattern projected on the ground below
     faults: dict[str, SensorFault] = field(default_factory=dict)
@@ -111,6 +112,7 @@ class Effects:
             gnss_spoof_eph_m=np.zeros(n),
             imu_acoustic_spl_db=np.full(n, NO_POWER_DBM),
             imu_acoustic_freq_hz=np.zeros(n),
+            imu_acoustic_keying=np.ones(n),
             flow_laser_irradiance_w_m2=np.zeros(n),
             flow_pattern_vel_enu=np.zeros((n, 3)),
         )
@@ -142,6 +144,7 @@ class Effects:
                        self.gnss_spoof_pos_offset_enu[idx], self.gnss_spoof_vel_offset_enu[idx],
                        self.gnss_spoof_absolute[idx], self.gnss_spoof_pos_enu[idx], self.gnss_spoof_vel_enu[idx],
                        self.gnss_spoof_eph_m[idx], self.imu_acoustic_spl_db[idx], self.imu_acoustic_freq_hz[idx],
+                       self.imu_acoustic_keying[idx],
                        self.flow_laser_irradiance_w_m2[idx], self.flow_pattern_vel_enu[idx], faults,
                        [(name, kind, reached[idx]) for name, kind, reached in self.sources])
 

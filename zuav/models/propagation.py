@@ -67,6 +67,10 @@ class Emission:
     victim_vel_offsets: tuple[tuple[float, float, float], ...] = ()
     spl_1m_db: float = NO_POWER_DBM  # acoustic: sound pressure level 1 m from the source
     freq_hz: float = 0.0  # acoustic
+    # acoustic: the tone's negative half-cycles relative to its positive ones, as the attacker keys it
+    # (Tu et al., USENIX Security 2018): 1 a plain tone (denial of service), 0 switching (one-signed: a
+    # mean bias of A/pi), in between side-swing (an asymmetric swing)
+    keying: float = 1.0
     power_w: float = 0.0  # optical laser: output power
     divergence_rad: float = 1e-3  # optical laser: full-angle beam divergence
     pattern_vel_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)  # optical pattern: its ground speed
@@ -198,6 +202,7 @@ def effects_at(emissions: list[Emission], pos_enu: np.ndarray, base: Effects | N
             spl = spl_at(e, pos_enu)
             louder = spl > best_spl
             eff.imu_acoustic_freq_hz = np.where(louder, e.freq_hz, eff.imu_acoustic_freq_hz)
+            eff.imu_acoustic_keying = np.where(louder, e.keying, eff.imu_acoustic_keying)
             best_spl = np.maximum(best_spl, spl)
             eff.imu_acoustic_spl_db = _db_sum(eff.imu_acoustic_spl_db, spl)
             reached = spl >= REACH_SPL_DB

@@ -120,6 +120,7 @@ class Imu:
             p = self.params
             amp = acoustic_gyro_amplitude(p, effects.imu_acoustic_spl_db, effects.imu_acoustic_freq_hz)
             tone = amp * np.sin(2.0 * np.pi * aliased_hz(effects.imu_acoustic_freq_hz, p.internal_sample_hz) * truth.t)
+            tone = np.where(tone < 0.0, tone * effects.imu_acoustic_keying, tone)  # switching / side-swing
             gyro = np.clip(gyro + tone[:, None], -p.gyro_range, p.gyro_range)
         fault = effects.fault(self.name)
         if fault is not None or self.faults.tracking:
