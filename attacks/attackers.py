@@ -9,7 +9,7 @@ the :class:`~zuav.models.propagation.Emission` it puts on the air during that st
 compute the same emissions. A victim knows nothing of the attacker except what reaches its sensors.
 
 Kinds: ``jammer`` (noise on gnss-l1, 2.4ghz or 900mhz with a waveform's Q), ``gnss-spoof`` (strategies
-in :mod:`zuav.attacks.gnss`; multi-victim as one physical transmitter — every captured receiver reports
+in :mod:`zuav.attacks.gnss`, plus meacon and time-only (a clock offset, optionally drifting); multi-victim as one physical transmitter — every captured receiver reports
 the same fake position, Tippenhauer et al. CCS 2011 — or as idealised per-victim offsets, as SwarmFuzz
 assumes), ``acoustic`` (a tone at the gyro's resonance), ``optical-pattern`` (a pattern moving on the
 ground below the vehicle) and ``laser`` (dazzling the flow camera).
@@ -47,6 +47,7 @@ class Attacker:
         # the tracker's noise: its own stream, the same in every runtime
         self.rng = np.random.default_rng([seed, zlib.crc32(spec.id.encode())])
         self.active = False
+        self._time_t0 = 0.0  # time-only spoofing: the onset
         self.events: list[tuple[float, str, str]] = []  # (t, kind, detail): attack_start / attack_end
         self._path = np.asarray(spec.path, float).reshape(-1, 4)
 
@@ -112,6 +113,11 @@ class Attacker:
             return Emission(**base, **extra, spoof_absolute=True,
                             spoof_pos_enu=tuple(self.position(t - s.delay_s)),
                             spoof_vel_enu=tuple(self._velocity(t - s.delay_s)))
+        if s.strategy == "time":  # time-only: the true position, a shifted clock
+            if onset:
+                self._time_t0 = t
+            dt_clock = s.time_offset_s + s.time_drift * (t - self._time_t0)
+            return Emission(**base, **extra, spoof_time_offset_s=dt_clock)
         lead = pos[0] if len(ids) else None
         if on:
             self.profile.advance(t, self.step_dt, onset, lead)

@@ -388,3 +388,31 @@ def test_acoustic_modes_key_the_tone():
     keying = {mode: Attacker(Spec(id="s", kind="acoustic", acoustic_mode=mode, swing_asymmetry=0.3), 0, 0.04, [1])
               .emission(0.0, {}).keying for mode in ("dos", "switching", "side-swing")}
     assert keying == {"dos": 1.0, "switching": 0.0, "side-swing": 0.3}
+
+
+def test_time_only_spoofing_shifts_the_receivers_clock_and_the_time_check_sees_it(tmp_path):
+    from zuav.runtime.stack import VehicleStack
+    from zuav.runtime.world import BatchWorld
+
+    text = (SCENARIOS / "gnss-spoof-overt.toml").read_text().replace('strategy = "step"', 'strategy = "time"\n'
+                                                                     'time_offset_s = 0.5\ntime_drift = 0.001')
+    scn = parse_scenario(text, "time.toml")
+    st = VehicleStack(scn)
+    world = BatchWorld(scn, st)
+    offsets = {}
+
+    def observe(stack):
+        g = stack.readings.get("gnss")
+        if g is not None:
+            offsets[round(stack.t, 3)] = float(g.time_s[0] - stack.t)
+
+    while st.t < 40.0:
+        world.update(st)
+        st.run(st.div_autopilot, observe=observe)
+    before = [d for t, d in offsets.items() if t < 19.9]
+    after = [(t, d) for t, d in offsets.items() if t > 21.0]
+    assert max(map(abs, before)) < 1e-9
+    assert all(d == pytest.approx(0.5 + 0.001 * (t - 20.0), abs=0.002) for t, d in after)
+    v = run_batch(scn, None, progress=False, quiet=True)["vehicles"][0]
+    assert _alarm(v, "gnss_time") == pytest.approx(20.1, abs=0.1)
+    assert v["final_deviation_m"] < 0.5  # the position is true: only the clock moved

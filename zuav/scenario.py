@@ -139,12 +139,14 @@ class Attacker(msgspec.Struct, forbid_unknown_fields=True):
     band: Literal["gnss-l1", "2.4ghz", "900mhz"] = "gnss-l1"
     waveform: Literal["cw", "matched", "broadband"] = "broadband"  # jammer
     # gnss-spoof: how the offset evolves from the attack's onset (zuav.attacks.gnss)
-    strategy: Literal["step", "ramp", "track", "meacon"] = "step"
+    strategy: Literal["step", "ramp", "track", "meacon", "time"] = "step"
     offset_enu: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])  # step: the offset; ramp: limit
     speed_m_s: float = 1.0  # ramp / track: the offset's rate limit
     accel_m_s2: float = 0.1  # ramp / track: its acceleration limit (the stealth cap, ~ << EKF2_ABL_LIM)
     target_enu: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])  # track: where to take it
     delay_s: float = 0.0  # meacon: replay delay
+    time_offset_s: float = 0.0  # time: the receiver clock error at onset
+    time_drift: float = 0.0  # time: its growth, s per s
     multi: Literal["transmitter", "per-victim"] = "transmitter"  # several victims: one fake position, or each its own
     consistent_velocity: bool = True  # spoofed velocity = the offset's rate
     spoof_eph_m: float = 0.0  # accuracy the counterfeit claims (0: none)
@@ -395,7 +397,8 @@ def _check_attacker(a: Attacker, here: str, names: set[str], ids: set[int], dura
     for fld, lo, hi in (("eirp_dbm", -100.0, 90.0), ("speed_m_s", 0.0, 1e3), ("accel_m_s2", 1e-6, 1e3),
                         ("delay_s", 0.0, 10.0), ("spoof_eph_m", 0.0, 1e4), ("spl_1m_db", 0.0, 200.0),
                         ("freq_hz", 0.0, 1e6), ("power_w", 0.0, 1e5), ("divergence_rad", 1e-9, 3.2),
-                        ("radius_m", 0.0, 1e4), ("tracker_sigma_m", 0.0, 1e4), ("swing_asymmetry", 0.0, 1.0)):
+                        ("radius_m", 0.0, 1e4), ("tracker_sigma_m", 0.0, 1e4), ("swing_asymmetry", 0.0, 1.0),
+                        ("time_offset_s", -1e5, 1e5), ("time_drift", -1.0, 1.0)):
         if not lo <= getattr(a, fld) <= hi:
             fail(f"{here}.{fld}", f"{getattr(a, fld)} is impossible here; must be in [{lo:g}, {hi:g}]")
     if a.kind == "gnss-spoof" and a.band != "gnss-l1":

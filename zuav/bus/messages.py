@@ -118,6 +118,7 @@ class GnssSample(Message):
     cn0_dbhz: list[float]
     jamming_indicator: int = 0  # 0-255 (u-blox jamInd)
     jamming_state: int = 0  # PX4 SensorGps: 0 unknown, 1 ok, 2 warning, 3 critical
+    time_s: float = 0.0  # the receiver's time of the fix (a time-only spoofer shifts it)
 
 
 class BaroSample(Message):
@@ -241,6 +242,7 @@ class RfEmission(Message):
     spoof_pos_enu: Offset = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
     spoof_vel_enu: Speed3 = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
     spoof_eph_m: Annotated[float, msgspec.Meta(ge=0.0, le=1e4)] = 0.0  # claimed accuracy (0: none)
+    spoof_time_offset_s: Annotated[float, msgspec.Meta(ge=-1e6, le=1e6)] = 0.0  # receiver clock error it encodes
     victims: Annotated[list[VehicleId], msgspec.Meta(max_length=255)] = []  # per-victim offsets (idealised)
     victim_pos_offsets: Annotated[list[Offset], msgspec.Meta(max_length=255)] = []
     victim_vel_offsets: Annotated[list[Speed3], msgspec.Meta(max_length=255)] = []

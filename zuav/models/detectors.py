@@ -17,6 +17,8 @@ crosses its threshold; the run's metrics report the first alarm per detector.
 * ``gnss_imu``: GNSS velocity against the IMU: between fusions the filter's velocity is the IMU's dead
   reckoning, so the horizontal GNSS velocity innovation is their disagreement; its mean over W epochs
   beyond z·sqrt(S/W) (a mean-shift test; the NIS looks at energy, CUSUM at accumulation).
+* ``gnss_time``: the receiver's time against the vehicle's own clock: a jump of more than 1 ms between
+  fixes, or a drift of more than 0.1 s from the first fix.
 * ``gnss_flow``: GNSS velocity against optical flow: flow × distance is the body-frame horizontal
   velocity; its running mean difference from the GNSS velocity (in the body frame) beyond a bound.
 
@@ -31,7 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2
 
-DETECTORS = ("ekf_gate", "ekf_reset", "nis_window", "cusum", "cn0", "jamming", "imu_vote", "gnss_imu", "gnss_flow")
+DETECTORS = ("ekf_gate", "ekf_reset", "nis_window", "cusum", "cn0", "jamming", "imu_vote", "gnss_imu", "gnss_flow",
+             "gnss_time")
 
 
 @dataclass(frozen=True)
@@ -46,6 +49,8 @@ class DetectorParams:
     gnss_flow_tau_s: float = 2.0  # [D] running mean of the GNSS-flow velocity difference
     gnss_flow_bound_m_s: float = 0.3  # [D] ~6x the GNSS velocity accuracy plus flow noise x 2 m, averaged
     gnss_fresh_s: float = 0.3  # a GNSS velocity older than this is not compared with flow
+    time_jump_s: float = 1e-3  # [D] GNSS time against the local clock between fixes (a TCXO drifts ~1e-6 s/s)
+    time_drift_s: float = 0.1  # [D] ... and since the first fix
 
 
 class Detectors:
@@ -71,6 +76,8 @@ class Detectors:
         self._gnss_vel = np.zeros((n, 3))  # the last GNSS velocity (ENU) and when it came
         self._gnss_t = np.full(n, -np.inf)
         self.flow_residual = np.zeros((n, 2))  # running mean of flow-implied minus GNSS body velocity
+        self._clock = np.full(n, np.nan)  # GNSS time minus local time: at the last fix and the first
+        self._clock0 = np.full(n, np.nan)
         self.new_alarms: list[tuple[int, str, str]] = []  # (vehicle index, detector, detail) since last read
 
     def alarm(self, mask: np.ndarray, name: str, t: float, detail) -> None:
@@ -116,6 +123,13 @@ class Detectors:
             self._alarm(fix.present & (-drop >= p.cn0_rise_db), "cn0", t,
                         lambda i: f"mean C/N0 {mean[i]:.1f} dB-Hz, {-drop[i]:.1f} dB above open sky")
             self._alarm(fix.present & (fix.jamming_state >= 3), "jamming", t, "receiver jamming state critical")
+            d = np.where(fresh, fix.time_s - t, np.nan)
+            self._clock0 = np.where(np.isnan(self._clock0), d, self._clock0)
+            jump, drift = np.abs(d - self._clock), np.abs(d - self._clock0)
+            with np.errstate(invalid="ignore"):
+                odd = fresh & ((jump > p.time_jump_s) | (drift > p.time_drift_s))
+            self._alarm(odd, "gnss_time", t, lambda i: f"GNSS time {d[i]:+.4f} s off the local clock")
+            self._clock = np.where(fresh, d, self._clock)
         if not live.any():
             return
         innov, var = ekf.innov[:, 0:6], np.maximum(ekf.innov_var[:, 0:6], 1e-12)

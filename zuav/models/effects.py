@@ -79,6 +79,7 @@ class Effects:
     gnss_spoof_pos_enu: np.ndarray  # (N, 3) m, the position one transmitter's counterfeit encodes
     gnss_spoof_vel_enu: np.ndarray  # (N, 3) m/s
     gnss_spoof_eph_m: np.ndarray  # (N,) accuracy the counterfeit reports; 0: the receiver's own
+    gnss_spoof_time_offset_s: np.ndarray  # (N,) receiver clock error the counterfeit encodes
     imu_acoustic_spl_db: np.ndarray  # (N,) sound pressure level at the IMU, dB re 20 uPa; -inf: none
     imu_acoustic_freq_hz: np.ndarray  # (N,) its frequency
     imu_acoustic_keying: np.ndarray  # (N,) negative half-cycles relative to positive (1: a plain tone)
@@ -110,6 +111,7 @@ class Effects:
             gnss_spoof_pos_enu=np.zeros((n, 3)),
             gnss_spoof_vel_enu=np.zeros((n, 3)),
             gnss_spoof_eph_m=np.zeros(n),
+            gnss_spoof_time_offset_s=np.zeros(n),
             imu_acoustic_spl_db=np.full(n, NO_POWER_DBM),
             imu_acoustic_freq_hz=np.zeros(n),
             imu_acoustic_keying=np.ones(n),
@@ -143,7 +145,7 @@ class Effects:
         return Effects(idx.size, self.gnss_jam_power_dbm[idx], self.gnss_spoof_power_dbm[idx],
                        self.gnss_spoof_pos_offset_enu[idx], self.gnss_spoof_vel_offset_enu[idx],
                        self.gnss_spoof_absolute[idx], self.gnss_spoof_pos_enu[idx], self.gnss_spoof_vel_enu[idx],
-                       self.gnss_spoof_eph_m[idx], self.imu_acoustic_spl_db[idx], self.imu_acoustic_freq_hz[idx],
+                       self.gnss_spoof_eph_m[idx], self.gnss_spoof_time_offset_s[idx], self.imu_acoustic_spl_db[idx], self.imu_acoustic_freq_hz[idx],
                        self.imu_acoustic_keying[idx],
                        self.flow_laser_irradiance_w_m2[idx], self.flow_pattern_vel_enu[idx], faults,
                        [(name, kind, reached[idx]) for name, kind, reached in self.sources])

@@ -62,6 +62,7 @@ class Emission:
     spoof_pos_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)
     spoof_vel_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)
     spoof_eph_m: float = 0.0  # accuracy the counterfeit reports (0: what the receiver computes)
+    spoof_time_offset_s: float = 0.0  # the receiver's clock error the counterfeit encodes (time-only spoofing)
     victims: tuple[int, ...] = ()
     victim_pos_offsets: tuple[tuple[float, float, float], ...] = ()
     victim_vel_offsets: tuple[tuple[float, float, float], ...] = ()
@@ -197,6 +198,7 @@ def effects_at(emissions: list[Emission], pos_enu: np.ndarray, base: Effects | N
                 eff.gnss_spoof_pos_enu[stronger] = e.spoof_pos_enu
                 eff.gnss_spoof_vel_enu[stronger] = e.spoof_vel_enu
                 eff.gnss_spoof_eph_m[stronger] = e.spoof_eph_m
+                eff.gnss_spoof_time_offset_s[stronger] = e.spoof_time_offset_s
                 reached = stronger & (p - GPS_L1_CA_MIN_POWER_DBM >= SPOOF_CAPTURE_RATIO_DB)
         elif e.medium == "acoustic":
             spl = spl_at(e, pos_enu)

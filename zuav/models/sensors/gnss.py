@@ -121,6 +121,7 @@ class GnssFix:
     spoofed: np.ndarray  # (N,) tracking the counterfeit signal (truth for the referee; not a receiver flag)
     jamming_indicator: np.ndarray  # (N,) 0-255, u-blox-like: C/N0 lost to in-band interference
     jamming_state: np.ndarray  # (N,) PX4 SensorGps JAMMING_STATE_*: 1 ok, 2 warning, 3 critical
+    time_s: np.ndarray  # (N,) the receiver's time of the fix (sim time; off by a counterfeit's clock offset)
 
 
 class GnssReceiver:
@@ -221,4 +222,6 @@ class GnssReceiver:
             spoofed=spoofed,
             jamming_indicator=np.clip(np.round(jam_db * JAM_INDICATOR_PER_DB), 0, 255).astype(np.int64),
             jamming_state=np.where(jam_db >= JAM_CRITICAL_DB, 3, np.where(jam_db >= JAM_WARNING_DB, 2, 1)),
+            time_s=truth.t + (np.where(spoofed, effects.gnss_spoof_time_offset_s, 0.0) if effects.gnss_spoofed
+                              else np.zeros(n)),
         )
