@@ -416,3 +416,59 @@ def test_time_only_spoofing_shifts_the_receivers_clock_and_the_time_check_sees_i
     v = run_batch(scn, None, progress=False, quiet=True)["vehicles"][0]
     assert _alarm(v, "gnss_time") == pytest.approx(20.1, abs=0.1)
     assert v["final_deviation_m"] < 0.5  # the position is true: only the clock moved
+
+
+def test_a_user_switches_a_live_attacker_on_and_off_with_zuav_attack(tmp_path):
+    """A real world; `zuav attack jam on`, then `off`, from another process while it runs."""
+    import os
+    import re
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    from conftest import stop_orchestrator, wait_for_recording
+    from procs import ProcessTree, small_scenario, unique_world
+
+    world = unique_world("userjam")
+    path = tmp_path / "u.toml"
+    small_scenario(path, world, vehicles=1, duration=200.0)
+    path.write_text(path.read_text() + '[[attackers]]\nid = "jam"\nkind = "jammer"\npos = [5.0, 0.0, 0.0]\n'
+                                       'eirp_dbm = -50.0\n[attackers.activation]\nuser = true\n')
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "zuav.cli", "run", str(path), "--out", str(out), "--no-progress"],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         env=os.environ | {"PYTHONUNBUFFERED": "1"})
+    p.tree = ProcessTree(p.pid)
+    lines: list[str] = []
+    threading.Thread(target=lambda: [lines.append(x) for x in p.stdout], daemon=True).start()
+
+    def attack(attacker: str, state: str) -> subprocess.CompletedProcess:
+        ep = next(m.group(1) for x in lines if (m := re.search(r"listening on (tcp/\S+)", x)))
+        return subprocess.run([sys.executable, "-m", "zuav.cli", "attack", attacker, state, "--world", world,
+                               "--connect", ep, "--timeout", "3"], capture_output=True, text=True, timeout=60)
+
+    try:
+        wait_for_recording(out, 100_000)
+        assert attack("jam", "on").returncode == 0
+        wait_for_recording(out, (out / "run.mcap").stat().st_size + 200_000)  # the world steps on, jammed
+        assert attack("jam", "off").returncode == 0
+        missing = attack("nobody", "on")
+        assert missing.returncode == 1 and "no attacker 'nobody'" in missing.stderr
+        rc = p.wait(300)
+    finally:
+        stop_orchestrator(p)
+    assert rc in (0, 1), "".join(lines)
+    summary = json.loads((out / "summary.json").read_text())
+    (jammed,) = summary["vehicles"][0]["attacks"]
+    assert jammed["attacker"] == "jam" and 0.0 < jammed["start_s"] < jammed["end_s"] < 200.0
+    events = [json.loads(x) for x in _recorded_events(out / "run.mcap")]
+    assert [e["kind"] for e in events if e["source"] == "jammer/jam"] == ["attack_start", "attack_end"]
+    assert p.survivors == []
+
+
+def _recorded_events(path: Path) -> list[str]:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return [m.data.decode() for _, c, m in make_reader(f).iter_messages() if "/event/" in c.topic]

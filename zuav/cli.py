@@ -122,24 +122,29 @@ def cmd_attack(args: argparse.Namespace) -> int:
     """Switch a user-controlled attacker on or off (it applies the switch at its next step)."""
     import time
 
+    import zenoh
+
     from zuav.bus import codec, keys
     from zuav.bus.messages import AttackControl
+    from zuav.bus.tools import status
 
     session = session_of(args)
     try:
-        msg = AttackControl(enabled=args.state == "on")
+        names = {f"attacker/{args.id}", f"jammer/{args.id}"}
+        deadline = time.monotonic() + args.timeout
+        while not names & set(status(session, args.world, 1.0)):  # its liveliness token: it is there
+            if time.monotonic() > deadline:
+                print(f"zuav: error: no attacker {args.id!r} in world {args.world}", file=sys.stderr)
+                return EXIT_NOTHING_THERE
         key = keys.attack_control(args.world, args.id)
-        import zenoh
-
         pub = session.declare_publisher(key, encoding=zenoh.Encoding(codec.encoding_of(AttackControl)),
                                         congestion_control=zenoh.CongestionControl.BLOCK)
-        deadline = time.monotonic() + args.timeout
-        while not pub.matching_status.matching:  # the one sample must find the attacker's subscriber
+        while not pub.matching_status.matching:  # the route to its subscriber
             if time.monotonic() > deadline:
-                print(f"zuav: error: no attacker listens on {key}", file=sys.stderr)
+                print(f"zuav: error: attacker {args.id!r} does not listen on {key}", file=sys.stderr)
                 return EXIT_NOTHING_THERE
             time.sleep(0.05)
-        pub.put(codec.encode(msg))
+        pub.put(codec.encode(AttackControl(enabled=args.state == "on")))
         print(f"{key}: {args.state}")
     finally:
         session.close()
