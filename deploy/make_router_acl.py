@@ -2,7 +2,7 @@
 """Write a mutual-TLS router config whose access control gives every role only what it needs.
 
     python deploy/make_router_acl.py OUT.json5 --certs DIR [--listen tls/localhost:7470]
-                                     [--uavs 1 2 3 4] [--emitters j1 ...]
+                                     [--uavs 1 2 3 4] [--emitters j1 ...] [--attackers spoofer:attacker jam:jammer]
 
 One identity per certificate common name (make them with ``deploy/make-certs.sh DIR clock operator
 observer recorder uav-1 ... emitter-j1 ...``):
@@ -11,8 +11,10 @@ observer recorder uav-1 ... emitter-j1 ...``):
 * ``uav-<id>``  publishes only its own keys (``uav/<id>/**``, its events) and the open air (``air/**``);
                 serves its own step and state queryables; hears its commands, the air and the ticks.
 * ``emitter-<id>`` publishes ``air/**`` and its events; serves its own step and state queryables.
+* ``attacker-<id>`` (an ``attacker`` or ``jammer`` agent) publishes ``air/**`` and its events; hears the
+                vehicles' truth (its tracker) and its own ``attack/<id>/control``; its own queryables.
 * ``recorder``  watches everything and takes part in lockstep (its own step queryable).
-* ``operator``  watches everything and may command any vehicle (``uav/*/cmd``).
+* ``operator``  watches everything, may command any vehicle (``uav/*/cmd``) and switch attackers.
 * ``observer``  watches everything and may ask agents their state; nothing else (no step query, no put).
 
 Zenoh's rules match by *inclusion* of the message's key; a put needs ingress on the sender's subject and
@@ -56,7 +58,7 @@ def watcher(prefix: str) -> list[dict]:
     ]
 
 
-def acl(uavs: list[str], emitters: list[str]) -> dict:
+def acl(uavs: list[str], emitters: list[str], attackers: list[tuple[str, str]] = ()) -> dict:
     roles: dict[str, list[dict]] = {
         "clock": [
             rule("clock-step", ["query"], ["ingress"], ["zuav/*/step/**"]),
@@ -67,7 +69,8 @@ def acl(uavs: list[str], emitters: list[str]) -> dict:
             rule("clock-liverx", ["liveliness_token"], ["egress"], ["zuav/*/alive/**"]),
         ],
         "recorder": watcher("recorder") + lockstep_agent("recorder", "recorder", "0"),
-        "operator": watcher("operator") + [rule("operator-cmd", ["put"], ["ingress"], ["zuav/*/uav/*/cmd"])],
+        "operator": watcher("operator") + [rule("operator-cmd", ["put"], ["ingress"],
+                                                ["zuav/*/uav/*/cmd", "zuav/*/attack/*/control"])],
         "observer": watcher("observer"),
     }
     for vid in uavs:
@@ -84,6 +87,14 @@ def acl(uavs: list[str], emitters: list[str]) -> dict:
         roles[p] = lockstep_agent(p, "emitter", eid) + [
             rule(f"{p}-pub", ["put"], ["ingress"], ["zuav/*/air/**", f"zuav/*/event/emitter/{eid}"]),
         ]
+    for aid, kind in attackers:
+        p = f"attacker-{aid}"
+        heard = ["zuav/*/uav/*/truth", f"zuav/*/attack/{aid}/control"]
+        roles[p] = lockstep_agent(p, kind, aid) + [
+            rule(f"{p}-pub", ["put"], ["ingress"], ["zuav/*/air/**", f"zuav/*/event/{kind}/{aid}"]),
+            rule(f"{p}-sub", ["declare_subscriber"], ["ingress"], heard),
+            rule(f"{p}-rx", ["put"], ["egress"], heard),
+        ]
     return {
         "enabled": True,
         "default_permission": "deny",
@@ -94,7 +105,8 @@ def acl(uavs: list[str], emitters: list[str]) -> dict:
     }
 
 
-def router_config(certs: Path, listen: str, uavs: list[str], emitters: list[str]) -> dict:
+def router_config(certs: Path, listen: str, uavs: list[str], emitters: list[str],
+                  attackers: list[tuple[str, str]] = ()) -> dict:
     return {
         "mode": "router",
         "listen": {"endpoints": [listen]},
@@ -105,7 +117,7 @@ def router_config(certs: Path, listen: str, uavs: list[str], emitters: list[str]
             "listen_private_key": str(certs / "router.key"),
             "enable_mtls": True,
         }}},
-        "access_control": acl(uavs, emitters),
+        "access_control": acl(uavs, emitters, attackers),
     }
 
 
@@ -116,8 +128,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--listen", default="tls/localhost:7470")
     ap.add_argument("--uavs", nargs="*", default=["1", "2", "3", "4"])
     ap.add_argument("--emitters", nargs="*", default=[])
+    ap.add_argument("--attackers", nargs="*", default=[], metavar="ID:KIND",
+                    help="attacker agents and their kind (attacker or jammer), e.g. spoofer:attacker jam:jammer")
     a = ap.parse_args(argv)
-    conf = router_config(Path(a.certs).resolve(), a.listen, a.uavs, a.emitters)
+    attackers = []
+    for item in a.attackers:
+        aid, _, kind = item.partition(":")
+        if kind not in ("attacker", "jammer"):
+            ap.error(f"--attackers {item!r}: expected ID:attacker or ID:jammer")
+        attackers.append((aid, kind))
+    conf = router_config(Path(a.certs).resolve(), a.listen, a.uavs, a.emitters, attackers)
     Path(a.out).write_text("// written by deploy/make_router_acl.py; one subject per certificate common name\n"
                            + json.dumps(conf, indent=2) + "\n")
     return 0

@@ -14,7 +14,7 @@ from procs import unique_world
 from zuav.bus.session import free_tcp_port, wait_for_tcp
 
 DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
-ROLES = ["clock", "operator", "observer", "recorder", "uav-1", "uav-2"]
+ROLES = ["clock", "operator", "observer", "recorder", "uav-1", "uav-2", "attacker-j1", "attacker-j2"]
 
 # one process per identity performs a list of bus operations, then reports what it got back
 ACT = r"""
@@ -54,7 +54,8 @@ def roles(tmp_path, procs):
     port = free_tcp_port()
     router_conf = tmp_path / "router.json5"
     subprocess.run([sys.executable, str(DEPLOY / "make_router_acl.py"), str(router_conf), "--certs", str(certs),
-                    "--listen", f"tls/localhost:{port}", "--uavs", "1", "2"], check=True)
+                    "--listen", f"tls/localhost:{port}", "--uavs", "1", "2", "--attackers", "j1:jammer", "j2:jammer"],
+                   check=True)
     procs.start("router", "router", "--config", str(router_conf))
     assert wait_for_tcp("127.0.0.1", port, 20)
     return {cn: client_config(tmp_path, certs, port, cn) for cn in ROLES}
@@ -71,13 +72,16 @@ def test_every_role_may_do_what_it_needs_and_nothing_else(procs, roles, tmp_path
     world = unique_world("roles")
     scn = tmp_path / "s.toml"
     parked = "start = [{x}, 0.0, 0.0]\ntakeoff_time_s = 1e9\n"
+    switched = '[[attackers]]\nid = "{j}"\nkind = "jammer"\neirp_dbm = -90.0\n[attackers.activation]\nuser = true\n'
     scn.write_text(f'name = "{world}"\nduration_s = 6.0\n[[vehicles]]\nid = 1\n' + parked.format(x=0.0)
-                   + "[[vehicles]]\nid = 2\n" + parked.format(x=5.0))
+                   + "[[vehicles]]\nid = 2\n" + parked.format(x=5.0) + switched.format(j="j1") + switched.format(j="j2"))
     uavs = [procs.start(f"uav/{i}", "uav", "--id", str(i), "--scenario", str(scn), "--config", roles[f"uav-{i}"])
             for i in (1, 2)]
     rec = procs.start("recorder", "record", "--scenario", str(scn), "--out", str(tmp_path / "r.mcap"),
                       "--config", roles["recorder"])
-    for a in (*uavs, rec):
+    jammers = [procs.start(f"jammer/{j}", "jammer", "--id", j, "--scenario", str(scn), "--config", roles[f"attacker-{j}"])
+               for j in ("j1", "j2")]
+    for a in (*uavs, *jammers, rec):
         assert a.wait_for_line("joined world" if a is not rec else "recording world", 30), a.output
     echo = procs.start("echo", "echo", f"zuav/{world}/**", "--config", roles["observer"])
     # observer: sees who is there, and what state they are in
@@ -96,8 +100,11 @@ def test_every_role_may_do_what_it_needs_and_nothing_else(procs, roles, tmp_path
                      "pos_enu": [0.0, 0.0, 0.0], "eirp_dbm": -100.0, "center_hz": 1575.42e6, "bandwidth_hz": 2.046e6})
     act(roles["uav-1"], [["put", f"{k}/uav/1/cmd", takeoff, cmd], ["put", f"{k}/uav/2/truth", "forged", "text/plain"],
                          ["put", f"{k}/air/rf/from-uav-1", rf, "application/json;zuav.RfEmission"]])
-    # operator: may command
-    act(roles["operator"], [["put", f"{k}/uav/2/cmd", takeoff, cmd]])
+    # operator: may command and switch attackers; an observer may not switch them
+    on = json.dumps({"enabled": True})
+    act(roles["operator"], [["put", f"{k}/uav/2/cmd", takeoff, cmd],
+                            ["put", f"{k}/attack/j1/control", on, "application/json;zuav.AttackControl"]])
+    act(roles["observer"], [["put", f"{k}/attack/j2/control", on, "application/json;zuav.AttackControl"]])
     deadline = time.monotonic() + 10
     while not any("air/rf/from-uav-1" in x for x in echo.lines) and time.monotonic() < deadline:
         time.sleep(0.1)
@@ -113,6 +120,11 @@ def test_every_role_may_do_what_it_needs_and_nothing_else(procs, roles, tmp_path
     assert '"armed":true' in two[-1]  # the operator's command flew uav/2
     assert any(f"{k}/air/rf/from-uav-1" in x for x in echo.lines)  # a UAV may use the open air
     assert not any(f"{k}/uav/2/truth" in x and "INVALID" in x for x in echo.lines)  # ... not another's keys
+    j1 = [x for x in echo.lines if f"{k}/air/rf/j1" in x]
+    j2 = [x for x in echo.lines if f"{k}/air/rf/j2" in x]
+    assert len(j1) == len(j2) == 150  # both jammers took part in lockstep under their identities
+    assert all('"active":true' in x for x in j1)  # the operator switched j1 on
+    assert all('"active":false' in x for x in j2)  # the observer could not switch j2
     assert rec.stop() == 0
     from mcap.reader import make_reader
 
