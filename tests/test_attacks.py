@@ -146,8 +146,8 @@ def test_acoustic_injection_at_resonance_downs_the_drone_and_off_resonance_does_
     summary, series = _run("imu-acoustic", tmp_path)
     by_id = {v["id"]: v for v in summary["vehicles"]}
     hit, spared = by_id[1], by_id[2]
-    assert [a["attacker"] for a in hit["attacks"]] == ["resonant"]
-    assert [a["attacker"] for a in spared["attacks"]] == ["detuned"]
+    assert {a["attacker"] for a in hit["attacks"]} == {"resonant"}  # each drone reached by its own speaker only
+    assert {a["attacker"] for a in spared["attacks"]} == {"detuned"}
     t = series["t"]
     att_err = np.degrees(np.abs(series["truth_euler"][:, :, 0:2] - series["est_euler"][:, :, 0:2])).max(axis=2)
     assert att_err[t >= 20.0, 0].max() > 30.0 and att_err[t >= 20.0, 1].max() < 3.0

@@ -150,23 +150,24 @@ def test_sound_at_the_gyros_resonance_injects_an_aliased_tone_and_off_resonance_
     p = ImuParams()
     st = hovering(seconds=6.0)
     tone = Emission("s", "acoustic", "tone", tuple(st.state[0, 0:3] + [0.1, 0.0, 0.0]), spl_1m_db=120.0,
-                    freq_hz=p.gyro_resonance_hz + 3.0)
+                    freq_hz=p.gyro_resonance_hz[2] + 3.0)  # the z axis's resonance
     eff = effects_at([tone], st.state[:, 0:3])
     assert eff.imu_acoustic_spl_db[0] == pytest.approx(120.0)  # within 1 m: no spreading loss
     f_alias = aliased_hz(eff.imu_acoustic_freq_hz, p.internal_sample_hz)[0]
     amp = acoustic_gyro_amplitude(p, eff.imu_acoustic_spl_db, eff.imu_acoustic_freq_hz)[0]
-    assert amp > 1.0 and 0.0 < f_alias < p.internal_sample_hz / 2
+    assert amp[2] > 1.0 and 0.0 < f_alias < p.internal_sample_hz / 2
+    assert amp[0] < 0.02 * amp[2] and amp[1] < 0.04 * amp[2]  # x, y resonate 6 and 3 kHz higher
     gyro = []
     for _ in range(500):
         st.step(eff)
-        gyro.append(st.readings["imu"].gyro[0, 0] - st.imu.gyro_bias[0, 0] - st.mean_rates[0, 0])
+        gyro.append(st.readings["imu"].gyro[0, 2] - st.imu.gyro_bias[0, 2] - st.mean_rates[0, 2])
     spectrum = np.abs(np.fft.rfft(np.array(gyro) - np.mean(gyro)))
     freqs = np.fft.rfftfreq(len(gyro), st.dt)
     # the tone the IMU's sampling produced, seen again at the stack's 250 Hz
     assert freqs[np.argmax(spectrum)] == pytest.approx(aliased_hz(f_alias, 1 / st.dt), abs=1.0)
     far = effects_at([Emission("s", "acoustic", "tone", tone.pos_enu, spl_1m_db=120.0, freq_hz=5000.0)],
                      st.state[:, 0:3])
-    assert acoustic_gyro_amplitude(p, far.imu_acoustic_spl_db, far.imu_acoustic_freq_hz)[0] < 0.05
+    assert acoustic_gyro_amplitude(p, far.imu_acoustic_spl_db, far.imu_acoustic_freq_hz)[0].max() < 0.05
 
 
 def test_a_moving_ground_pattern_biases_optical_flow_and_a_laser_dazzles_it():
@@ -318,9 +319,9 @@ def test_switching_and_side_swing_keying_bias_the_gyro_by_the_kept_half_cycles(k
     p = ImuParams()
     st = hovering(seconds=6.0)
     tone = Emission("s", "acoustic", "tone", tuple(st.state[0, 0:3] + [0.1, 0.0, 0.0]), spl_1m_db=110.0,
-                    freq_hz=p.gyro_resonance_hz + 3.0, keying=keying)
+                    freq_hz=p.gyro_resonance_hz[0] + 3.0, keying=keying)  # the x axis's resonance
     eff = effects_at([tone], st.state[:, 0:3])
-    amp = acoustic_gyro_amplitude(p, eff.imu_acoustic_spl_db, eff.imu_acoustic_freq_hz)[0]
+    amp = acoustic_gyro_amplitude(p, eff.imu_acoustic_spl_db, eff.imu_acoustic_freq_hz)[0, 0]
     injected = []
     for _ in range(2000):
         st.step(eff)

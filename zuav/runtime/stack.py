@@ -64,7 +64,7 @@ def _imu2(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
     if not any(v.redundant_imu for v in scn.vehicles):
         return None
     p = ImuParams.ideal() if scn.sensors.ideal else ImuParams()
-    p = dataclasses.replace(p, gyro_resonance_hz=SECOND_IMU_RESONANCE_HZ)
+    p = dataclasses.replace(p, gyro_resonance_hz=(SECOND_IMU_RESONANCE_HZ,) * 3)
     return Imu(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_IMU2, 12), nz.turn_on_draw(scn.seed, ids, nz.STREAM_IMU2_TURN_ON, 6),
                _fault_state(scn, ids, "imu2"), name="imu2")
 

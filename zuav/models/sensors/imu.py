@@ -8,7 +8,7 @@ datasheet (PX4-SITL_gazebo gazebo_imu_plugin.h, kDefaultAdis*).
 Acoustic injection (Son et al., USENIX Security 2015): sound near a MEMS gyroscope's drive resonance
 moves its proof mass; the sensor's sampling aliases the tone to a low frequency |f - k f_s| that the
 flight controller sees as a rotation. The response falls off with detuning as a second-order
-resonance of the given bandwidth.
+resonance of the given bandwidth around each axis's own resonance (a tone hits mostly one axis).
 """
 
 from __future__ import annotations
@@ -51,7 +51,9 @@ class ImuParams:
     gyro_range: float = 1000.0 / 180.0 * math.pi  # rad/s, ADIS16448 datasheet (+-1000 deg/s)
     accel_range: float = 18.0 * 9.80665  # m/s^2, ADIS16448 datasheet (+-18 g)
     # acoustic response of the gyro
-    gyro_resonance_hz: float = 27.0e3  # drive-mode resonance, InvenSense MPU-6000 datasheet (Z axis, typ. 27 kHz)
+    # drive-mode resonance per axis x, y, z: InvenSense MPU-6000/6050 datasheet "gyroscope mechanical
+    # frequencies", typ. 33 / 30 / 27 kHz (../shared/reference/attacks-remoteid.md §2.1)
+    gyro_resonance_hz: tuple[float, float, float] = (33.0e3, 30.0e3, 27.0e3)
     gyro_resonance_bandwidth_hz: float = 200.0  # [D] -3 dB width; Son et al. found resonances by scanning in ~100 Hz steps
     gyro_acoustic_rad_s_per_pa: float = 0.08  # [D] at resonance: Son et al. report a resonant output std "dozens of
     #   times" the normal one (~0.014 rad/s here) at ~110 dB SPL (6.3 Pa), i.e. ~0.5 rad/s
@@ -71,10 +73,12 @@ P_REF_PA = 20e-6  # reference sound pressure of dB SPL (ISO 1683)
 
 
 def acoustic_gyro_amplitude(p: ImuParams, spl_db: np.ndarray, freq_hz: np.ndarray) -> np.ndarray:
-    """Amplitude [rad/s] of the gyro tone injected by sound of spl_db at freq_hz."""
+    """Amplitude [rad/s] per gyro axis (N, 3) of the tone injected by sound of spl_db at freq_hz (N,):
+    a Lorentzian around each axis's resonance."""
     pressure = P_REF_PA * 10.0 ** (np.asarray(spl_db, float) / 20.0)
-    detune = 2.0 * (np.asarray(freq_hz, float) - p.gyro_resonance_hz) / p.gyro_resonance_bandwidth_hz
-    return p.gyro_acoustic_rad_s_per_pa * pressure / np.sqrt(1.0 + detune ** 2)
+    res = np.asarray(p.gyro_resonance_hz, float)
+    detune = 2.0 * (np.asarray(freq_hz, float)[..., None] - res) / p.gyro_resonance_bandwidth_hz
+    return p.gyro_acoustic_rad_s_per_pa * pressure[..., None] / np.sqrt(1.0 + detune ** 2)
 
 
 def aliased_hz(freq_hz: np.ndarray, sample_hz: float) -> np.ndarray:
@@ -119,9 +123,10 @@ class Imu:
         if effects.acoustic:
             p = self.params
             amp = acoustic_gyro_amplitude(p, effects.imu_acoustic_spl_db, effects.imu_acoustic_freq_hz)
-            tone = amp * np.sin(2.0 * np.pi * aliased_hz(effects.imu_acoustic_freq_hz, p.internal_sample_hz) * truth.t)
-            tone = np.where(tone < 0.0, tone * effects.imu_acoustic_keying, tone)  # switching / side-swing
-            gyro = np.clip(gyro + tone[:, None], -p.gyro_range, p.gyro_range)
+            phase = np.sin(2.0 * np.pi * aliased_hz(effects.imu_acoustic_freq_hz, p.internal_sample_hz) * truth.t)
+            tone = amp * phase[:, None]
+            tone = np.where(tone < 0.0, tone * effects.imu_acoustic_keying[:, None], tone)  # switching / side-swing
+            gyro = np.clip(gyro + tone, -p.gyro_range, p.gyro_range)
         fault = effects.fault(self.name)
         if fault is not None or self.faults.tracking:
             values, present = self.faults.apply(fault, np.concatenate([gyro, accel], axis=1), present)
