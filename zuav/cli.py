@@ -151,6 +151,42 @@ def cmd_attack(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_rid(args: argparse.Namespace) -> int:
+    """zuav rid decode HEX... | zuav rid encode (JSON objects on stdin, one per line)."""
+    import json
+
+    from zuav.remoteid.codec import RidError, decode, encode
+
+    if args.action == "decode":
+        frames = args.hex or [line.strip() for line in sys.stdin if line.strip()]
+        for i, text in enumerate(frames):
+            try:
+                raw = bytes.fromhex(text.replace(":", "").replace(" ", ""))
+            except ValueError:
+                print(f"zuav: error: frame {i + 1}: {text[:40]!r} is not hex", file=sys.stderr)
+                return EXIT_USAGE
+            try:
+                print(json.dumps(decode(raw)))
+            except RidError as e:
+                print(f"zuav: error: frame {i + 1}: {e}", file=sys.stderr)
+                return EXIT_USAGE
+        return EXIT_OK
+    for n, line in enumerate(sys.stdin, 1):
+        if not line.strip():
+            continue
+        try:
+            msg = json.loads(line)
+        except ValueError as e:
+            print(f"zuav: error: line {n}: not JSON ({e})", file=sys.stderr)
+            return EXIT_USAGE
+        try:
+            print(encode(msg).hex())
+        except RidError as e:
+            print(f"zuav: error: line {n}: {e}", file=sys.stderr)
+            return EXIT_USAGE
+    return EXIT_OK
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from zuav.report import report
 
@@ -241,6 +277,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=5.0, help="how long to wait for the attacker")
     bus(p)
     p.set_defaults(func=cmd_attack)
+
+    p = sub.add_parser("rid", help="Remote ID (ASTM F3411-22a): decode frames to JSON, or encode JSON to frames")
+    p.add_argument("action", choices=("decode", "encode"),
+                   help="decode: HEX frames (arguments or stdin lines) to one JSON object per line; "
+                        "encode: JSON objects on stdin, one per line, to hex")
+    p.add_argument("hex", nargs="*", metavar="HEX")
+    p.set_defaults(func=cmd_rid)
 
     p = sub.add_parser("report", help="plots (PNG) and the attack metrics table of a finished run's directory")
     p.add_argument("dir", metavar="DIR", help="what zuav run --out wrote (batch or distributed)")

@@ -1,0 +1,220 @@
+"""Remote ID codec (issue 10, first part): ASTM F3411-22a messages against the reference encoder's
+published rules (../shared/reference/attacks-remoteid.md §6.2), round trips over every field's range,
+validation that names the field, a fuzzed decoder, and the `zuav rid` command line."""
+
+import json
+import struct
+import subprocess
+import sys
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from zuav.remoteid.codec import RidError, c_round, decode, encode
+
+LOCATION = {"MessageType": 1, "Status": 2, "Direction": 90.0, "SpeedHorizontal": 5.0, "SpeedVertical": 1.0,
+            "Latitude": 47.3977421, "Longitude": 8.5455939, "AltitudeBaro": 500.0, "AltitudeGeo": 510.5,
+            "HeightType": 0, "Height": 10.0, "HorizAccuracy": 10, "VertAccuracy": 4, "BaroAccuracy": 3,
+            "SpeedAccuracy": 2, "TSAccuracy": 1, "TimeStamp": 600.0}
+BASIC = {"MessageType": 0, "IDType": 1, "UAType": 2, "UASID": "1596F12345678"}
+SYSTEM = {"MessageType": 4, "OperatorLocationType": 0, "ClassificationType": 1, "OperatorLatitude": 47.39,
+          "OperatorLongitude": 8.54, "AreaCount": 1, "AreaRadius": 0, "AreaCeiling": -1000.0, "AreaFloor": -1000.0,
+          "CategoryEU": 1, "ClassEU": 1, "OperatorAltitudeGeo": 489.5, "Timestamp": 123456789}
+OPERATOR = {"MessageType": 5, "OperatorIdType": 0, "OperatorId": "FIN87astrdge12k8"}
+SELF = {"MessageType": 3, "DescType": 0, "Desc": "survey flight"}
+AUTH0 = {"MessageType": 2, "AuthType": 1, "DataPage": 0, "LastPageIndex": 1, "Length": 30, "Timestamp": 2000,
+         "AuthData": "00112233445566778899aabbccddeeff10"}
+
+
+def test_location_bytes_by_the_published_layout():
+    b = encode(LOCATION)
+    # byte 0: type 1, version 2; byte 1: status 2 in the high nibble, height type, E-W and multiplier bits 0
+    expected = bytes([0x12, 0x20, 90, 20, 2]) + struct.pack("<ii", 473977421, 85455939) \
+        + struct.pack("<HHH", 3000, 3021, 2020) + bytes([0x4A, 0x32]) + struct.pack("<H", 6000) + bytes([1, 0])
+    assert b == expected and len(b) == 25
+
+
+def test_every_message_type_is_25_bytes_with_its_header_and_decodes_back():
+    for msg in (BASIC, LOCATION, AUTH0, SELF, SYSTEM, OPERATOR):
+        raw = encode(msg)
+        assert len(raw) == 25 and raw[0] == (msg["MessageType"] << 4) | 2
+        back = decode(raw)
+        assert {k: back[k] for k in msg} == msg
+        assert encode(back) == raw
+
+
+def test_system_layout_v2_has_operator_altitude_and_timestamp():
+    raw = encode(SYSTEM)
+    assert raw[1] == (1 << 2) | 0  # classification EU in bits 2-4, take-off location in bits 0-1
+    assert struct.unpack("<ii", raw[2:10]) == (473900000, 85400000)
+    assert struct.unpack("<H", raw[18:20])[0] == int((489.5 + 1000) / 0.5) and struct.unpack("<I", raw[20:24])[0] == 123456789
+    assert raw[17] == 0x11 and raw[12] == 0  # category 1 | class 1; radius 0
+
+
+def test_pack_layout_and_content_rules():
+    raw = encode({"MessageType": 15, "Messages": [BASIC, LOCATION, SYSTEM, OPERATOR]})
+    assert raw[:3] == bytes([0xF2, 25, 4]) and len(raw) == 3 + 4 * 25
+    assert raw[3:28] == encode(BASIC) and raw[28:53] == encode(LOCATION)
+    assert [m["MessageType"] for m in decode(raw)["Messages"]] == [0, 1, 4, 5]
+    with pytest.raises(RidError, match="Messages: 2 Location messages"):
+        encode({"MessageType": 15, "Messages": [LOCATION, LOCATION]})
+    with pytest.raises(RidError, match=r"Messages\[1\].Latitude"):
+        encode({"MessageType": 15, "Messages": [BASIC, dict(LOCATION, Latitude=91.0)]})
+
+
+# -- the reference's arithmetic: C round (halves away from zero) where it rounds, casts where it truncates
+@pytest.mark.parametrize("field, value, raw_at, expected", [
+    ("Direction", 0.5, 2, 1),  # roundf: Python's round(0.5) would give 0
+    ("Direction", 2.5, 2, 3),  # ... and round(2.5) 2
+    ("Direction", 359.5, 2, 0),  # rounds to 360, which is north: 0
+    ("Direction", 180.0, 2, 0),  # 180 and beyond: minus 180, with the E-W bit
+    ("SpeedHorizontal", 0.125, 3, 1),  # 0.125 / 0.25 = 0.5 rounds up
+    ("SpeedHorizontal", 64.0, 3, 0),  # beyond 63.75 m/s: (64 - 63.75) / 0.75 = 0.33 -> 0 with the multiplier
+    ("SpeedVertical", -0.75, 4, -1),  # -1.5 truncated toward zero, not floored to -2
+    ("SpeedVertical", 1.9, 4, 3),  # 3.8 truncated
+])
+def test_rounding_and_truncation_as_the_reference(field, value, raw_at, expected):
+    raw = encode(dict(LOCATION, **{field: value}))
+    got = struct.unpack("<b", raw[raw_at:raw_at + 1])[0] if field == "SpeedVertical" else raw[raw_at]
+    assert got == expected
+
+
+def test_altitudes_truncate_latitudes_and_timestamps_round():
+    def alt(m):
+        return struct.unpack("<H", encode(dict(LOCATION, AltitudeBaro=m))[13:15])[0]
+
+    assert alt(-0.75) == 1998 and alt(12.7) == 2025 and alt(-1000.0) == 0  # (m + 1000) / 0.5, truncated
+    lat = struct.unpack("<i", encode(dict(LOCATION, Latitude=-12.34567885))[5:9])[0]
+    assert lat == c_round(-12.34567885 * 1e7) == -123456789  # away from zero at the half
+    ts = struct.unpack("<H", encode(dict(LOCATION, TimeStamp=0.25))[21:23])[0]
+    assert ts == 3  # roundf(2.5)
+    ew = encode(dict(LOCATION, Direction=270.0))
+    assert ew[2] == 90 and ew[1] & 0x02  # E-W bit set
+    assert decode(ew)["Direction"] == 270.0
+    assert c_round(0.5) == 1 and c_round(-0.5) == -1 and c_round(2.5) == 3 and c_round(0.49999999999999994) == 0
+
+
+def test_unknown_values():
+    raw = encode({"MessageType": 1})
+    d = decode(raw)
+    assert d["Direction"] == 361.0 and d["SpeedHorizontal"] == 255.0 and d["SpeedVertical"] == 63.0
+    assert d["AltitudeBaro"] == d["AltitudeGeo"] == d["Height"] == -1000.0 and d["TimeStamp"] == 0xFFFF
+    assert raw[2] == 181 and raw[1] & 0x03 == 0x03 and raw[3] == 255  # 361 = 181 + E-W; 255 with the multiplier
+
+
+# -- round trips over every field's range: decode(encode(x)) within one LSB --------------------------
+LSB = {"Direction": 1.0, "SpeedHorizontal": 0.75, "SpeedVertical": 0.5, "Latitude": 1e-7, "Longitude": 1e-7,
+       "AltitudeBaro": 0.5, "AltitudeGeo": 0.5, "Height": 0.5, "TimeStamp": 0.1}
+RANGES = {"Direction": (0.0, 359.0), "SpeedHorizontal": (0.0, 254.25), "SpeedVertical": (-62.0, 62.0),
+          "Latitude": (-90.0, 90.0), "Longitude": (-180.0, 180.0), "AltitudeBaro": (-1000.0, 31767.0),
+          "AltitudeGeo": (-1000.0, 31767.0), "Height": (-1000.0, 31767.0), "TimeStamp": (0.0, 3600.0)}
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.fixed_dictionaries({k: st.floats(lo, hi, allow_nan=False, width=32 if k not in ("Latitude", "Longitude") else 64)
+                              for k, (lo, hi) in RANGES.items()}))
+def test_location_round_trip_within_one_lsb(values):
+    raw = encode(dict(LOCATION, **values))
+    d = decode(raw)
+    for k, v in values.items():
+        assert abs(d[k] - v) <= LSB[k] * (1 + 1e-6), (k, v, d[k])
+    # decode -> encode gives the same bytes, but for the one speed both scales hold (mult 1, 0 -> 63.75)
+    assert encode(d) == raw or (raw[1] & 1 and raw[3] == 0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(lat=st.floats(-90, 90), lon=st.floats(-180, 180), radius=st.integers(0, 2550),
+       ceiling=st.floats(-1000, 31767, width=32), ts=st.integers(0, 2**32 - 1), count=st.integers(0, 65535))
+def test_system_round_trip_within_one_lsb(lat, lon, radius, ceiling, ts, count):
+    d = decode(encode(dict(SYSTEM, OperatorLatitude=lat, OperatorLongitude=lon, AreaRadius=radius, AreaCeiling=ceiling,
+                           Timestamp=ts, AreaCount=count)))
+    assert abs(d["OperatorLatitude"] - lat) <= 1e-7 and abs(d["OperatorLongitude"] - lon) <= 1e-7
+    assert 0 <= radius - d["AreaRadius"] < 10 and abs(d["AreaCeiling"] - ceiling) <= 0.5
+    assert d["Timestamp"] == ts and d["AreaCount"] == count
+
+
+@given(text=st.text(st.characters(min_codepoint=0x20, max_codepoint=0x7E), max_size=20),
+       id_type=st.integers(0, 4), ua_type=st.integers(0, 15))
+def test_basic_id_round_trip(text, id_type, ua_type):
+    d = decode(encode(dict(BASIC, UASID=text, IDType=id_type, UAType=ua_type)))
+    assert (d["UASID"], d["IDType"], d["UAType"]) == (text, id_type, ua_type)
+
+
+# -- validation names the field ---------------------------------------------------------------------
+@pytest.mark.parametrize("msg, field", [
+    (dict(LOCATION, Latitude=90.5), "Latitude"), (dict(LOCATION, Direction=400.0), "Direction"),
+    (dict(LOCATION, SpeedHorizontal=300.0), "SpeedHorizontal"), (dict(LOCATION, Status=9), "Status"),
+    (dict(LOCATION, HorizAccuracy=13), "HorizAccuracy"), (dict(LOCATION, TimeStamp=3600.5), "TimeStamp"),
+    (dict(LOCATION, AltitudeGeo=float("nan")), "AltitudeGeo"), (dict(BASIC, UASID="x" * 21), "UASID"),
+    (dict(BASIC, UASID="dröne"), "UASID"), (dict(BASIC, IDType=5), "IDType"), ({"MessageType": 7}, "MessageType"),
+    (dict(SYSTEM, AreaRadius=3000), "AreaRadius"), (dict(AUTH0, AuthData="00" * 18), "AuthData"),
+])
+def test_input_that_cannot_be_encoded_names_the_field(msg, field):
+    with pytest.raises(RidError) as e:
+        encode(msg)
+    assert e.value.field == field
+
+
+def _with(raw: bytes, at: int, value: int) -> bytes:
+    b = bytearray(raw)
+    b[at] = value
+    return bytes(b)
+
+
+@pytest.mark.parametrize("raw, field", [
+    (encode(LOCATION)[:24], "(length)"), (encode(LOCATION) + b"\0", "(length)"),
+    (_with(encode(LOCATION), 0, 0x62), "MessageType"), (_with(encode(LOCATION), 0, 0x11), "ProtoVersion"),
+    (_with(encode(LOCATION), 1, 0x70), "Status"), (_with(encode(LOCATION), 19, 0x4D), "HorizAccuracy"),
+    (_with(encode(LOCATION), 2, 200), "Direction"), (encode(LOCATION)[:5] + struct.pack("<i", 910_000_000)
+                                                    + encode(LOCATION)[9:], "Latitude"),
+    (_with(encode(BASIC), 5, 0xC3), "UASID"), (_with(encode(BASIC), 1, 0x72), "IDType"),
+    (bytes([0xF2, 24, 1]) + encode(BASIC), "SingleMessageSize"), (bytes([0xF2, 25, 2]) + encode(BASIC), "(length)"),
+    (bytes([0xF2, 25, 0]), "MsgPackSize"), (bytes([0xF2, 25, 1]) + _with(encode(LOCATION), 1, 0x70),
+                                             "Messages[0].Status"),
+])
+def test_an_invalid_frame_is_never_half_decoded_and_names_the_field(raw, field):
+    with pytest.raises(RidError) as e:
+        decode(raw)
+    assert e.value.field == field
+
+
+VALID = [encode(m) for m in (BASIC, LOCATION, AUTH0, SELF, SYSTEM, OPERATOR)] + [
+    encode({"MessageType": 15, "Messages": [BASIC, LOCATION, SYSTEM]})]
+
+
+@settings(max_examples=600, deadline=None)
+@given(st.one_of(st.binary(max_size=260),
+                 st.tuples(st.sampled_from(VALID), st.integers(0, 227), st.integers(0, 255)).map(
+                     lambda t: t[0][:t[1] % len(t[0])] + bytes([t[2]]) + t[0][t[1] % len(t[0]) + 1:]),
+                 st.tuples(st.sampled_from(VALID), st.integers(0, 300)).map(lambda t: t[0][:t[1]])))
+def test_fuzzed_frames_raise_only_the_codecs_error(raw):
+    try:
+        out = decode(raw)
+    except RidError:
+        return
+    assert isinstance(out, dict) and json.dumps(out)  # what decodes is a whole, printable message
+
+
+# -- the command line -------------------------------------------------------------------------------
+def _zuav(*args, stdin=""):
+    return subprocess.run([sys.executable, "-m", "zuav.cli", "rid", *args], input=stdin, capture_output=True,
+                          text=True, timeout=60)
+
+
+def test_zuav_rid_decode_and_encode_round_trip():
+    pack = encode({"MessageType": 15, "Messages": [BASIC, LOCATION]}).hex()
+    out = _zuav("decode", encode(SYSTEM).hex(), pack)
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(x) for x in out.stdout.splitlines()]
+    assert lines[0]["MessageType"] == 4 and lines[0]["OperatorLatitude"] == 47.39
+    assert lines[1]["MessageType"] == 15 and [m["UASID"] for m in lines[1]["Messages"][:1]] == ["1596F12345678"]
+    again = _zuav("encode", stdin="\n".join(json.dumps(x) for x in lines) + "\n")
+    assert again.returncode == 0 and again.stdout.split() == [encode(SYSTEM).hex(), pack]
+
+
+def test_zuav_rid_errors_name_the_line_and_field():
+    bad = _zuav("encode", stdin=json.dumps(BASIC) + "\n" + json.dumps(dict(LOCATION, Longitude=200.0)) + "\n")
+    assert bad.returncode == 2 and "line 2: Longitude" in bad.stderr
+    bad = _zuav("decode", "12ff")
+    assert bad.returncode == 2 and "frame 1: (length)" in bad.stderr

@@ -1,0 +1,1 @@
+"""Remote ID (ASTM F3411-22a broadcast): the message codec (:mod:`zuav.remoteid.codec`)."""
