@@ -218,3 +218,32 @@ def test_zuav_rid_errors_name_the_line_and_field():
     assert bad.returncode == 2 and "line 2: Longitude" in bad.stderr
     bad = _zuav("decode", "12ff")
     assert bad.returncode == 2 and "frame 1: (length)" in bad.stderr
+
+
+# -- MAVLink OPEN_DRONE_ID_* both ways, through real MAVLink 2 frames -----------------------------------
+@pytest.mark.parametrize("msg", [BASIC, LOCATION, AUTH0, SELF, SYSTEM, OPERATOR,
+                                 {"MessageType": 15, "Messages": [BASIC, LOCATION, SYSTEM]}])
+def test_the_same_data_as_mavlink_open_drone_id_messages(msg):
+    from pymavlink.dialects.v20 import common as mav
+
+    from zuav.remoteid.mavlink import from_mavlink, to_mavlink
+
+    link = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    link.robust_parsing = True
+    frame = to_mavlink(msg).pack(link)
+    parsed = mav.MAVLink(None).parse_char(frame)
+    assert parsed is not None and parsed.get_type().startswith("OPEN_DRONE_ID")
+    back = from_mavlink(parsed)
+    assert encode(back) == encode(msg)  # the broadcast bytes survive the MAVLink detour
+
+
+def test_mavlink_content_that_is_no_remote_id_message_names_the_field():
+    from pymavlink.dialects.v20 import common as mav
+
+    from zuav.remoteid.mavlink import from_mavlink
+
+    bad = mav.MAVLink_open_drone_id_location_message(0, 0, [0] * 20, 2, 9000, 100, 0, 950_000_000, 0, 0.0, 0.0, 0,
+                                                      0.0, 0, 0, 0, 0, 0.0, 0)
+    with pytest.raises(RidError) as e:
+        from_mavlink(bad)
+    assert e.value.field == "Latitude"
