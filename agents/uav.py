@@ -101,6 +101,16 @@ class UavAgent(BusAgent):
         w, i = world, vehicle_id
         self.k_truth, self.k_est, self.k_sp, self.k_plan = keys.truth(w, i), keys.estimate(w, i), keys.setpoint(w, i), keys.plan(w, i)
         self.k_event = keys.event(w, self.name)
+        v = mine[0]
+        self.rid = None
+        if v.remote_id != "off":  # broadcast Remote ID: from the take-off point, at 1 Hz (zuav.remoteid.broadcast)
+            from zuav.remoteid.broadcast import TX_POWER_DBM, Broadcaster, serial_number
+
+            lat0, lon0, alt0 = (float(np.atleast_1d(x)[0]) for x in self.stack.origin.enu_to_geodetic(
+                np.array([v.start], float)))
+            self.rid = Broadcaster(vehicle_id, serial_number(vehicle_id), lat0, lon0, alt0, v.remote_id)
+            self.rid_power = TX_POWER_DBM[v.remote_id]
+            self.k_rid = keys.air(w, "rid", f"uav-{vehicle_id}")
         self.k_sensor = {s: keys.sensor(w, i, s) for s in SENSOR_MESSAGES}
         self.subscribe(keys.cmd(w, i), self._on_cmd)
         for medium in ("rf", "acoustic", "optical"):
@@ -237,9 +247,22 @@ class UavAgent(BusAgent):
                 t=t, id=i, t_start=float(ap.t_start[0]), duration=float(ap.duration[0]), p0=_l(ap.p0[0]),
                 v0=_l(ap.v0[0]), a0=_l(ap.a0[0]), alpha=_l(ap.alpha[0]), beta=_l(ap.beta[0]),
                 gamma=_l(ap.gamma[0]), target_enu=_l(ap.target[0])), t)
+        if self.rid is not None and st.k % round(1.0 / st.dt) == 0:
+            self._broadcast_rid(t)
         for ev in ap.events[self._events_sent:]:
             self.publish(self.k_event, m.Event(t=ev.t, source=self.name, kind=ev.kind, detail=ev.detail), t)
         self._events_sent = len(ap.events)
+
+    def _broadcast_rid(self, t: float) -> None:
+        st, e = self.stack, self.stack.ekf
+        lat, lon, alt = (float(np.atleast_1d(x)[0]) for x in st.origin.enu_to_geodetic(e.pos[0:1]))
+        airborne = bool(st.autopilot.armed[0])
+        msgs = self.rid.messages(t, lat, lon, alt, e.vel[0], float(e.pos[0, 2]), airborne)
+        for frame in self.rid.frames(msgs):
+            self.rid.counter = (self.rid.counter + 1) % 256
+            self.publish(self.k_rid, m.RidBroadcast(
+                t=t, emitter=f"uav-{self.vid}", transport=self.rid.transport, tx_power_dbm=self.rid_power,
+                pos_enu=_l(st.state[0, 0:3]), counter=self.rid.counter, frame_hex=frame.hex()), t)
 
     def summary(self) -> m.UavSummary:
         st = self.stack

@@ -4,6 +4,7 @@ validation that names the field, a fuzzed decoder, and the `zuav rid` command li
 
 import json
 import struct
+from pathlib import Path
 import subprocess
 import sys
 
@@ -12,6 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from zuav.remoteid.codec import RidError, c_round, decode, encode
+
+ROOT = Path(__file__).resolve().parent.parent
 
 LOCATION = {"MessageType": 1, "Status": 2, "Direction": 90.0, "SpeedHorizontal": 5.0, "SpeedVertical": 1.0,
             "Latitude": 47.3977421, "Longitude": 8.5455939, "AltitudeBaro": 500.0, "AltitudeGeo": 510.5,
@@ -247,3 +250,62 @@ def test_mavlink_content_that_is_no_remote_id_message_names_the_field():
     with pytest.raises(RidError) as e:
         from_mavlink(bad)
     assert e.value.field == "Latitude"
+
+
+# -- broadcasting and reception ---------------------------------------------------------------------
+def test_a_uavs_broadcast_carries_its_navigation_identity_and_operator():
+    from zuav.remoteid.broadcast import Broadcaster, serial_number
+
+    b = Broadcaster(7, serial_number(7), 47.39, 8.54, 489.4, "bt4")
+    msgs = b.messages(3725.3, 47.3981, 8.5462, 505.0, [3.0, 0.0, -1.0], 15.6, True)
+    frames = b.frames(msgs)
+    assert len(frames) == 4 and all(len(f) == 25 for f in frames)  # BT4: one message per advert
+    loc, basic, system, op = (decode(f) for f in frames)
+    assert loc["Status"] == 2 and loc["Direction"] == 90.0 and loc["SpeedHorizontal"] == 3.0
+    assert loc["SpeedVertical"] == -1.0 and loc["TimeStamp"] == 125.3  # seconds after the hour
+    assert basic["UASID"] == "ZUAV6000007" and basic["IDType"] == 1 and basic["UAType"] == 2
+    assert (system["OperatorLatitude"], system["OperatorLongitude"]) == (47.39, 8.54)
+    assert op["OperatorId"] == "OP-007"
+    packed = Broadcaster(7, "X", 0.0, 0.0, 0.0, "bt5").frames(msgs)
+    assert len(packed) == 1 and decode(packed[0])["MsgPackSize"] == 4  # BT5 long range: one pack
+
+
+def test_reception_falls_off_with_distance_as_friis_and_shadowing_say():
+    import math as _m
+
+    from zuav.models.propagation import free_space_path_loss_db
+    from zuav.models.frames import GeodeticOrigin
+    from zuav.remoteid.broadcast import BAND_HZ, SENSITIVITY_DBM, SHADOWING_DB
+    from zuav.remoteid.observer import RidObserver
+
+    frame = encode(LOCATION)
+    for d in (1000.0, 4000.0, 8000.0):
+        obs = RidObserver("o", [[d, 0.0, 0.0]], GeodeticOrigin(47.0, 8.0, 400.0), seed=1)
+        for k in range(2000):
+            obs.receive(float(k), "uav-1", "bt5", 8.0, [0.0, 0.0, 0.0], k % 256, frame)
+        margin = 8.0 - float(free_space_path_loss_db(d, BAND_HZ)) - SENSITIVITY_DBM["bt5"]
+        expected = 0.5 * (1 + _m.erf(margin / (SHADOWING_DB * _m.sqrt(2))))
+        assert obs.heard / 2000 == pytest.approx(expected, abs=0.04), d
+
+
+def test_rid_privacy_observers_reconstruct_tracks_and_operators_from_broadcasts(tmp_path):
+    from mcap.reader import make_reader
+
+    from conftest import zuav_run
+
+    proc = zuav_run(str(ROOT / "scenarios" / "rid-privacy.toml"), "--out", str(tmp_path), "--no-progress", timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    obs = {o["observer"]: {u["emitter"]: u for u in o["uas"]} for o in summary["observers"]}
+    assert set(obs) == {"north", "far"}
+    for vid in (1, 2, 3, 4):
+        near, far = obs["north"][f"uav-{vid}"], obs["far"][f"uav-{vid}"]
+        assert near["uas_id"] == f"ZUAV6{vid:06d}" and near["locations"] == 100  # one a second, all heard
+        assert near["mean_position_error_m"] < 1.0 and near["operator_error_m"] < 1.0  # the pilot, found
+        assert 20 <= far["locations"] <= 90  # 4 km off: near the sensitivity, part of them
+    with open(tmp_path / "run.mcap", "rb") as f:
+        reader = make_reader(f)
+        topics = {c.topic for c in reader.get_summary().channels.values()}
+        frames = [json.loads(m.data)["frame_hex"] for _, c, m in reader.iter_messages() if c.topic.endswith("air/rid/uav-1")]
+    assert any(t.endswith("/rid/north/track") for t in topics)
+    assert len(frames) == 100 and all(decode(bytes.fromhex(x))["MessageType"] == 15 for x in frames)

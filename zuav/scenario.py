@@ -51,6 +51,7 @@ class Vehicle(msgspec.Struct, forbid_unknown_fields=True):
     mission: list[list[float]] = []
     mission_end: Literal["land", "rtl", "hold"] = "land"
     redundant_imu: bool = False  # a second IMU of another make, and voting between the two (zuav.runtime.stack)
+    remote_id: Literal["bt4", "bt5", "wifi-beacon", "wifi-nan", "off"] = "bt5"  # its broadcast Remote ID transport
 
 
 class GeofenceSpec(msgspec.Struct, forbid_unknown_fields=True):
@@ -124,6 +125,13 @@ class Activation(msgspec.Struct, forbid_unknown_fields=True):
     duty_on_s: float = 0.0
 
 
+class Observer(msgspec.Struct, forbid_unknown_fields=True):
+    """A Remote ID observer (``[[observers]]``): receivers at fixed positions that hear, decode and track."""
+
+    id: str
+    receivers: list[list[float]]  # ENU m, one per receiver
+
+
 class Attacker(msgspec.Struct, forbid_unknown_fields=True):
     """An attacker in the world (``[[attackers]]``): an emitter plus a strategy (zuav.attacks)."""
 
@@ -187,6 +195,7 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True):
     geofence: GeofenceSpec = msgspec.field(default_factory=GeofenceSpec)
     emitters: list[Emitter] = []
     attackers: list[Attacker] = []
+    observers: list[Observer] = []
     faults: list[Fault] = []
     source: str = ""  # where it was loaded from (not a TOML field users set)
 
@@ -345,6 +354,16 @@ def _check_attacks(scn: Scenario, fail) -> None:
     ids = {v.id for v in scn.vehicles}
     for i, a in enumerate(scn.attackers):
         _check_attacker(a, f"attackers[{i}]", names, ids, scn.duration_s, fail)
+    for i, o in enumerate(scn.observers):
+        here = f"observers[{i}]"
+        if not _NAME.match(o.id) or o.id in names:
+            fail(f"{here}.id", f"{o.id!r} must be a new id of letters, digits, '_' and '-'")
+        names.add(o.id)
+        if not 1 <= len(o.receivers) <= 100:
+            fail(f"{here}.receivers", "needs 1..100 receivers, each [x, y, z]")
+        for j, r in enumerate(o.receivers):
+            if len(r) != 3 or max(abs(x) for x in r) > MAX_COORDINATE_M:
+                fail(f"{here}.receivers[{j}]", f"expected [x, y, z] in metres ENU inside the world, got {r}")
     for i, f in enumerate(scn.faults):
         here = f"faults[{i}]"
         if f.vehicle not in ids:

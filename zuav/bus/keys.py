@@ -91,6 +91,11 @@ def emitter_scene(w: str, medium: str, emitter: str) -> str:
     return f"{air(w, medium, emitter)}/foxglove/scene"
 
 
+def rid(w: str, observer: str, leaf: str) -> str:
+    """A Remote ID observer's outputs: ``rid/<observer>/<track|summary>``."""
+    return f"{world(w)}/rid/{_chunk(observer, 'observer id')}/{leaf}"
+
+
 def air_all(w: str, medium: str) -> str:
     if medium not in AIR_MEDIA:
         raise ValueError(f"unknown medium {medium!r}; expected one of {', '.join(AIR_MEDIA)}")

@@ -161,6 +161,40 @@ class Command(Message):
     waypoints: list[Vec3] | None = None
 
 
+class RidBroadcast(Message):
+    """A Remote ID transmission on the air: the F3411 frame (a 25-byte message or a pack) as hex, with
+    what the physical layer knows (where it was sent from, the transport, the power)."""
+
+    t: Seconds
+    emitter: EmitterName  # what a receiver sees as the sender (the radio's address)
+    transport: Literal["bt4", "bt5", "wifi-beacon", "wifi-nan"]
+    tx_power_dbm: Annotated[float, msgspec.Meta(ge=-50.0, le=40.0)]
+    pos_enu: Position  # where it was transmitted from (physics; the frame may claim anything)
+    counter: Annotated[int, msgspec.Meta(ge=0, le=255)]
+    frame_hex: Annotated[str, msgspec.Meta(pattern="^([0-9a-f]{2}){1,228}$")]
+
+
+class RidTrack(Message):
+    """An observer's view of one UAS, from broadcasts alone."""
+
+    t: Seconds
+    observer: EmitterName
+    emitter: EmitterName
+    uas_id: str
+    pos_enu: Vec3
+    vel_enu: Vec3
+    rssi_dbm: float
+    operator_enu: Vec3 | None = None
+
+
+class RidObserverSummary(Message):
+    """What an observer reconstructed of each UAS over the run, against the truth (the referee's)."""
+
+    observer: EmitterName
+    receivers: int
+    uas: list[dict]
+
+
 class AttackControl(Message):
     """The user's switch of an attacker whose activation is user-controlled (applied at its next step)."""
 
@@ -437,7 +471,7 @@ class SceneUpdate(msgspec.Struct, kw_only=True):
 BUS_TYPES: tuple[type, ...] = (
     UavTruth, UavEstimate, UavSetpoint, UavPlan, ImuSample, GnssSample, BaroSample, MagSample, RangeSample,
     FlowSample, Command, Event, UavSummary, StepRequest, StepReply, ClockStatus, RfEmission, AcousticEmission,
-    OpticalEmission, AgentState, AttackControl,
+    OpticalEmission, AgentState, AttackControl, RidBroadcast, RidTrack, RidObserverSummary,
 )
 FOXGLOVE_TYPES: dict[str, type] = {"foxglove.PoseInFrame": PoseInFrame, "foxglove.LocationFix": LocationFix,
                                    "foxglove.SceneUpdate": SceneUpdate}

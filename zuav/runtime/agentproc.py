@@ -157,6 +157,12 @@ def _attacker_options(p):
     bus_options(p)
 
 
+def _observer_options(p):
+    p.add_argument("--id", required=True, help="the observer's id in the scenario's [[observers]]")
+    scenario_options(p)
+    bus_options(p)
+
+
 def _recorder_options(p):
     p.add_argument("--out", required=True, metavar="FILE.mcap")
     scenario_options(p)
@@ -199,6 +205,8 @@ AGENT_KINDS: dict[str, AgentKind] = {
                           "zuav.agents.attacker"),
     "jammer": AgentKind("one jammer of a scenario's [[attackers]] (an attacker of kind jammer)", _attacker_options,
                         "zuav.agents.jammer"),
+    "rid-observer": AgentKind("one Remote ID observer of a scenario's [[observers]]: receivers that decode and track",
+                              _observer_options, "zuav.agents.rid_observer"),
     "record": AgentKind("record every key of a world to MCAP", _recorder_options, "zuav.agents.recorder"),
     "clock": AgentKind("the lockstep (or real-time) clock of a world", _clock_options, "zuav.agents.clock"),
 }
@@ -257,7 +265,7 @@ class AgentSpec:
         if self.kind not in AGENT_KINDS:
             raise ValueError(f"unknown agent kind {self.kind!r}; expected one of {', '.join(AGENT_KINDS)}")
         out: list[str] = []
-        if self.kind in ("uav", "emitter", "attacker", "jammer"):
+        if self.kind in ("uav", "emitter", "attacker", "jammer", "rid-observer"):
             out += ["--id", str(self.ident)]
         if self.kind != "router":
             out += ["--world", self.world]

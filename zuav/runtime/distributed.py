@@ -53,6 +53,18 @@ def summaries_from_recording(path: Path) -> list[dict]:
     return [out[k] for k in sorted(out)]
 
 
+def observer_summaries(path: Path) -> list[dict]:
+    """The Remote ID observers' end-of-run reconstructions in a recording."""
+    out = {}
+    with open(path, "rb") as f:
+        for _s, channel, message in make_reader(f).iter_messages():
+            info = keys.parse(channel.topic)
+            if info and info.section == "rid" and len(info.rest) == 2 and info.rest[1] == "summary":
+                s = codec.decode(message.data, m.RidObserverSummary)
+                out[s.observer] = msgspec.to_builtins(s)
+    return [out[k] for k in sorted(out)]
+
+
 def world_agents(scn: Scenario, scn_path: str, ep: str, *, ideal: bool = False, seed: int | None = None,
                  policy: str = "abort", step_timeout_s: float = 10.0, record: bool = True, realtime: bool = False,
                  mcap_path: Path | None = None, result_path: Path | None = None) -> list[AgentSpec]:
@@ -66,6 +78,7 @@ def world_agents(scn: Scenario, scn_path: str, ep: str, *, ideal: bool = False, 
     specs += [AgentSpec("uav", str(v.id), w, (ep,), common) for v in scn.vehicles]
     specs += [AgentSpec("emitter", e.id, w, (ep,), common) for e in scn.emitters]
     specs += [AgentSpec("jammer" if a.kind == "jammer" else "attacker", a.id, w, (ep,), common) for a in scn.attackers]
+    specs += [AgentSpec("rid-observer", o.id, w, (ep,), common) for o in scn.observers]
     clock = {**common, "policy": policy, "step_timeout": step_timeout_s, "result": result_path,
              "expect": ["recorder/0"] if record else None, "realtime": realtime, "forever": realtime}
     specs.append(AgentSpec("clock", "0", w, (ep,), clock))
@@ -179,6 +192,8 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
             sup.say(f"[zuav] the recording was unfinished; recovered {rep.messages} messages into {mcap_path}")
         try:
             summary["vehicles"] = summaries_from_recording(mcap_path)
+            if scn.observers:
+                summary["observers"] = observer_summaries(mcap_path)
         except Exception as e:
             sup.say(f"[zuav] the recording {mcap_path} has no readable summary ({type(e).__name__}: {e})")
     sim = clock_result.get("sim_time_s", 0.0)

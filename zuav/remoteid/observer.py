@@ -1,0 +1,97 @@
+"""A Remote ID observer: receivers in the field that hear broadcasts, decode them and keep a track per
+UAS, reconstructing each drone's path and its operator's position from broadcasts alone (the privacy
+analysis of the seed paper's use case; Svaigen et al., MobiWac 2022).
+
+Each transmission is heard by each receiver with the RSSI of :func:`zuav.remoteid.broadcast.rssi_dbm`,
+its shadowing drawn from a stream of its own (observer, emitter, counter, time), so the outcome does
+not depend on arrival order. A frame any receiver hears is decoded; an invalid one is counted and
+dropped. Tracks are keyed by the sender's address (the radio's), named by the Basic ID's UAS ID.
+The referee's accuracy report compares every reconstructed position with the truth at its time.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from zuav.models.frames import GeodeticOrigin
+from zuav.remoteid import codec as c
+from zuav.remoteid.broadcast import SENSITIVITY_DBM, rssi_dbm
+
+
+@dataclass
+class Track:
+    emitter: str
+    uas_id: str = ""
+    points: list[tuple[float, np.ndarray, np.ndarray]] = field(default_factory=list)  # (t, pos ENU, vel ENU)
+    operator_enu: np.ndarray | None = None
+    best_rssi: float = -np.inf
+    errors: list[float] = field(default_factory=list)  # reconstructed vs true position, per point
+
+
+class RidObserver:
+    def __init__(self, name: str, receivers: list[list[float]], origin: GeodeticOrigin, seed: int) -> None:
+        self.name = name
+        self.receivers = np.asarray(receivers, float).reshape(-1, 3)
+        self.origin = origin
+        self.seed = seed
+        self.tracks: dict[str, Track] = {}
+        self.heard = 0
+        self.missed = 0
+        self.invalid = 0
+
+    def _enu(self, lat: float, lon: float, alt: float) -> np.ndarray:
+        return np.asarray(self.origin.geodetic_to_enu(np.atleast_1d(lat), np.atleast_1d(lon), np.atleast_1d(alt)),
+                          float).reshape(3)
+
+    def receive(self, t: float, emitter: str, transport: str, tx_power_dbm: float, tx_pos, counter: int,
+                frame: bytes, truth_pos: np.ndarray | None = None) -> Track | None:
+        """One transmission; the track it updated, or None when nobody heard it or it was invalid."""
+        rng = np.random.default_rng([self.seed, zlib.crc32(self.name.encode()), zlib.crc32(emitter.encode()),
+                                     counter, int(round(t * 1000))])
+        rssi = rssi_dbm(tx_power_dbm, np.asarray(tx_pos, float), self.receivers, rng)
+        if not (rssi >= SENSITIVITY_DBM[transport]).any():
+            self.missed += 1
+            return None
+        self.heard += 1
+        try:
+            msg = c.decode(frame)
+        except c.RidError:
+            self.invalid += 1
+            return None
+        track = self.tracks.setdefault(emitter, Track(emitter))
+        track.best_rssi = max(track.best_rssi, float(rssi.max()))
+        for part in msg["Messages"] if msg["MessageType"] == c.PACK else [msg]:
+            kind = part["MessageType"]
+            if kind == c.BASIC_ID:
+                track.uas_id = part["UASID"]
+            elif kind == c.SYSTEM:
+                track.operator_enu = self._enu(part["OperatorLatitude"], part["OperatorLongitude"],
+                                               part["OperatorAltitudeGeo"])
+            elif kind == c.LOCATION and part["Latitude"] != 0.0:
+                pos = self._enu(part["Latitude"], part["Longitude"], part["AltitudeGeo"])
+                d = np.radians(part["Direction"]) if part["Direction"] <= 360 else 0.0
+                v = part["SpeedHorizontal"] if part["SpeedHorizontal"] < c.INV_SPEED_H else 0.0
+                vu = part["SpeedVertical"] if part["SpeedVertical"] < c.INV_SPEED_V else 0.0
+                track.points.append((t, pos, np.array([v * np.sin(d), v * np.cos(d), vu])))
+                if truth_pos is not None:
+                    track.errors.append(float(np.linalg.norm(pos - truth_pos)))
+        return track
+
+    def summary(self, true_operator: dict[str, np.ndarray]) -> list[dict]:
+        """Per UAS heard: what was reconstructed and how far from the truth (true_operator: emitter -> its
+        operator's true position, the take-off point)."""
+        out = []
+        for em, tr in sorted(self.tracks.items()):
+            op_err = (float(np.linalg.norm(tr.operator_enu - true_operator[em]))
+                      if tr.operator_enu is not None and em in true_operator else None)
+            out.append({"emitter": em, "uas_id": tr.uas_id, "locations": len(tr.points),
+                        "first_s": round(tr.points[0][0], 3) if tr.points else None,
+                        "last_s": round(tr.points[-1][0], 3) if tr.points else None,
+                        "mean_position_error_m": round(float(np.mean(tr.errors)), 3) if tr.errors else None,
+                        "max_position_error_m": round(float(np.max(tr.errors)), 3) if tr.errors else None,
+                        "operator_error_m": round(op_err, 3) if op_err is not None else None,
+                        "best_rssi_dbm": round(tr.best_rssi, 1)})
+        return out
