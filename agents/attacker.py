@@ -17,7 +17,7 @@ import numpy as np
 from zuav.attacks.attackers import Attacker
 from zuav.bus import keys
 from zuav.bus.agent import BusAgent
-from zuav.bus.messages import Event, StepRequest
+from zuav.bus.messages import Event, RidBroadcast, StepRequest
 from zuav.runtime.world import message_from_emission
 from zuav.scenario import Scenario, ScenarioError
 
@@ -37,6 +37,19 @@ class AttackerAgent(BusAgent):
         self.step_dt = 1.0 / scenario.timing.autopilot_hz
         self.attacker = Attacker(spec, scenario.seed, self.step_dt, [v.id for v in scenario.vehicles])
         self.key = keys.air(world, self.attacker.medium, attacker_id)
+        self.ghosts = None
+        if spec.kind == "rid-spoof":
+            from zuav.attacks.rid_spoof import GhostFleet
+            from zuav.models.frames import GeodeticOrigin
+
+            o = scenario.origin
+            self.ghosts = GhostFleet(attacker_id, spec.ghosts, spec.target_enu, spec.radius_m, spec.speed_m_s,
+                                     spec.ghost_motion, spec.ghost_ids, spec.rid_transport,
+                                     GeodeticOrigin(o.lat_deg, o.lon_deg, o.alt_m), scenario.seed,
+                                     spec.clone_of or None)
+            self._ghost_counter: dict[str, int] = {}
+            self._physics_per_step = round(self.step_dt * scenario.timing.physics_hz)
+            self._steps = 0
         self.k_event = keys.event(world, self.name)
         # the last few truth samples per vehicle: a UAV may publish its next step's truth before this
         # agent reads the one it needs
@@ -70,11 +83,32 @@ class AttackerAgent(BusAgent):
                 if before:
                     _, p, v = max(before, key=lambda h: h[0])
                     seen[vid] = (p, v)
-        emission = self.attacker.emission(req.t, seen)
-        self.publish(self.key, message_from_emission(emission, req.t), req.t)
+        if self.ghosts is not None:
+            self._ghost_step(req.t, seen)
+        else:
+            emission = self.attacker.emission(req.t, seen)
+            self.publish(self.key, message_from_emission(emission, req.t), req.t)
         for t, kind, detail in self.attacker.events[self._events_sent:]:
             self.publish(self.k_event, Event(t=t, source=self.name, kind=kind, detail=detail), req.t)
         self._events_sent = len(self.attacker.events)
+
+
+    def _ghost_step(self, t: float, seen) -> None:
+        """Move the ghosts; at whole seconds, broadcast every ghost's frames from the emitter's position."""
+        on = self.attacker.activation.evaluate(t, self.attacker.position(t), np.zeros((0, 3)))
+        if on != self.attacker.active:
+            self.attacker.events.append((t, "attack_start" if on else "attack_end", f"{self.name} (rid-spoof)"))
+        self.attacker.active = on
+        self.ghosts.step(self.step_dt)
+        whole = abs(t - round(t)) < 1e-6
+        if not (on and whole):
+            return
+        pos = [float(x) for x in self.attacker.position(t)]
+        for sender, b, frame in self.ghosts.frames(t):
+            n = self._ghost_counter[sender] = (self._ghost_counter.get(sender, 0) + 1) % 256
+            self.publish(keys.air(self.world, "rid", sender), RidBroadcast(
+                t=t, emitter=sender, transport=b.transport, tx_power_dbm=self.attacker.spec.eirp_dbm, pos_enu=pos,
+                counter=n, frame_hex=frame.hex()), t)
 
 
 def run(args, role: str = "attacker") -> int:

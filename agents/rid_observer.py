@@ -57,7 +57,8 @@ class RidObserverAgent(BusAgent):
             self._process(float("inf"))
             self.publish(self.k_summary, m.RidObserverSummary(
                 observer=self.observer.name, receivers=len(self.observer.receivers),
-                uas=self.observer.summary(self.true_operator)), req.t)
+                uas=self.observer.summary(self.true_operator),
+                detection=self.observer.detection(set(self.true_operator))), req.t)
             return
         if req.phase == "step":
             self._process(req.t)
@@ -67,6 +68,8 @@ class RidObserverAgent(BusAgent):
             due = sorted((b for b in self._pending if b.t <= t_now + 1e-9), key=lambda b: (b.t, b.emitter, b.counter))
             self._pending = [b for b in self._pending if b.t > t_now + 1e-9]
         updated = {}
+        if due:
+            self.observer.check_all(due[-1].t)
         for b in due:
             vid = int(b.emitter.split("-")[1]) if b.emitter.startswith("uav-") and b.emitter[4:].isdigit() else None
             truth = self._truth.get(vid, {}).get(round(b.t, 6)) if vid is not None else None

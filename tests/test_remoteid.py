@@ -8,6 +8,7 @@ from pathlib import Path
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -309,3 +310,78 @@ def test_rid_privacy_observers_reconstruct_tracks_and_operators_from_broadcasts(
         frames = [json.loads(m.data)["frame_hex"] for _, c, m in reader.iter_messages() if c.topic.endswith("air/rid/uav-1")]
     assert any(t.endswith("/rid/north/track") for t in topics)
     assert len(frames) == 100 and all(decode(bytes.fromhex(x))["MessageType"] == 15 for x in frames)
+
+
+# -- ghosts and how to catch them ---------------------------------------------------------------------
+RX = [[200.0, 200.0, 2.0], [-250.0, -150.0, 2.0], [300.0, -250.0, 2.0], [-200.0, 300.0, 2.0],
+      [0.0, 450.0, 2.0], [450.0, 0.0, 2.0], [0.0, -450.0, 2.0], [-450.0, 0.0, 2.0]]
+
+
+def _field(seed: int, ids: str = "random", seconds: int = 60):
+    """16 ghosts from one emitter and 4 real drones circling, heard by observers of 1, 2, 4, 8 receivers."""
+    from attacks.rid_spoof import GhostFleet
+    from zuav.models.frames import GeodeticOrigin
+    from zuav.remoteid.broadcast import Broadcaster
+    from zuav.remoteid.observer import RidObserver
+
+    origin = GeodeticOrigin(47.4, 8.5, 450.0)
+    fleet = GhostFleet("gh", 16, [0.0, 0.0, 0.0], 300.0, 4.0, "random-walk", ids, "wifi-beacon", origin, seed,
+                       clone_of=1)
+    real = [Broadcaster(i, f"ZUAV6{i:06d}", 47.4, 8.5, 450.0, "bt5") for i in range(1, 5)]
+    observers = {n: RidObserver(f"o{n}", RX[:n], origin, seed) for n in (1, 2, 4, 8)}
+    for t in range(1, seconds + 1):
+        fleet.step(1.0)
+        sent = [(s, b.transport, 20.0, [150.0, -100.0, 2.0], f) for s, b, f in fleet.frames(float(t))]
+        for i, b in enumerate(real):
+            a = 0.1 * t + i * 1.57
+            pos = np.array([60.0 * np.cos(a), 60.0 * np.sin(a), 20.0])
+            vel = np.array([-6.0 * np.sin(a), 6.0 * np.cos(a), 0.0])
+            lat, lon, alt = (float(np.atleast_1d(x)[0]) for x in origin.enu_to_geodetic(pos[None, :]))
+            for f in b.frames(b.messages(float(t), lat, lon, alt, vel, 20.0, True)):
+                sent.append((f"uav-{i + 1}", "bt5", 8.0, pos, f))
+        for obs in observers.values():
+            for k, (sender, transport, power, pos, f) in enumerate(sent):
+                obs.receive(float(t), sender, transport, power, pos, (t + k) % 256, f)
+            obs.check_all(float(t))
+    real_ids = {f"uav-{i}" for i in range(1, 5)}
+    return {n: o.detection(real_ids) for n, o in observers.items()}
+
+
+def test_ghost_detection_grows_with_the_number_of_receivers_and_spares_real_drones():
+    rates = {n: [] for n in (1, 2, 4, 8)}
+    false_alarms = 0
+    for seed in range(5):  # five fields, not one lucky draw
+        for n, d in _field(seed).items():
+            rates[n].append(d["detection_rate"])
+            false_alarms += d["false_alarms"]
+    mean = {n: float(np.mean(r)) for n, r in rates.items()}
+    assert mean[1] < mean[2] <= mean[4] + 0.05 and mean[4] <= mean[8] + 0.05, mean
+    assert mean[8] >= 0.6 and false_alarms == 0, (mean, false_alarms)
+
+
+def test_cloned_identities_are_caught_as_duplicates():
+    d = _field(1, ids="clone", seconds=20)[1]
+    assert d["ghosts_flagged_by"]["duplicate_id"] == 16
+
+
+def test_a_ghost_emitter_configuration_error_names_the_field():
+    from zuav.scenario import ScenarioError, parse_scenario
+
+    text = ('name = "g"\nduration_s = 5.0\n[[vehicles]]\nid = 1\nstart = [0.0, 0.0, 0.0]\n'
+            '[[attackers]]\nid = "gh"\nkind = "rid-spoof"\nghosts = 0\n')
+    with pytest.raises(ScenarioError, match=r"attackers\[0\].ghosts"):
+        parse_scenario(text, "g.toml")
+    with pytest.raises(ScenarioError, match=r"attackers\[0\].clone_of"):
+        parse_scenario(text.replace("ghosts = 0", 'ghost_ids = "clone"\nclone_of = 9'), "g.toml")
+
+
+def test_rid_ghosts_scenario_detection_rate_per_receiver_count(tmp_path):
+    from conftest import zuav_run
+
+    proc = zuav_run(str(ROOT / "scenarios" / "rid-ghosts.toml"), "--out", str(tmp_path), "--no-progress", timeout=400)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    det = {o["receivers"]: o["detection"] for o in summary["observers"]}
+    assert sorted(det) == [1, 2, 4, 8] and all(d["ghost_tracks"] == 16 for d in det.values())
+    assert all(d["real_tracks"] == 4 and d["false_alarms"] == 0 for d in det.values())
+    assert det[1]["detection_rate"] < det[2]["detection_rate"] <= det[8]["detection_rate"]

@@ -136,7 +136,7 @@ class Attacker(msgspec.Struct, forbid_unknown_fields=True):
     """An attacker in the world (``[[attackers]]``): an emitter plus a strategy (zuav.attacks)."""
 
     id: str
-    kind: Literal["jammer", "gnss-spoof", "acoustic", "optical-pattern", "laser"]
+    kind: Literal["jammer", "gnss-spoof", "acoustic", "optical-pattern", "laser", "rid-spoof"]
     pos: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])  # ENU m
     path: list[list[float]] = []  # moving: [[t_s, x, y, z], ...], linear in between, held at the ends
     activation: Activation = msgspec.field(default_factory=Activation)
@@ -167,11 +167,17 @@ class Attacker(msgspec.Struct, forbid_unknown_fields=True):
     power_w: float = 0.005  # laser
     divergence_rad: float = 1e-3
     pattern_vel_enu: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
-    radius_m: float = 3.0  # pattern
+    radius_m: float = 3.0  # pattern; rid-spoof: the radius around target_enu the ghosts start in
+    # rid-spoof: ghost drones broadcast from this one emitter (zuav.attacks.rid_spoof)
+    ghosts: int = 16
+    ghost_motion: Literal["random-walk", "loiter"] = "random-walk"
+    ghost_ids: Literal["random", "session", "clone"] = "random"
+    clone_of: int = 0  # clone: the vehicle whose UAS ID the ghosts use
+    rid_transport: Literal["bt4", "bt5", "wifi-beacon", "wifi-nan"] = "wifi-beacon"
 
 
 ATTACKER_MEDIUM = {"jammer": "rf", "gnss-spoof": "rf", "acoustic": "acoustic", "optical-pattern": "optical",
-                   "laser": "optical"}
+                   "laser": "optical", "rid-spoof": "rid"}
 BAND_HZ = {"gnss-l1": (1575.42e6, 2.046e6), "2.4ghz": (2.44e9, 80e6), "900mhz": (915e6, 26e6)}
 
 
@@ -420,6 +426,12 @@ def _check_attacker(a: Attacker, here: str, names: set[str], ids: set[int], dura
                         ("time_offset_s", -1e5, 1e5), ("time_drift", -1.0, 1.0)):
         if not lo <= getattr(a, fld) <= hi:
             fail(f"{here}.{fld}", f"{getattr(a, fld)} is impossible here; must be in [{lo:g}, {hi:g}]")
+    if a.kind == "rid-spoof" and not -50.0 <= a.eirp_dbm <= 40.0:
+        fail(f"{here}.eirp_dbm", f"{a.eirp_dbm} dBm is no Bluetooth or Wi-Fi transmitter (-50..40)")
+    if a.kind == "rid-spoof" and not 1 <= a.ghosts <= 255:
+        fail(f"{here}.ghosts", f"{a.ghosts}; one emitter sends 1..255 ghosts")
+    if a.kind == "rid-spoof" and a.ghost_ids == "clone" and a.clone_of not in ids:
+        fail(f"{here}.clone_of", f"no vehicle with id {a.clone_of} to clone")
     if a.kind == "gnss-spoof" and a.band != "gnss-l1":
         fail(f"{here}.band", f"a GNSS spoofer transmits on gnss-l1, not {a.band}")
     if a.kind == "gnss-spoof" and a.strategy == "step" and not any(a.offset_enu) and a.spoof_eph_m == 0.0:

@@ -193,6 +193,7 @@ class RidObserverSummary(Message):
     observer: EmitterName
     receivers: int
     uas: list[dict]
+    detection: dict = {}  # ghost tracks flagged and real ones falsely (zuav.remoteid.observer.detection)
 
 
 class AttackControl(Message):

@@ -19,6 +19,7 @@ import numpy as np
 from zuav.models.frames import GeodeticOrigin
 from zuav.remoteid import codec as c
 from zuav.remoteid.broadcast import SENSITIVITY_DBM, rssi_dbm
+from zuav.remoteid.detect import CHECKS, TrackChecks, duplicate_ids
 
 
 @dataclass
@@ -29,6 +30,7 @@ class Track:
     operator_enu: np.ndarray | None = None
     best_rssi: float = -np.inf
     errors: list[float] = field(default_factory=list)  # reconstructed vs true position, per point
+    checks: TrackChecks | None = None  # is it real? (zuav.remoteid.detect)
 
 
 class RidObserver:
@@ -52,7 +54,8 @@ class RidObserver:
         rng = np.random.default_rng([self.seed, zlib.crc32(self.name.encode()), zlib.crc32(emitter.encode()),
                                      counter, int(round(t * 1000))])
         rssi = rssi_dbm(tx_power_dbm, np.asarray(tx_pos, float), self.receivers, rng)
-        if not (rssi >= SENSITIVITY_DBM[transport]).any():
+        heard = rssi >= SENSITIVITY_DBM[transport]
+        if not heard.any():
             self.missed += 1
             return None
         self.heard += 1
@@ -61,7 +64,7 @@ class RidObserver:
         except c.RidError:
             self.invalid += 1
             return None
-        track = self.tracks.setdefault(emitter, Track(emitter))
+        track = self.tracks.setdefault(emitter, Track(emitter, checks=TrackChecks(len(self.receivers))))
         track.best_rssi = max(track.best_rssi, float(rssi.max()))
         for part in msg["Messages"] if msg["MessageType"] == c.PACK else [msg]:
             kind = part["MessageType"]
@@ -76,9 +79,27 @@ class RidObserver:
                 v = part["SpeedHorizontal"] if part["SpeedHorizontal"] < c.INV_SPEED_H else 0.0
                 vu = part["SpeedVertical"] if part["SpeedVertical"] < c.INV_SPEED_V else 0.0
                 track.points.append((t, pos, np.array([v * np.sin(d), v * np.cos(d), vu])))
+                track.checks.location(t, pos, v, part["TimeStamp"], self.receivers, rssi, heard, transport)
                 if truth_pos is not None:
                     track.errors.append(float(np.linalg.norm(pos - truth_pos)))
         return track
+
+    def check_all(self, t: float) -> None:
+        """The checks across tracks (a cloned identity), after a step's transmissions."""
+        duplicate_ids(self.tracks, t)
+
+    def detection(self, real: set[str]) -> dict:
+        """Ghost tracks flagged, and real ones falsely (the referee knows which senders are real)."""
+        ghosts = [tr for em, tr in self.tracks.items() if em not in real]
+        reals = [tr for em, tr in self.tracks.items() if em in real]
+        flagged = [tr for tr in ghosts if tr.checks.flags]
+        delays = [min(tr.checks.flags.values()) - tr.points[0][0] for tr in flagged if tr.points]
+        by_check = {name: sum(name in tr.checks.flags for tr in ghosts) for name in CHECKS}
+        return {"ghost_tracks": len(ghosts), "ghosts_flagged": len(flagged),
+                "detection_rate": round(len(flagged) / len(ghosts), 3) if ghosts else None,
+                "mean_time_to_flag_s": round(float(np.mean(delays)), 3) if delays else None,
+                "real_tracks": len(reals), "false_alarms": sum(bool(tr.checks.flags) for tr in reals),
+                "ghosts_flagged_by": by_check}
 
     def summary(self, true_operator: dict[str, np.ndarray]) -> list[dict]:
         """Per UAS heard: what was reconstructed and how far from the truth (true_operator: emitter -> its
@@ -93,5 +114,5 @@ class RidObserver:
                         "mean_position_error_m": round(float(np.mean(tr.errors)), 3) if tr.errors else None,
                         "max_position_error_m": round(float(np.max(tr.errors)), 3) if tr.errors else None,
                         "operator_error_m": round(op_err, 3) if op_err is not None else None,
-                        "best_rssi_dbm": round(tr.best_rssi, 1)})
+                        "best_rssi_dbm": round(tr.best_rssi, 1), "flags": dict(tr.checks.flags)})
         return out

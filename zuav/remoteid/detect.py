@@ -1,0 +1,79 @@
+"""Checks a Remote ID observer runs on every track: is this a real drone where it says it is?
+(../shared/reference/attacks-remoteid.md §6.5; GhostBuster, Keizer et al., IEEE CCNC 2024.)
+
+* ``rssi_geometry``: each receiver's RSSI against the free-space RSSI from the *claimed* position, the
+  common offset (the unknown transmit power) removed: for a real drone the per-receiver residuals are
+  shadowing only; for a ghost sent from elsewhere they follow the geometry. The receivers' mean
+  residuals (over the last RSSI_WINDOW frames) are tested for equality: sum((m_i - m)^2) / s^2 with
+  s = SHADOWING_DB / sqrt(RSSI_WINDOW) against the chi-square quantile with n - 1 degrees of freedom at
+  GEOMETRY_ALPHA. Needs two receivers; more receivers see more geometry.
+* ``rssi_range``: with one receiver, the mean residual itself against the transport's typical power.
+* ``kinematics``: the speed implied by consecutive positions against the speed the drone reports, and a
+  speed no small UAS reaches.
+* ``timestamp``: the Location timestamp against the time of reception (within the hour).
+* ``duplicate_id``: one UAS ID heard from two senders far apart (a cloned identity).
+"""
+
+from __future__ import annotations
+
+import collections
+
+import numpy as np
+from scipy.stats import chi2
+
+from zuav.models.propagation import free_space_path_loss_db
+from zuav.remoteid.broadcast import BAND_HZ, SHADOWING_DB, TX_POWER_DBM
+
+CHECKS = ("rssi_geometry", "rssi_range", "kinematics", "timestamp", "duplicate_id")
+RSSI_WINDOW = 10  # [D] frames averaged per receiver (shadowing 6 dB -> 1.9 dB)
+GEOMETRY_ALPHA = 1e-7  # [D] per check: tracks are checked every second, so false alarms stay rare over hours
+SIGMA_MEAN_DB = SHADOWING_DB / RSSI_WINDOW ** 0.5
+GEOMETRY_LIMIT = {n: float(chi2.ppf(1.0 - GEOMETRY_ALPHA, n - 1)) for n in range(2, 101)}
+RANGE_DB = 12.0  # [D] one receiver: mean residual beyond this (power unknown to +-6 dB, shadowing 1.9 dB)
+SPEED_MISMATCH_M_S = 5.0  # [D] implied vs reported horizontal speed
+MAX_SPEED_M_S = 60.0  # [D] beyond any small UAS (F3411 encodes up to 254 m/s)
+TIMESTAMP_S = 2.0  # [D] Location time mark against reception (FAA latency <= 1 s, plus the 0.1 s resolution)
+DUPLICATE_M = 200.0  # [D] the same UAS ID from senders this far apart
+
+
+class TrackChecks:
+    """The running state of the checks on one track, and the time each first flagged it."""
+
+    def __init__(self, n_receivers: int) -> None:
+        self.residuals = [collections.deque(maxlen=RSSI_WINDOW) for _ in range(n_receivers)]
+        self.flags: dict[str, float] = {}
+        self._last: tuple[float, np.ndarray] | None = None
+
+    def flag(self, name: str, t: float) -> None:
+        self.flags.setdefault(name, round(t, 3))
+
+    def location(self, t: float, claimed: np.ndarray, speed_h: float, timestamp: float, receivers: np.ndarray,
+                 rssi: np.ndarray, heard: np.ndarray, transport: str) -> None:
+        expected = TX_POWER_DBM[transport] - free_space_path_loss_db(np.linalg.norm(receivers - claimed, axis=1), BAND_HZ)
+        for i in np.flatnonzero(heard):
+            self.residuals[i].append(float(rssi[i] - expected[i]))
+        means = np.array([np.mean(r) for r in self.residuals if len(r) >= RSSI_WINDOW])
+        if means.size >= 2 and float(((means - means.mean()) ** 2).sum()) / SIGMA_MEAN_DB ** 2 > GEOMETRY_LIMIT[means.size]:
+            self.flag("rssi_geometry", t)
+        if means.size >= 1 and abs(float(np.mean(means))) > RANGE_DB:
+            self.flag("rssi_range", t)
+        if timestamp < 0xFFFF and abs(((t % 3600.0) - timestamp + 1800.0) % 3600.0 - 1800.0) > TIMESTAMP_S:
+            self.flag("timestamp", t)
+        if self._last is not None and t > self._last[0]:
+            dt = t - self._last[0]
+            implied = float(np.linalg.norm((claimed - self._last[1])[0:2])) / dt
+            if implied > MAX_SPEED_M_S or (dt <= 2.0 and abs(implied - speed_h) > SPEED_MISMATCH_M_S):
+                self.flag("kinematics", t)
+        self._last = (t, claimed)
+
+
+def duplicate_ids(tracks: dict, t: float) -> None:
+    """Flag every track whose UAS ID another sender far away also uses (tracks: emitter -> Track)."""
+    by_id: dict[str, list] = collections.defaultdict(list)
+    for tr in tracks.values():
+        if tr.uas_id and tr.points:
+            by_id[tr.uas_id].append(tr)
+    for same in by_id.values():
+        for a in same:
+            if any(b is not a and np.linalg.norm(a.points[-1][1] - b.points[-1][1]) > DUPLICATE_M for b in same):
+                a.checks.flag("duplicate_id", t)
