@@ -18,6 +18,7 @@ from zuav.bus import messages as m
 from zuav.bus.agent import BusAgent
 from zuav.models.frames import GeodeticOrigin
 from zuav.remoteid.observer import RidObserver
+from zuav.remoteid.predict import evaluate
 from zuav.scenario import Scenario, ScenarioError
 
 
@@ -36,6 +37,7 @@ class RidObserverAgent(BusAgent):
         self._lock = threading.Lock()
         self._pending: list[m.RidBroadcast] = []
         self._truth: dict[int, collections.OrderedDict] = {}
+        self._truth_s: dict[int, dict[int, np.ndarray]] = {}  # at whole seconds, for the predictions
         self.k_track, self.k_summary = keys.rid(world, observer_id, "track"), keys.rid(world, observer_id, "summary")
         self.subscribe(keys.air_all(world, "rid"), self._on_rid)
         self.subscribe(f"{keys.world(world)}/uav/*/truth", self._on_truth)
@@ -49,15 +51,25 @@ class RidObserverAgent(BusAgent):
         with self._lock:
             hist = self._truth.setdefault(rx.msg.id, collections.OrderedDict())
             hist[round(rx.msg.t, 6)] = np.array(rx.msg.pos_enu, float)
+            if abs(rx.msg.t - round(rx.msg.t)) < 1e-6:
+                self._truth_s.setdefault(rx.msg.id, {})[int(round(rx.msg.t))] = np.array(rx.msg.pos_enu, float)
             while len(hist) > 200:
                 hist.popitem(last=False)
 
     def on_step(self, req: m.StepRequest) -> None:
         if req.phase == "finish":
             self._process(float("inf"))
+            uas = self.observer.summary(self.true_operator)
+            for entry in uas:  # how well each model predicts a real drone's path from its broadcasts
+                em = entry["emitter"]
+                if em in self.true_operator:
+                    truth = self._truth_s.get(int(em.split("-")[1]), {})
+                    track = self.observer.tracks[em].points
+                    entry["prediction_error_m"] = evaluate(
+                        track, lambda t, truth=truth: truth.get(int(round(t))) if abs(t - round(t)) < 1e-6 else None)
             self.publish(self.k_summary, m.RidObserverSummary(
                 observer=self.observer.name, receivers=len(self.observer.receivers),
-                uas=self.observer.summary(self.true_operator),
+                uas=uas,
                 detection=self.observer.detection(set(self.true_operator))), req.t)
             return
         if req.phase == "step":

@@ -304,6 +304,9 @@ def test_rid_privacy_observers_reconstruct_tracks_and_operators_from_broadcasts(
         assert near["uas_id"] == f"ZUAV6{vid:06d}" and near["locations"] == 100  # one a second, all heard
         assert near["mean_position_error_m"] < 1.0 and near["operator_error_m"] < 1.0  # the pilot, found
         assert 20 <= far["locations"] <= 90  # 4 km off: near the sensitivity, part of them
+        pred = near["prediction_error_m"]
+        assert set(pred) == {"constant_velocity", "markov", "dynamics", "ekf"}
+        assert all(pred[m]["1s"] < pred[m]["5s"] for m in pred) and pred["constant_velocity"]["1s"] < 2.0
     with open(tmp_path / "run.mcap", "rb") as f:
         reader = make_reader(f)
         topics = {c.topic for c in reader.get_summary().channels.values()}
@@ -385,3 +388,20 @@ def test_rid_ghosts_scenario_detection_rate_per_receiver_count(tmp_path):
     assert sorted(det) == [1, 2, 4, 8] and all(d["ghost_tracks"] == 16 for d in det.values())
     assert all(d["real_tracks"] == 4 and d["false_alarms"] == 0 for d in det.values())
     assert det[1]["detection_rate"] < det[2]["detection_rate"] <= det[8]["detection_rate"]
+
+
+def test_prediction_models_against_a_known_manoeuvre():
+    """A drone turning on a 60 m circle at 6 m/s, heard every second: every model's 1 s error is small
+    and grows with the horizon; on a turn, the acceleration-aware models beat constant velocity."""
+    from zuav.remoteid.predict import MODELS, evaluate
+
+    w = 0.1
+    truth = {t: np.array([60 * np.cos(w * t), 60 * np.sin(w * t), 20.0]) for t in range(0, 120)}
+    points = [(float(t), truth[t], np.array([-6 * np.sin(w * t), 6 * np.cos(w * t), 0.0])) for t in range(0, 100)]
+    table = evaluate(points, lambda t: truth.get(int(round(t))))
+    for model in MODELS:
+        e1, e2, e5 = table[model]["1s"], table[model]["2s"], table[model]["5s"]
+        assert e1 < e2 < e5, (model, table[model])
+    assert table["constant_velocity"]["1s"] == pytest.approx(60 * (1 - np.cos(w)) / 1.0 * 1.0, rel=0.2)  # chord sag
+    assert table["markov"]["5s"] < table["constant_velocity"]["5s"]
+    assert table["dynamics"]["5s"] < table["constant_velocity"]["5s"]
