@@ -8,6 +8,10 @@
   s = SHADOWING_DB / sqrt(RSSI_WINDOW) against the chi-square quantile with n - 1 degrees of freedom at
   GEOMETRY_ALPHA. Needs two receivers; more receivers see more geometry.
 * ``rssi_range``: with one receiver, the mean residual itself against the transport's typical power.
+* ``localisation`` (GhostBuster-style): with three or more receivers, the transmitter's position and
+  power fitted to the receivers' mean RSSIs (free space, least squares, Gauss-Newton), against the mean
+  claimed position over the same frames; flagged beyond LOCALISATION_M in LOCALISATION_RUN checks in a
+  row. The fit is kept: it says where the physical emitter is.
 * ``kinematics``: the speed implied by consecutive positions against the speed the drone reports, and a
   speed no small UAS reaches.
 * ``timestamp``: the Location timestamp against the time of reception (within the hour).
@@ -24,7 +28,7 @@ from scipy.stats import chi2
 from zuav.models.propagation import free_space_path_loss_db
 from zuav.remoteid.broadcast import BAND_HZ, SHADOWING_DB, TX_POWER_DBM
 
-CHECKS = ("rssi_geometry", "rssi_range", "kinematics", "timestamp", "duplicate_id")
+CHECKS = ("rssi_geometry", "rssi_range", "localisation", "kinematics", "timestamp", "duplicate_id")
 RSSI_WINDOW = 10  # [D] frames averaged per receiver (shadowing 6 dB -> 1.9 dB)
 GEOMETRY_ALPHA = 1e-7  # [D] per check: tracks are checked every second, so false alarms stay rare over hours
 SIGMA_MEAN_DB = SHADOWING_DB / RSSI_WINDOW ** 0.5
@@ -34,6 +38,32 @@ SPEED_MISMATCH_M_S = 5.0  # [D] implied vs reported horizontal speed
 MAX_SPEED_M_S = 60.0  # [D] beyond any small UAS (F3411 encodes up to 254 m/s)
 TIMESTAMP_S = 2.0  # [D] Location time mark against reception (FAA latency <= 1 s, plus the 0.1 s resolution)
 DUPLICATE_M = 200.0  # [D] the same UAS ID from senders this far apart
+LOCALISATION_M = 200.0  # [D] fitted transmitter this far from where the frames claim to be (the fit's 99th
+#   percentile error is ~170 m with 4 receivers at 200-450 m and 1.9 dB of averaged shadowing) ...
+LOCALISATION_RUN = 5  # [D] ... in this many consecutive checks
+
+
+def localise(receivers: np.ndarray, rssi: np.ndarray, start_xy: np.ndarray, z: float) -> np.ndarray | None:
+    """Transmitter (x, y) and power fitted to RSSIs at receivers (M >= 3) in free space at 2.44 GHz, from
+    start_xy (Gauss-Newton on RSSI_i = P - 20 log10 d_i - FSPL(1 m)); None if it does not converge (no
+    position is then claimed, and nothing is flagged)."""
+    fspl_1m = float(free_space_path_loss_db(1.0, BAND_HZ))
+    x = np.array([start_xy[0], start_xy[1], float(np.max(rssi)) + 60.0])
+    for _ in range(30):
+        dxy = x[0:2] - receivers[:, 0:2]
+        d = np.sqrt((dxy ** 2).sum(axis=1) + (z - receivers[:, 2]) ** 2)
+        d = np.maximum(d, 1.0)
+        model = x[2] - 20.0 * np.log10(d) - fspl_1m
+        r = rssi - model
+        k = 20.0 / np.log(10.0) / (d * d)
+        J = np.column_stack([-k * dxy[:, 0], -k * dxy[:, 1], np.ones(d.size)])  # d(model)/d(x, y, P)
+        step, *_ = np.linalg.lstsq(J, r, rcond=None)
+        x = x + step
+        if not np.all(np.isfinite(x)) or np.linalg.norm(x[0:2] - start_xy) > 1e4:
+            return None  # diverged: these RSSIs fit no transmitter nearby
+        if np.linalg.norm(step[0:2]) < 0.1:
+            return x
+    return None  # not converged
 
 
 class TrackChecks:
@@ -41,6 +71,10 @@ class TrackChecks:
 
     def __init__(self, n_receivers: int) -> None:
         self.residuals = [collections.deque(maxlen=RSSI_WINDOW) for _ in range(n_receivers)]
+        self.rssi = [collections.deque(maxlen=RSSI_WINDOW) for _ in range(n_receivers)]
+        self.claimed = collections.deque(maxlen=RSSI_WINDOW)
+        self.emitter_estimate: np.ndarray | None = None  # fitted transmitter position (localisation)
+        self._far_run = 0
         self.flags: dict[str, float] = {}
         self._last: tuple[float, np.ndarray] | None = None
 
@@ -52,6 +86,18 @@ class TrackChecks:
         expected = TX_POWER_DBM[transport] - free_space_path_loss_db(np.linalg.norm(receivers - claimed, axis=1), BAND_HZ)
         for i in np.flatnonzero(heard):
             self.residuals[i].append(float(rssi[i] - expected[i]))
+            self.rssi[i].append(float(rssi[i]))
+        self.claimed.append(claimed)
+        full = [i for i, r in enumerate(self.rssi) if len(r) >= RSSI_WINDOW]
+        if len(full) >= 3 and len(self.claimed) >= RSSI_WINDOW:
+            where = np.mean(np.array(self.claimed), axis=0)
+            fit = localise(receivers[full], np.array([np.mean(self.rssi[i]) for i in full]), where[0:2], where[2])
+            if fit is not None:
+                self.emitter_estimate = np.array([fit[0], fit[1], where[2]])
+                far = np.linalg.norm(fit[0:2] - where[0:2]) > LOCALISATION_M
+                self._far_run = self._far_run + 1 if far else 0
+                if self._far_run >= LOCALISATION_RUN:
+                    self.flag("localisation", t)
         means = np.array([np.mean(r) for r in self.residuals if len(r) >= RSSI_WINDOW])
         if means.size >= 2 and float(((means - means.mean()) ** 2).sum()) / SIGMA_MEAN_DB ** 2 > GEOMETRY_LIMIT[means.size]:
             self.flag("rssi_geometry", t)
