@@ -405,3 +405,19 @@ def test_prediction_models_against_a_known_manoeuvre():
     assert table["constant_velocity"]["1s"] == pytest.approx(60 * (1 - np.cos(w)) / 1.0 * 1.0, rel=0.2)  # chord sag
     assert table["markov"]["5s"] < table["constant_velocity"]["5s"]
     assert table["dynamics"]["5s"] < table["constant_velocity"]["5s"]
+
+
+def test_replayed_or_injected_frames_break_the_counter_and_stale_ones_the_timestamp_check():
+    from zuav.models.frames import GeodeticOrigin
+    from zuav.remoteid.observer import RidObserver
+
+    obs = RidObserver("o", [[10.0, 0.0, 2.0]], GeodeticOrigin(47.0, 8.0, 400.0), seed=1)
+    frames = [encode(dict(LOCATION, TimeStamp=float(t), Latitude=47.0 + t * 1e-6, Longitude=8.0, SpeedHorizontal=0.0))
+              for t in range(5)]
+    for t, f in enumerate(frames):  # a real sender: counter moves on, content changes
+        obs.receive(float(t), "uav-1", "bt5", 8.0, [0.0, 0.0, 0.0], t, f)
+    assert obs.tracks["uav-1"].checks.flags == {}
+    obs.receive(5.0, "uav-1", "bt5", 8.0, [0.0, 0.0, 0.0], 4, frames[1])  # an old frame, counter reused
+    assert "counter" in obs.tracks["uav-1"].checks.flags
+    obs.receive(30.0, "rep", "bt5", 8.0, [0.0, 0.0, 0.0], 0, frames[2])  # replayed 28 s later elsewhere
+    assert "timestamp" in obs.tracks["rep"].checks.flags

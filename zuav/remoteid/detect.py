@@ -16,6 +16,8 @@
   speed no small UAS reaches.
 * ``timestamp``: the Location timestamp against the time of reception (within the hour).
 * ``duplicate_id``: one UAS ID heard from two senders far apart (a cloned identity).
+* ``counter``: a sender's message counter (it must change when the content does, F3411) repeating with
+  other content, or running backwards: frames replayed or injected under its address.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from scipy.stats import chi2
 from zuav.models.propagation import free_space_path_loss_db
 from zuav.remoteid.broadcast import BAND_HZ, SHADOWING_DB, TX_POWER_DBM
 
-CHECKS = ("rssi_geometry", "rssi_range", "localisation", "kinematics", "timestamp", "duplicate_id")
+CHECKS = ("rssi_geometry", "rssi_range", "localisation", "kinematics", "timestamp", "duplicate_id", "counter")
 RSSI_WINDOW = 10  # [D] frames averaged per receiver (shadowing 6 dB -> 1.9 dB)
 GEOMETRY_ALPHA = 1e-7  # [D] per check: tracks are checked every second, so false alarms stay rare over hours
 SIGMA_MEAN_DB = SHADOWING_DB / RSSI_WINDOW ** 0.5
@@ -75,8 +77,18 @@ class TrackChecks:
         self.claimed = collections.deque(maxlen=RSSI_WINDOW)
         self.emitter_estimate: np.ndarray | None = None  # fitted transmitter position (localisation)
         self._far_run = 0
+        self._counter: tuple[int, bytes] | None = None
         self.flags: dict[str, float] = {}
         self._last: tuple[float, np.ndarray] | None = None
+
+    def frame(self, t: float, counter: int, frame: bytes) -> None:
+        """Every frame of the sender: its counter must move on when the content changes, and forward."""
+        if self._counter is not None:
+            last, content = self._counter
+            step = (counter - last) % 256
+            if (step == 0 and frame != content) or step > 128:
+                self.flag("counter", t)
+        self._counter = (counter, frame)
 
     def flag(self, name: str, t: float) -> None:
         self.flags.setdefault(name, round(t, 3))

@@ -65,6 +65,7 @@ class RidObserver:
             self.invalid += 1
             return None
         track = self.tracks.setdefault(emitter, Track(emitter, checks=TrackChecks(len(self.receivers))))
+        track.checks.frame(t, counter, frame)
         track.best_rssi = max(track.best_rssi, float(rssi.max()))
         for part in msg["Messages"] if msg["MessageType"] == c.PACK else [msg]:
             kind = part["MessageType"]
