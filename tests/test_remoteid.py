@@ -289,7 +289,7 @@ def test_reception_falls_off_with_distance_as_friis_and_shadowing_say():
         assert obs.heard / 2000 == pytest.approx(expected, abs=0.04), d
 
 
-def test_rid_privacy_observers_reconstruct_tracks_and_operators_from_broadcasts(tmp_path):
+def test_rid_privacy_observers_reconstruct_tracks_and_operators_from_broadcasts(tmp_path, capsys):
     from mcap.reader import make_reader
 
     from conftest import zuav_run
@@ -313,6 +313,11 @@ def test_rid_privacy_observers_reconstruct_tracks_and_operators_from_broadcasts(
         frames = [json.loads(m.data)["frame_hex"] for _, c, m in reader.iter_messages() if c.topic.endswith("air/rid/uav-1")]
     assert any(t.endswith("/rid/north/track") for t in topics)
     assert len(frames) == 100 and all(decode(bytes.fromhex(x))["MessageType"] == 15 for x in frames)
+    from zuav.cli import main  # the report shows the reconstruction with its errors
+
+    assert main(["report", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "observer north (2 receivers)" in out and "ZUAV6000004" in out
 
 
 # -- ghosts and how to catch them ---------------------------------------------------------------------

@@ -93,6 +93,26 @@ def metrics_table(vehicles: list[dict]) -> str:
     return "\n".join(rows)
 
 
+def observers_table(observers: list[dict]) -> str:
+    """What each Remote ID observer reconstructed (tracks, operators, prediction errors) and detected."""
+    rows = []
+    for o in observers:
+        det = o.get("detection") or {}
+        rows.append(f"observer {o['observer']} ({o['receivers']} receivers): ghosts flagged "
+                    f"{det.get('ghosts_flagged', 0)}/{det.get('ghost_tracks', 0)}, false alarms "
+                    f"{det.get('false_alarms', 0)}/{det.get('real_tracks', 0)}")
+        head = f"  {'sender':<12} {'uas id':<22} {'heard':>5} {'pos err m':>9} {'op err m':>8} {'cv 1/2/5 s m':>16}  flags"
+        rows += [head, "  " + "-" * (len(head) - 2)]
+        for u in o["uas"]:
+            cv = (u.get("prediction_error_m") or {}).get("constant_velocity") or {}
+            pred = "/".join("-" if cv.get(h) is None else f"{cv[h]:.1f}" for h in ("1s", "2s", "5s")) if cv else "-"
+            fmt = (lambda x: "-" if x is None else f"{x:.2f}")
+            rows.append(f"  {u['emitter']:<12} {u['uas_id'][:22]:<22} {u['locations']:>5} "
+                        f"{fmt(u['mean_position_error_m']):>9} {fmt(u['operator_error_m']):>8} {pred:>16}  "
+                        + (",".join(sorted(u.get("flags", {}))) or "-"))
+    return "\n".join(rows)
+
+
 def report(run_dir: str | Path) -> list[Path]:
     """Write the report's PNGs into run_dir, print the metrics table, return the files written."""
     import matplotlib
@@ -165,6 +185,8 @@ def report(run_dir: str | Path) -> list[Path]:
         plt.close(fig)
         written.append(out)
     print(metrics_table(vehicles))
+    if summary.get("observers"):
+        print(observers_table(summary["observers"]))
     return written
 
 
