@@ -95,11 +95,16 @@ class BusAgent:
         def on_sample(sample: zenoh.Sample) -> None:
             key = str(sample.key_expr)
             stamp = codec.unpack_stamp(sample.attachment.to_bytes() if sample.attachment is not None else None)
-            if stamp is not None:
-                with self._cond:
-                    if stamp.seq > self._received.get(key, -1):
-                        self._received[key] = stamp.seq
-                    self._cond.notify_all()
+            try:
+                deliver(sample, key, stamp)
+            finally:  # only once the handler has it may a step waiting for it go on (a rejected one counts too)
+                if stamp is not None:
+                    with self._cond:
+                        if stamp.seq > self._received.get(key, -1):
+                            self._received[key] = stamp.seq
+                        self._cond.notify_all()
+
+        def deliver(sample: zenoh.Sample, key: str, stamp) -> None:
             if sample.kind != zenoh.SampleKind.PUT:
                 return
             payload = sample.payload.to_bytes()
