@@ -36,7 +36,11 @@ class AttackerAgent(BusAgent):
         super().__init__(session, world, role, attacker_id, **kw)
         self.step_dt = 1.0 / scenario.timing.autopilot_hz
         self.attacker = Attacker(spec, scenario.seed, self.step_dt, [v.id for v in scenario.vehicles])
-        self.key = keys.air(world, self.attacker.medium, attacker_id)
+        self.link = None
+        if spec.kind == "mavlink":
+            self._setup_link(scenario, spec)
+        else:
+            self.key = keys.air(world, self.attacker.medium, attacker_id)
         self.ghosts = None
         if spec.kind == "rid-spoof":
             from zuav.attacks.rid_spoof import GhostFleet
@@ -62,6 +66,61 @@ class AttackerAgent(BusAgent):
         self.subscribe(keys.attack_control(world, attacker_id), self._on_control)
         self.start()
 
+    def _setup_link(self, scenario: Scenario, spec) -> None:
+        """A MAVLink attacker (zuav.attacks.mavlink) on its targets' radio links."""
+        from zuav.agents.ground_link import link_params
+        from zuav.attacks.mavlink import LinkAttack
+        from zuav.models.frames import GeodeticOrigin
+
+        if not scenario.mavlink.enabled:
+            raise ScenarioError(f"{scenario.source or scenario.name}: attackers: {spec.id!r} attacks MAVLink links, "
+                                "but [mavlink] enabled is false")
+        o = scenario.origin
+        origin = GeodeticOrigin(o.lat_deg, o.lon_deg, o.alt_m)
+
+        def to_geodetic(p):
+            lat, lon, alt = origin.enu_to_geodetic(np.array([p], float))
+            return float(lat[0]), float(lon[0]), float(alt[0])
+
+        rng = np.random.default_rng([scenario.seed, 0x6D61766C, sum(map(ord, spec.id))])  # "mavl"
+        self.link = LinkAttack(spec, link_params(scenario), to_geodetic, rng)
+        self.truth_home = {v.id: to_geodetic(v.start) for v in scenario.vehicles}
+        self._heard: collections.deque = collections.deque(maxlen=100_000)
+        for vid in self.attacker.targets:
+            self.subscribe(keys.mavlink(self.world, vid, "down"), self._on_link_frame)
+            self.subscribe(keys.mavlink(self.world, vid, "up"), self._on_link_frame)
+
+    def _on_link_frame(self, rx) -> None:
+        if rx.stamp is not None and rx.stamp.publisher == self.name:
+            return  # its own frames
+        info = keys.parse(rx.key)
+        self._heard.append((int(info.rest[0]), info.rest[-1], rx.payload, rx.stamp.t_ns * 1e-9 if rx.stamp else 0.0))
+
+    def _link_step(self, req: StepRequest, seen) -> None:
+        la, a = self.link, self.attacker
+        own = a.position(req.t)
+        ids = [v for v in a.targets if v in seen]
+        pos = np.array([seen[v][0] for v in ids], float).reshape(-1, 3)
+        on = a.activation.evaluate(req.t, own, pos)
+        if on != a.active:
+            a.events.append((req.t, "attack_start" if on else "attack_end",
+                             f"{self.name} (mavlink {a.spec.mavlink_attack})"))
+        a.active = on
+        while self._heard:
+            vid, direction, frame, t = self._heard.popleft()
+            where = seen.get(vid, (None,))[0]
+            reach = where is not None and la.reaches(where, own, len(frame))
+            if direction == "down":
+                la.hear_down(vid, frame, t, reach)
+            else:
+                la.hear_up(vid, frame, reach)
+        for vid in ids:
+            for frame in la.frames(req.t, on, vid, self.step_dt):
+                la.sent += 1
+                if la.reaches(own, seen[vid][0], len(frame)):
+                    la.delivered += 1
+                    self.publish_raw(keys.mavlink(self.world, vid, "up"), frame, "application/mavlink2", req.t)
+
     def _on_truth(self, rx) -> None:
         msg = rx.msg
         with self._lock:
@@ -72,6 +131,12 @@ class AttackerAgent(BusAgent):
         self._switches.append(bool(rx.msg.enabled))
 
     def on_step(self, req: StepRequest) -> None:
+        if req.phase == "finish" and self.link is not None:
+            la = self.link
+            self.publish(self.k_event, Event(t=req.t, source=self.name, kind="link_attack", detail=(
+                f"{self.attacker.spec.mavlink_attack}: {la.sent} frames sent, {la.delivered} reached their "
+                f"targets; eavesdropped: {la.report(self.truth_home)}")[:500]), req.t)
+            return
         if req.phase != "step":
             return
         while self._switches:
@@ -83,7 +148,9 @@ class AttackerAgent(BusAgent):
                 if before:
                     _, p, v = max(before, key=lambda h: h[0])
                     seen[vid] = (p, v)
-        if self.ghosts is not None:
+        if self.link is not None:
+            self._link_step(req, seen)
+        elif self.ghosts is not None:
             self._ghost_step(req.t, seen)
         else:
             emission = self.attacker.emission(req.t, seen)

@@ -19,7 +19,8 @@ def scenario_agents(scn) -> list[str]:
     """The agents a scenario consists of (besides the recorder): its vehicles, emitters and attackers."""
     return ([f"uav/{v.id}" for v in scn.vehicles] + [f"emitter/{e.id}" for e in scn.emitters]
             + [f"{'jammer' if a.kind == 'jammer' else 'attacker'}/{a.id}" for a in scn.attackers]
-            + [f"rid-observer/{o.id}" for o in scn.observers])
+            + [f"rid-observer/{o.id}" for o in scn.observers]
+            + (["ground-link/0"] if scn.mavlink.enabled else []))
 
 
 def _write_result(path: str | None, result: dict) -> None:

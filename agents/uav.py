@@ -64,6 +64,8 @@ SENSOR_MESSAGES = {
     "flow": lambda r, t, i: m.FlowSample(t=t, id=i, flow_rad_s=_l(r.flow_rad_s[0]), quality=int(r.quality[0])),
 }
 
+MAVLINK_ENCODING = "application/mavlink2"  # raw MAVLink 2 frames, one per sample
+
 # emissions older than this are off the air (an emitter that stopped publishing)
 EMISSION_TTL_S = 1.0
 # real time: at most this much simulated time is computed for one tick when catching up [D]
@@ -111,11 +113,56 @@ class UavAgent(BusAgent):
             self.rid = Broadcaster(vehicle_id, serial_number(vehicle_id), lat0, lon0, alt0, v.remote_id)
             self.rid_power = TX_POWER_DBM[v.remote_id]
             self.k_rid = keys.air(w, "rid", f"uav-{vehicle_id}")
+        self.mav = None
+        if scenario.mavlink.enabled:
+            self._setup_mavlink(scenario, v)
         self.k_sensor = {s: keys.sensor(w, i, s) for s in SENSOR_MESSAGES}
         self.subscribe(keys.cmd(w, i), self._on_cmd)
         for medium in ("rf", "acoustic", "optical"):
             self.subscribe(keys.air_all(w, medium), self._on_air)
         self.start()
+
+    def _setup_mavlink(self, scenario: Scenario, v: Vehicle) -> None:
+        """A PX4-style MAVLink endpoint on uav/<id>/mavlink/{up,down} (zuav.mavlink)."""
+        from zuav.mavlink.endpoint import VehicleEndpoint
+        from zuav.mavlink.signing import Signing, load_key
+        from zuav.mavlink.stackview import StackVehicle
+
+        mv = scenario.mavlink
+        key = None
+        if mv.key_hex:
+            key = bytes.fromhex(mv.key_hex)
+        elif mv.key_file:
+            from pathlib import Path
+
+            base = Path(scenario.source).parent if scenario.source else Path(".")
+            key = load_key(base / mv.key_file)
+        ap = self.stack.autopilot
+        self.mav_view = StackVehicle(self.stack, self.apply_command, self.twin)
+        self.mav = VehicleEndpoint(self.vid, self.mav_view, signing=Signing(v.signing or mv.signing, key),
+                                   takeoff_alt=float(ap.takeoff_alt[0]), rtl_alt=ap.params.rtl_altitude,
+                                   cruise=ap.params.cruise_speed, acc_rad=ap.params.acceptance_radius)
+        for name, value in (("NAV_DLL_ACT", mv.dll_action), ("COM_DL_LOSS_T", mv.dl_loss_s)):
+            self.mav.params.params[self.mav.params.index[name]].value = int(value)
+        self._mav_in: collections.deque = collections.deque(maxlen=10_000)  # a flood beyond this is dropped
+        self.k_mav_down = keys.mavlink(self.world, self.vid, "down")
+        self.subscribe(keys.mavlink(self.world, self.vid, "up"), self._on_mavlink)
+
+    def _on_mavlink(self, rx) -> None:
+        self._mav_in.append(rx.payload)
+
+    def _mavlink_in(self) -> None:
+        """Frames that arrived since the last step reach the endpoint at the start of this one."""
+        self.mav.state = self.mav_view.state()
+        while self._mav_in:
+            self.mav.receive(self._mav_in.popleft())
+
+    def _mavlink_out(self, latest: dict) -> None:
+        st = self.stack
+        self.mav_view.observe(latest, st.t)
+        self.mav.update(self.mav_view.state())
+        for frame in self.mav.take():
+            self.publish_raw(self.k_mav_down, frame, MAVLINK_ENCODING, st.t)
 
     @property
     def sim_time(self) -> float:
@@ -160,20 +207,31 @@ class UavAgent(BusAgent):
         key = keys.cmd(self.world, self.vid)
         while self._commands:
             c = self._commands.popleft()
-            reason = check_command(c.kind, c.target_enu, c.altitude, c.waypoints, ap.home[0], self.geofence)
+            reason = self.apply_command(c)
             if reason is None:
-                try:
-                    ap.command(0, t, c.kind, target=c.target_enu, altitude=c.altitude, waypoints=c.waypoints)
-                    if self.twin is not None:  # the twin gets every command the vehicle accepts
-                        self.twin.command(0, t, c.kind, target=c.target_enu, altitude=c.altitude,
-                                          waypoints=c.waypoints)
-                    continue
-                except Exception as e:  # noqa: BLE001 - no command may stop the vehicle's step
-                    reason = f"{type(e).__name__}: {e}"
+                continue
             self.rejections.reject(key, f"command {c.kind}: {reason}")
             if reason not in self._rejected_reasons:
                 self._rejected_reasons.add(reason)
                 ap.events.append(Event(t, 0, "command_rejected", f"{c.kind}: {reason}"))
+
+    def apply_command(self, c: m.Command) -> str | None:
+        """Check one command and hand it to the autopilot (and the nominal twin); the reason it was
+        refused, or None. The bus's cmd key and the MAVLink endpoint both come through here."""
+        ap, t = self.stack.autopilot, self.stack.t
+        reason = check_command(c.kind, c.target_enu, c.altitude, c.waypoints, ap.home[0], self.geofence,
+                               speed=c.speed_m_s)
+        if reason is not None:
+            return reason
+        kw = dict(target=c.target_enu, altitude=c.altitude, waypoints=c.waypoints, speed=c.speed_m_s,
+                  mission_end=c.mission_end)
+        try:
+            ap.command(0, t, c.kind, **kw)
+            if self.twin is not None:  # the twin gets every command the vehicle accepts
+                self.twin.command(0, t, c.kind, **kw)
+        except Exception as e:  # noqa: BLE001 - no command may stop the vehicle's step
+            return f"{type(e).__name__}: {e}"
+        return None
 
     # -- stepping --------------------------------------------------------------------------------
     def on_step(self, req: m.StepRequest) -> None:
@@ -200,6 +258,8 @@ class UavAgent(BusAgent):
         elif abs(req.t - st.t) > 1e-9:
             raise RuntimeError(f"out of step: asked to step from t={req.t:.6f} s but this vehicle is at {st.t:.6f} s")
         self._apply_commands()
+        if self.mav is not None:
+            self._mavlink_in()
         last: dict[str, tuple[float, object]] = {}
 
         def collect(stack: VehicleStack) -> None:  # the latest delivered sample of each sensor
@@ -214,6 +274,8 @@ class UavAgent(BusAgent):
         # readings are converted once, after the step (the IMU's arrays hold its last sample until then)
         latest = {kind: SENSOR_MESSAGES[kind](reading, t, self.vid) for kind, (t, reading) in last.items()}
         self.publish_state(latest)
+        if self.mav is not None:
+            self._mavlink_out(latest)
 
     def publish_state(self, latest: dict) -> None:
         st, t, i = self.stack, self.stack.t, self.vid
@@ -258,6 +320,8 @@ class UavAgent(BusAgent):
         lat, lon, alt = (float(np.atleast_1d(x)[0]) for x in st.origin.enu_to_geodetic(e.pos[0:1]))
         airborne = bool(st.autopilot.armed[0])
         msgs = self.rid.messages(t, lat, lon, alt, e.vel[0], float(e.pos[0, 2]), airborne)
+        if self.mav is not None:  # the same data as OPEN_DRONE_ID_* on MAVLink
+            self.mav_view.remote_id = msgs
         for frame in self.rid.frames(msgs):
             self.rid.counter = (self.rid.counter + 1) % 256
             self.publish(self.k_rid, m.RidBroadcast(
@@ -267,7 +331,17 @@ class UavAgent(BusAgent):
     def summary(self) -> m.UavSummary:
         st = self.stack
         d = run_summaries(st, self.twin)[0]
+        if self.mav is not None:
+            d["mavlink"] = self.mavlink_summary()
         return msgspec.convert({**d, "rejected_messages": self.rejections.total}, m.UavSummary)
+
+    def mavlink_summary(self) -> dict:
+        ep = self.mav
+        c, sg = ep.counters, ep.signing
+        return {"signing": sg.mode, "frames_received": c.received, "bad_frames": c.bad_frames,
+                "rejected_by_signing": c.unsigned_rejected, "wrong_target": c.wrong_target,
+                "commands": c.commands, "commands_accepted": c.commands_accepted,
+                "datalink_lost": ep.link_lost, "log": [f"{t:.2f} {what}: {detail}" for t, what, detail in ep.log[-200:]]}
 
     def publish_summary(self) -> None:
         self.publish(keys.summary(self.world, self.vid), self.summary(), self.stack.t)

@@ -52,6 +52,7 @@ class Vehicle(msgspec.Struct, forbid_unknown_fields=True):
     mission_end: Literal["land", "rtl", "hold"] = "land"
     redundant_imu: bool = False  # a second IMU of another make, and voting between the two (zuav.runtime.stack)
     remote_id: Literal["bt4", "bt5", "wifi-beacon", "wifi-nan", "off"] = "bt5"  # its broadcast Remote ID transport
+    signing: Literal["off", "accept-unsigned", "strict", "misconfigured"] | None = None  # MAVLink: [mavlink].signing
 
 
 class GeofenceSpec(msgspec.Struct, forbid_unknown_fields=True):
@@ -125,6 +126,37 @@ class Activation(msgspec.Struct, forbid_unknown_fields=True):
     duty_on_s: float = 0.0
 
 
+class Link(msgspec.Struct, forbid_unknown_fields=True):
+    """The telemetry radio between each vehicle and the ground station (zuav.mavlink.link)."""
+
+    band: Literal["900mhz", "2.4ghz"] = "900mhz"  # SiK radios: 915 MHz; ESP/Wi-Fi bridges: 2.4 GHz
+    tx_power_dbm: float = 20.0  # SiK radio, 100 mW
+    bitrate_bps: float = 64_000.0  # SiK AIR_SPEED default
+    extra_loss: float = 0.0  # frame loss besides the physics
+    base_latency_s: float = 0.005
+
+
+class Mavlink(msgspec.Struct, forbid_unknown_fields=True):
+    """MAVLink 2 for every vehicle (``[mavlink]``): a PX4-style endpoint per vehicle, a ground link that
+    carries frames through the radio model to UDP ports on ``host``: API clients (MAVSDK) at
+    api_port + instance, QGroundControl/MAVProxy at gcs_port (each vehicle sends there from its own
+    port), and a TCP server at tcp_port + instance (0: none). The instance is the vehicle's position in
+    [[vehicles]], as ``px4 -i``."""
+
+    enabled: bool = False
+    host: str = "127.0.0.1"
+    api_port: int = 14540
+    gcs_port: int = 14550
+    tcp_port: int = 5760
+    ground_pos: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 1.5])  # ENU m: the ground antenna
+    signing: Literal["off", "accept-unsigned", "strict", "misconfigured"] = "off"
+    key_hex: str = ""  # 64 hex digits (or key_file, relative to the scenario)
+    key_file: str = ""
+    dll_action: int = 0  # PX4 NAV_DLL_ACT on data link loss: 0 off, 1 hold, 2 return, 3 land
+    dl_loss_s: int = 10  # PX4 COM_DL_LOSS_T
+    link: Link = msgspec.field(default_factory=Link)
+
+
 class Observer(msgspec.Struct, forbid_unknown_fields=True):
     """A Remote ID observer (``[[observers]]``): receivers at fixed positions that hear, decode and track."""
 
@@ -136,7 +168,7 @@ class Attacker(msgspec.Struct, forbid_unknown_fields=True):
     """An attacker in the world (``[[attackers]]``): an emitter plus a strategy (zuav.attacks)."""
 
     id: str
-    kind: Literal["jammer", "gnss-spoof", "acoustic", "optical-pattern", "laser", "rid-spoof"]
+    kind: Literal["jammer", "gnss-spoof", "acoustic", "optical-pattern", "laser", "rid-spoof", "mavlink"]
     pos: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])  # ENU m
     path: list[list[float]] = []  # moving: [[t_s, x, y, z], ...], linear in between, held at the ends
     activation: Activation = msgspec.field(default_factory=Activation)
@@ -174,10 +206,18 @@ class Attacker(msgspec.Struct, forbid_unknown_fields=True):
     ghost_ids: Literal["random", "session", "clone"] = "random"
     clone_of: int = 0  # clone: the vehicle whose UAS ID the ghosts use
     rid_transport: Literal["bt4", "bt5", "wifi-beacon", "wifi-nan"] = "wifi-beacon"
+    # mavlink (zuav.attacks.mavlink): what it does on the telemetry radio link of its targets
+    mavlink_attack: Literal["inject", "replay", "eavesdrop", "mitm", "flood"] = "inject"
+    inject: Literal["disarm", "land", "rtl", "hold", "mission", "param", "takeoff"] = "disarm"  # inject: the forged command
+    spoof_sysid: int = 255  # inject/flood: the ground station it pretends to be (QGC and MAVProxy use 255)
+    rate_hz: float = 1.0  # inject: resends per second while active; flood: frames per second
+    param_name: str = "MPC_XY_CRUISE"  # inject = "param"
+    param_value: float = 12.0
+    mitm_offset_enu: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])  # mitm: moves mission items
 
 
 ATTACKER_MEDIUM = {"jammer": "rf", "gnss-spoof": "rf", "acoustic": "acoustic", "optical-pattern": "optical",
-                   "laser": "optical", "rid-spoof": "rid"}
+                   "laser": "optical", "rid-spoof": "rid", "mavlink": "link"}
 BAND_HZ = {"gnss-l1": (1575.42e6, 2.046e6), "2.4ghz": (2.44e9, 80e6), "900mhz": (915e6, 26e6)}
 
 
@@ -203,6 +243,7 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True):
     attackers: list[Attacker] = []
     observers: list[Observer] = []
     faults: list[Fault] = []
+    mavlink: Mavlink = msgspec.field(default_factory=Mavlink)
     source: str = ""  # where it was loaded from (not a TOML field users set)
 
 
@@ -326,7 +367,47 @@ def _check(scn: Scenario, where: str) -> None:
         if v.takeoff_alt_m is not None and not g.min_altitude_m <= v.takeoff_alt_m <= g.max_altitude_m:
             fail(f"{here}.takeoff_alt_m", f"{v.takeoff_alt_m} m must be above the ground and inside the geofence "
                                           f"({g.min_altitude_m:g}..{g.max_altitude_m:g} m)")
+    _check_mavlink(scn, fail)
     _check_attacks(scn, fail)
+
+
+def _check_mavlink(scn: Scenario, fail) -> None:
+    mv = scn.mavlink
+    for i, v in enumerate(scn.vehicles):
+        if mv.enabled and v.id in (245, 255):
+            fail(f"vehicles[{i}].id", f"{v.id} is a ground station's MAVLink id (245 MAVSDK, 255 QGC/MAVProxy)")
+    if not mv.enabled:
+        return
+    n = len(scn.vehicles)
+    for fld, base in (("api_port", mv.api_port), ("gcs_port", mv.gcs_port), ("tcp_port", mv.tcp_port)):
+        if not (fld == "tcp_port" and base == 0) and not 1024 <= base <= 65535 - n:
+            fail(f"mavlink.{fld}", f"{base}: must be in 1024..{65535 - n} (0 turns tcp_port off)")
+    if not (mv.host.startswith("127.") or mv.host == "localhost" or mv.host == "0.0.0.0" or mv.host.count(".") == 3):
+        fail("mavlink.host", f"{mv.host!r}: an IPv4 address (127.0.0.1 keeps the vehicles on this machine)")
+    if len(mv.ground_pos) != 3 or max(abs(x) for x in mv.ground_pos) > MAX_COORDINATE_M:
+        fail("mavlink.ground_pos", f"expected [x, y, z] in metres ENU inside the world, got {mv.ground_pos}")
+    if mv.dll_action not in (0, 1, 2, 3):
+        fail("mavlink.dll_action", f"{mv.dll_action}: 0 off, 1 hold, 2 return, 3 land (PX4 NAV_DLL_ACT)")
+    if not 5 <= mv.dl_loss_s <= 300:
+        fail("mavlink.dl_loss_s", f"{mv.dl_loss_s} s must be in 5..300 (PX4 COM_DL_LOSS_T)")
+    if mv.key_hex:
+        try:
+            if len(bytes.fromhex(mv.key_hex)) != 32:
+                raise ValueError
+        except ValueError:
+            fail("mavlink.key_hex", "a signing key is 64 hex digits (32 bytes)")
+    modes = {mv.signing} | {v.signing for v in scn.vehicles if v.signing is not None}
+    if modes & {"accept-unsigned", "strict"} and not (mv.key_hex or mv.key_file):
+        fail("mavlink.signing", "signing accept-unsigned or strict needs key_hex or key_file")
+    ln = mv.link
+    if not -30.0 <= ln.tx_power_dbm <= 36.0:
+        fail("mavlink.link.tx_power_dbm", f"{ln.tx_power_dbm} dBm: a telemetry radio sends -30..36 dBm (4 W EIRP)")
+    if not 1_000.0 <= ln.bitrate_bps <= 2e6:
+        fail("mavlink.link.bitrate_bps", f"{ln.bitrate_bps}: must be in 1000..2e6 bit/s")
+    if not 0.0 <= ln.extra_loss < 1.0:
+        fail("mavlink.link.extra_loss", f"{ln.extra_loss}: a probability in [0, 1)")
+    if not 0.0 <= ln.base_latency_s <= 5.0:
+        fail("mavlink.link.base_latency_s", f"{ln.base_latency_s} s must be in [0, 5]")
 
 
 def _check_attacks(scn: Scenario, fail) -> None:
@@ -432,6 +513,12 @@ def _check_attacker(a: Attacker, here: str, names: set[str], ids: set[int], dura
         fail(f"{here}.ghosts", f"{a.ghosts}; one emitter sends 1..255 ghosts")
     if a.kind == "rid-spoof" and a.ghost_ids == "clone" and a.clone_of not in ids:
         fail(f"{here}.clone_of", f"no vehicle with id {a.clone_of} to clone")
+    if a.kind == "mavlink" and not 1 <= a.spoof_sysid <= 255:
+        fail(f"{here}.spoof_sysid", f"{a.spoof_sysid}: a MAVLink system id is 1..255")
+    if a.kind == "mavlink" and not 0.0 < a.rate_hz <= 1000.0:
+        fail(f"{here}.rate_hz", f"{a.rate_hz}: must be in (0, 1000] frames per second")
+    if a.kind == "mavlink" and a.band == "gnss-l1":
+        a.band = "900mhz"  # a link attacker's radio is on the link's band
     if a.kind == "gnss-spoof" and a.band != "gnss-l1":
         fail(f"{here}.band", f"a GNSS spoofer transmits on gnss-l1, not {a.band}")
     if a.kind == "gnss-spoof" and a.strategy == "step" and not any(a.offset_enu) and a.spoof_eph_m == 0.0:

@@ -159,6 +159,8 @@ class Command(Message):
     target_enu: Vec3 | None = None
     altitude: float | None = None
     waypoints: list[Vec3] | None = None
+    speed_m_s: float | None = None  # speed: the new cruise speed
+    mission_end: Literal["land", "rtl", "hold"] | None = None  # mission: what follows its last waypoint
 
 
 class RidBroadcast(Message):
@@ -248,6 +250,22 @@ class UavSummary(Message):
     final_deviation_m: float = 0.0
     crashed: bool = False
     failsafe: list[FailsafeAction] = []
+    mavlink: "MavlinkLinkSummary | None" = None
+
+
+class MavlinkLinkSummary(Message):
+    """A vehicle's MAVLink endpoint at the end of a run: what reached it, what its signing refused,
+    what it did (``log``: accepted actions and every command's result)."""
+
+    signing: str
+    frames_received: int
+    bad_frames: int
+    rejected_by_signing: int
+    wrong_target: int
+    commands: int
+    commands_accepted: int
+    datalink_lost: bool
+    log: list[str] = []
 
 
 # -- the air: emitters' states, per step (DESIGN.md §2, §6) --------------------------------------

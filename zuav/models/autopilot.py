@@ -55,6 +55,7 @@ class AutopilotParams:
     saturation_timeout_s: float = 5.0  # s [D] held back by the tilt limit this long: the wind is too strong
     leg_timeout_s: float = 30.0  # s [D] past a leg's planned end without reaching its target: give the leg up
     xy_err_max: float = 2.0  # m, PX4 MPC_XY_ERR_MAX: the trajectory waits for a vehicle this far behind it
+    disarm_preflight_s: float = 10.0  # s, PX4 COM_DISARM_PRFLT: armed on the ground without taking off
 
 
 @dataclass
@@ -117,7 +118,9 @@ class Autopilot:
         self.hover_thrust = hover_thrust
         self.home = home.copy()
         self.mode = np.full(n, ON_GROUND, dtype=np.int64)
-        self.armed = np.zeros(n, dtype=bool)
+        self.armed = np.zeros(n, dtype=bool)  # flying a task (motors under control)
+        self.ready = np.zeros(n, dtype=bool)  # armed on the ground, waiting to take off (arm command)
+        self.ready_since = np.zeros(n)
         self.yaw_ref = yaw.copy()
         self.t_start = np.zeros(n)  # moves later while the vehicle is behind its setpoint (stretch_time)
         self.duration = np.ones(n)
@@ -167,7 +170,7 @@ class Autopilot:
             self.mode[i] = mode
 
     def command(self, i: int, t: float, kind: str, target=None, altitude: float | None = None,
-                waypoints=None) -> None:
+                waypoints=None, speed: float | None = None, mission_end: str | None = None) -> None:
         """High-level commands (what the bus 'cmd' key and ground stations send), dispatched through
         the table below; their arguments are checked before this (zuav.models.commands)."""
         handler = _COMMAND_TABLE.get(kind)
@@ -176,14 +179,53 @@ class Autopilot:
         if not self.armed[i] and kind not in GROUND_COMMANDS:
             self.events.append(Event(t, i, "command_rejected", f"{kind}: vehicle is on the ground"))
             return
-        handler(self, i, t, target=target, altitude=altitude, waypoints=waypoints)
+        handler(self, i, t, target=target, altitude=altitude, waypoints=waypoints, speed=speed,
+                mission_end=mission_end)
         self._plan_pending(t)
+
+    def set_params(self, **changes) -> None:
+        """Change tuning parameters in flight (MAVLink PARAM_SET, DO_CHANGE_SPEED); the next leg uses them."""
+        from dataclasses import replace
+
+        self.params = replace(self.params, **changes)
 
     def _cmd_takeoff(self, i, t, altitude=None, **_):
         if not self.armed[i]:
             self.takeoff_alt[i] = altitude if altitude is not None else self.takeoff_alt[i]
             self.takeoff_time[i] = t
             self.mission_active[i] = False
+
+    def _cmd_arm(self, i, t, **_):
+        if not self.armed[i] and not self.ready[i]:
+            self.ready[i] = True
+            self.ready_since[i] = t
+            self.events.append(Event(t, i, "armed", "on the ground"))
+
+    def _cmd_disarm(self, i, t, **_):
+        if self.armed[i]:
+            self.events.append(Event(t, i, "command_rejected", "disarm: vehicle is in the air (a forced disarm "
+                                                               "is terminate)"))
+        elif self.ready[i]:
+            self.ready[i] = False
+            self.events.append(Event(t, i, "disarmed", "on the ground"))
+
+    def _cmd_terminate(self, i, t, **_):
+        """Motors off now, wherever the vehicle is (PX4's forced disarm, MAV_CMD_DO_FLIGHTTERMINATION)."""
+        airborne = bool(self.armed[i])
+        self.ready[i] = False
+        self.takeoff_time[i] = np.inf
+        if airborne:
+            self.armed[i] = False
+            self.queue[i] = []
+            self.leg_active[i] = False
+            self.touchdown[i] = False
+            self.mission_active[i] = False
+            self.events.append(Event(t, i, "terminated", "motors stopped in the air"))
+            self._set_mode(i, ON_GROUND, t, "terminated")
+
+    def _cmd_speed(self, i, t, speed=None, **_):
+        self.set_params(cruise_speed=float(speed))
+        self.events.append(Event(t, i, "speed", f"cruise speed {float(speed):.1f} m/s"))
 
     def _cmd_goto(self, i, t, target=None, **_):
         self._start_task(i, t, [np.asarray(target, float)], THEN_HOLD, HOLD, "goto")
@@ -198,9 +240,11 @@ class Autopilot:
     def _cmd_rtl(self, i, t, **_):
         self._rtl(i, t)
 
-    def _cmd_mission(self, i, t, waypoints=None, **_):
+    def _cmd_mission(self, i, t, waypoints=None, mission_end=None, **_):
         if waypoints is not None:
             self.missions[i] = np.asarray(waypoints, float).reshape(-1, 3)
+        if mission_end is not None:
+            self.mission_end[i] = END_ACTIONS[mission_end]
         if self.armed[i]:
             self._start_mission(i, t)
         else:
@@ -385,10 +429,16 @@ class Autopilot:
                                                           f"{p.leg_timeout_s:.0f} s after the leg's end; landing here"))
             self._land(i, t, here=est_pos[i])
         leg_done = self.t_start + self.duration <= t
+        # armed on the ground and not taking off: disarm itself (PX4 COM_DISARM_PRFLT)
+        for i in np.flatnonzero(self.ready & (t - self.ready_since >= p.disarm_preflight_s)
+                                & (self.takeoff_time > t)):
+            self.ready[i] = False
+            self.events.append(Event(t, i, "disarmed", f"no take-off within {p.disarm_preflight_s:.0f} s of arming"))
         # takeoff when due and the estimator is ready
         due = (~self.armed) & (t >= self.takeoff_time) & est_ok
         for i in np.flatnonzero(due):
             self.armed[i] = True
+            self.ready[i] = False
             self.failsafe[i] = False
             self.p_ref[i] = est_pos[i]
             self.p_ref[i, 2] = max(est_pos[i, 2], 0.0)
@@ -460,6 +510,8 @@ class Autopilot:
 
 # One table per dispatch, in the order of zuav.models.modes (a test keeps them complete)
 _COMMAND_TABLE = {"takeoff": Autopilot._cmd_takeoff, "goto": Autopilot._cmd_goto, "mission": Autopilot._cmd_mission,
-                  "hold": Autopilot._cmd_hold, "land": Autopilot._cmd_land, "rtl": Autopilot._cmd_rtl}
+                  "hold": Autopilot._cmd_hold, "land": Autopilot._cmd_land, "rtl": Autopilot._cmd_rtl,
+                  "arm": Autopilot._cmd_arm, "disarm": Autopilot._cmd_disarm, "terminate": Autopilot._cmd_terminate,
+                  "speed": Autopilot._cmd_speed}
 _END_ACTION_TABLE = {THEN_HOLD: Autopilot._then_hold, THEN_LAND: Autopilot._then_land,
                      THEN_MISSION: Autopilot._then_mission, THEN_RTL: Autopilot._then_rtl}

@@ -24,6 +24,10 @@ class Geofence:
     max_waypoints: int = 500  # [D] mission size limit
 
 
+MIN_SPEED_M_S = 0.5  # [D] slower legs take minutes
+MAX_SPEED_M_S = 12.0  # m/s, PX4 MPC_XY_VEL_MAX default
+
+
 def _point_problem(p, home: np.ndarray, fence: Geofence, what: str) -> str | None:
     if p is None:
         return f"{what} is missing"
@@ -41,9 +45,14 @@ def _point_problem(p, home: np.ndarray, fence: Geofence, what: str) -> str | Non
     return None
 
 
-def check_command(kind: str, target, altitude, waypoints, home: np.ndarray, fence: Geofence) -> str | None:
+def check_command(kind: str, target, altitude, waypoints, home: np.ndarray, fence: Geofence,
+                  speed: float | None = None) -> str | None:
     """The reason to reject a command, or None if the autopilot may take it."""
-    if kind in ("land", "rtl", "hold"):
+    if kind in ("land", "rtl", "hold", "arm", "disarm", "terminate"):
+        return None
+    if kind == "speed":
+        if speed is None or not math.isfinite(speed) or not MIN_SPEED_M_S <= speed <= MAX_SPEED_M_S:
+            return f"speed {speed} m/s must be within {MIN_SPEED_M_S}..{MAX_SPEED_M_S} m/s"
         return None
     if kind == "goto":
         return _point_problem(target, home, fence, "goto target")

@@ -151,7 +151,7 @@ def _emitter_options(p):
 
 def _attacker_options(p):
     p.add_argument("--id", required=True, help="the attacker's id in the scenario's [[attackers]]")
-    p.add_argument("--kind", choices=("jammer", "gnss-spoof", "acoustic", "optical-pattern", "laser"),
+    p.add_argument("--kind", choices=("jammer", "gnss-spoof", "acoustic", "optical-pattern", "laser", "rid-spoof", "mavlink"),
                    help="the kind the scenario's entry must have (a check)")
     scenario_options(p)
     bus_options(p)
@@ -159,6 +159,11 @@ def _attacker_options(p):
 
 def _observer_options(p):
     p.add_argument("--id", required=True, help="the observer's id in the scenario's [[observers]]")
+    scenario_options(p)
+    bus_options(p)
+
+
+def _ground_link_options(p):
     scenario_options(p)
     bus_options(p)
 
@@ -207,6 +212,8 @@ AGENT_KINDS: dict[str, AgentKind] = {
                         "zuav.agents.jammer"),
     "rid-observer": AgentKind("one Remote ID observer of a scenario's [[observers]]: receivers that decode and track",
                               _observer_options, "zuav.agents.rid_observer"),
+    "ground-link": AgentKind("the ground end of every vehicle's MAVLink radio link, on PX4 SITL's UDP/TCP ports",
+                             _ground_link_options, "zuav.agents.ground_link"),
     "record": AgentKind("record every key of a world to MCAP", _recorder_options, "zuav.agents.recorder"),
     "clock": AgentKind("the lockstep (or real-time) clock of a world", _clock_options, "zuav.agents.clock"),
 }

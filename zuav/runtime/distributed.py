@@ -79,6 +79,8 @@ def world_agents(scn: Scenario, scn_path: str, ep: str, *, ideal: bool = False, 
     specs += [AgentSpec("emitter", e.id, w, (ep,), common) for e in scn.emitters]
     specs += [AgentSpec("jammer" if a.kind == "jammer" else "attacker", a.id, w, (ep,), common) for a in scn.attackers]
     specs += [AgentSpec("rid-observer", o.id, w, (ep,), common) for o in scn.observers]
+    if scn.mavlink.enabled:
+        specs.append(AgentSpec("ground-link", "0", w, (ep,), common))
     clock = {**common, "policy": policy, "step_timeout": step_timeout_s, "result": result_path,
              "expect": ["recorder/0"] if record else None, "realtime": realtime, "forever": realtime}
     specs.append(AgentSpec("clock", "0", w, (ep,), clock))

@@ -1,0 +1,237 @@
+"""The ground link: the far end of every vehicle's telemetry radio (zuav.mavlink.link), exposed on the
+ports PX4 SITL uses, so MAVSDK, QGroundControl, MAVProxy and pymavlink scripts attach to a running
+world as they attach to PX4.
+
+Per vehicle instance i (its position in [[vehicles]]): frames from the vehicle (``uav/<id>/mavlink/down``)
+go through the link model to UDP ``host:api_port+i`` (MAVSDK's ``udpin://…:14540``), to UDP
+``host:gcs_port`` (QGroundControl, MAVProxy on 14550) and to the clients of TCP ``host:tcp_port+i``;
+whatever those clients send back goes through the link model to ``uav/<id>/mavlink/up``. The link's
+range, loss, latency, capacity and jamming (in-band emitters on ``air/rf``) are computed every step,
+from the vehicles' truth and the ground antenna's position.
+"""
+
+from __future__ import annotations
+
+import collections
+import heapq
+import itertools
+import selectors
+import socket
+import threading
+
+import numpy as np
+
+from zuav.bus import keys
+from zuav.bus.agent import BusAgent
+from zuav.mavlink.link import Direction, LinkParams, sinr_db
+from zuav.runtime.world import emission_from_message
+from zuav.scenario import BAND_HZ, Scenario
+
+MAVLINK_ENCODING = "application/mavlink2"
+EMISSION_TTL_S = 1.0
+MAX_DATAGRAM = 65535
+
+
+def link_params(scn: Scenario) -> LinkParams:
+    ln = scn.mavlink.link
+    center, _ = BAND_HZ[ln.band]
+    return LinkParams(center_hz=center, bitrate_bps=ln.bitrate_bps, bandwidth_hz=ln.bitrate_bps,
+                      tx_power_dbm=ln.tx_power_dbm, extra_loss=ln.extra_loss, base_latency_s=ln.base_latency_s)
+
+
+class _Port:
+    """One vehicle's sockets: UDP to the API port, UDP to the GCS port, a TCP server."""
+
+    def __init__(self, vid: int, host: str, api: int, gcs: int, tcp: int | None) -> None:
+        self.vid = vid
+        self.api_addr = (host, api)
+        self.gcs_addr = (host, gcs)
+        self.udp_api = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.udp_api.bind((host, 0))
+        self.udp_gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.udp_gcs.bind((host, 0))
+        for s in (self.udp_api, self.udp_gcs):
+            s.setblocking(False)
+        self.tcp = None
+        self.tcp_clients: list[socket.socket] = []
+        if tcp:
+            self.tcp = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            self.tcp.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self.tcp.bind((host, tcp))
+            self.tcp.listen(4)
+            self.tcp.setblocking(False)
+        self.lock = threading.Lock()
+
+    def send(self, frame: bytes) -> None:
+        for sock, addr in ((self.udp_api, self.api_addr), (self.udp_gcs, self.gcs_addr)):
+            try:
+                sock.sendto(frame, addr)
+            except OSError:  # nobody listening yet (ICMP port unreachable) or a full buffer: a lost frame
+                pass
+        with self.lock:
+            for c in list(self.tcp_clients):
+                try:
+                    c.sendall(frame)
+                except OSError:
+                    self.tcp_clients.remove(c)
+                    c.close()
+
+    def close(self) -> None:
+        for s in [self.udp_api, self.udp_gcs, self.tcp, *self.tcp_clients]:
+            if s is not None:
+                s.close()
+
+
+class GroundLinkAgent(BusAgent):
+    def __init__(self, session, world: str, scenario: Scenario, **kw) -> None:
+        super().__init__(session, world, "ground-link", "0", **kw)
+        mv = scenario.mavlink
+        self.step_dt = 1.0 / scenario.timing.autopilot_hz
+        self.params = link_params(scenario)
+        self.ground = np.asarray(mv.ground_pos, float)
+        rng = np.random.default_rng([scenario.seed, 0x6C696E6B])  # "link"
+        self.ports: dict[int, _Port] = {}
+        self.down: dict[int, Direction] = {}
+        self.up: dict[int, Direction] = {}
+        self.pos: dict[int, np.ndarray] = {}
+        for i, v in enumerate(scenario.vehicles):
+            self.ports[v.id] = _Port(v.id, mv.host, mv.api_port + i, mv.gcs_port,
+                                     mv.tcp_port + i if mv.tcp_port else None)
+            self.down[v.id] = Direction(self.params, rng)
+            self.up[v.id] = Direction(self.params, rng)
+            self.pos[v.id] = np.asarray(v.start, float)
+        self._down_in: collections.deque = collections.deque(maxlen=100_000)  # (vid, frame, t)
+        self._up_in: collections.deque = collections.deque(maxlen=100_000)  # (vid, frame)
+        self._pending: list = []  # heap of (arrival, n, direction, vid, frame)
+        self._n = itertools.count()
+        self._air: dict[str, tuple[float, object]] = {}
+        self._lock = threading.Lock()
+        self.t = 0.0
+        self.subscribe(f"{keys.world(world)}/uav/*/mavlink/down", self._on_down)
+        self.subscribe(f"{keys.world(world)}/uav/*/truth", self._on_truth)
+        self.subscribe(keys.air_all(world, "rf"), self._on_air)
+        self._sel = selectors.DefaultSelector()
+        for p in self.ports.values():
+            self._sel.register(p.udp_api, selectors.EVENT_READ, (p, "udp"))
+            self._sel.register(p.udp_gcs, selectors.EVENT_READ, (p, "udp"))
+            if p.tcp is not None:
+                self._sel.register(p.tcp, selectors.EVENT_READ, (p, "accept"))
+        self._reader = threading.Thread(target=self._read_sockets, name="ground-link-sockets", daemon=True)
+        self._reader.start()
+        self.start()
+
+    @staticmethod
+    def _vid(key: str) -> int | None:
+        info = keys.parse(key)
+        try:
+            return int(info.rest[0]) if info is not None and info.rest else None
+        except (TypeError, ValueError):
+            return None
+
+    def _on_down(self, rx) -> None:
+        vid = self._vid(rx.key)
+        if vid in self.ports:
+            self._down_in.append((vid, rx.payload, rx.stamp.t_ns * 1e-9 if rx.stamp is not None else self.t))
+
+    def _on_truth(self, rx) -> None:
+        if rx.msg is not None and rx.msg.id in self.pos:
+            self.pos[rx.msg.id] = np.asarray(rx.msg.pos_enu, float)
+
+    def _on_air(self, rx) -> None:
+        with self._lock:
+            self._air[rx.key] = (rx.msg.t, emission_from_message(rx.msg))
+
+    def _read_sockets(self) -> None:
+        while not self.stopped.is_set():
+            try:
+                events = self._sel.select(timeout=0.2)
+            except (OSError, ValueError):
+                return
+            for key, _ in events:
+                port, what = key.data
+                try:
+                    if what == "accept":
+                        conn, _ = key.fileobj.accept()
+                        conn.setblocking(False)
+                        with port.lock:
+                            port.tcp_clients.append(conn)
+                        self._sel.register(conn, selectors.EVENT_READ, (port, "tcp"))
+                    elif what == "udp":
+                        data, _addr = key.fileobj.recvfrom(MAX_DATAGRAM)
+                        self._up_in.append((port.vid, data))
+                    else:
+                        data = key.fileobj.recv(MAX_DATAGRAM)
+                        if not data:
+                            raise OSError("closed")
+                        self._up_in.append((port.vid, data))
+                except OSError:
+                    if what == "tcp":
+                        self._sel.unregister(key.fileobj)
+                        with port.lock:
+                            if key.fileobj in port.tcp_clients:
+                                port.tcp_clients.remove(key.fileobj)
+                        key.fileobj.close()
+
+    def _emissions(self, t: float) -> list:
+        with self._lock:
+            return [e for te, e in self._air.values() if t - EMISSION_TTL_S <= te < t + 1e-9]
+
+    def on_step(self, req) -> None:
+        if req.phase != "step":
+            return
+        t, end = req.t, req.t + req.dt
+        self.t = t
+        air = self._emissions(t)
+        sinr_down = {vid: sinr_db(self.pos[vid], self.ground, air, self.params) for vid in self.ports}
+        sinr_up = {vid: sinr_db(self.ground, self.pos[vid], air, self.params) for vid in self.ports}
+        while self._down_in:
+            vid, frame, tf = self._down_in.popleft()
+            arrival = self.down[vid].offer(max(tf, t - req.dt), frame, sinr_down[vid])
+            if arrival is not None:
+                heapq.heappush(self._pending, (arrival, next(self._n), "down", vid, frame))
+        while self._up_in:
+            vid, data = self._up_in.popleft()
+            arrival = self.up[vid].offer(t, data, sinr_up[vid])
+            if arrival is not None:
+                heapq.heappush(self._pending, (arrival, next(self._n), "up", vid, data))
+        while self._pending and self._pending[0][0] <= end:
+            _, _, direction, vid, frame = heapq.heappop(self._pending)
+            if direction == "down":
+                self.ports[vid].send(frame)
+            else:
+                self.publish_raw(keys.mavlink(self.world, vid, "up"), frame, MAVLINK_ENCODING, t)
+
+    def close(self) -> None:
+        super().close()
+        try:
+            self._sel.close()
+        except Exception:
+            pass
+        for p in self.ports.values():
+            p.close()
+
+
+def run(args) -> int:
+    """``zuav ground-link`` / ``python -m zuav.agents.ground_link``."""
+    from zuav.runtime.agentproc import serve
+    from zuav.scenario import ScenarioError
+
+    def make(session, world, scn):
+        if scn is None or not scn.mavlink.enabled:
+            raise ScenarioError("ground-link: the scenario needs [mavlink] enabled = true")
+        agent = GroundLinkAgent(session, world, scn)
+        mv = scn.mavlink
+        for i, v in enumerate(scn.vehicles):
+            print(f"vehicle {v.id}: MAVLink on udp {mv.host}:{mv.api_port + i} (API) and {mv.host}:{mv.gcs_port} "
+                  f"(GCS)" + (f", tcp {mv.host}:{mv.tcp_port + i}" if mv.tcp_port else ""), flush=True)
+        return agent
+
+    return serve(args, make)
+
+
+if __name__ == "__main__":
+    import sys
+
+    from zuav.runtime.agentproc import agent_main
+
+    sys.exit(agent_main("ground-link"))

@@ -1,0 +1,69 @@
+"""MAVLink 2 framing for one component: encode messages with its sequence numbers (signed when the link
+signs), parse datagrams into messages. A broken frame (bad CRC, truncated, unknown id, random bytes) is
+counted and dropped; it never raises and never leaves parser state behind for the next datagram."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MAVLINK20", "1")  # pymavlink's mavutil reads it at import; zuav speaks only MAVLink 2
+
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+
+class _Sink:
+    def __init__(self) -> None:
+        self.frames: list[bytes] = []
+
+    def write(self, data) -> None:
+        self.frames.append(bytes(data))
+
+
+class Wire:
+    def __init__(self, sysid: int, compid: int = 1) -> None:
+        self._sink = _Sink()
+        self.enc = mavlink.MAVLink(self._sink, srcSystem=sysid, srcComponent=compid)
+        self.dec = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.dec.robust_parsing = True
+        self.bad_frames = 0
+        self.good_frames = 0
+        self.last_error = ""
+
+    @property
+    def sysid(self) -> int:
+        return self.enc.srcSystem
+
+    def encode(self, msg) -> bytes:
+        self.enc.send(msg)
+        return self._sink.frames.pop()
+
+    def _reset_parser(self) -> None:
+        d = self.dec
+        d.buf = bytearray()
+        d.buf_index = 0
+        d.expected_length = mavlink.HEADER_LEN_V1 + 2
+        d.have_prefix_error = False
+
+    def parse(self, data: bytes) -> list:
+        """The messages in one datagram (signature bytes kept: ``msg.get_msgbuf()``)."""
+        self._reset_parser()
+        out = []
+        try:
+            msgs = self.dec.parse_buffer(bytes(data)) or []
+        except Exception as e:  # noqa: BLE001 - pymavlink raises on some malformed payloads
+            self.bad_frames += 1
+            self.last_error = f"{type(e).__name__}: {e}"
+            self._reset_parser()
+            return out
+        for msg in msgs:
+            if msg.get_type() in ("BAD_DATA", "UNKNOWN") or msg.get_msgId() < 0:
+                self.bad_frames += 1
+                self.last_error = getattr(msg, "reason", msg.get_type())
+                continue
+            self.good_frames += 1
+            out.append(msg)
+        if self.dec.buf_len() > 0:  # a truncated frame at the end: dropped with its datagram
+            self.bad_frames += 1
+            self.last_error = "truncated frame"
+        self._reset_parser()
+        return out
