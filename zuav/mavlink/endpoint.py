@@ -387,7 +387,7 @@ class VehicleEndpoint:
 
     def _mission_progress(self, s: VehicleState) -> None:
         tel = self.telemetry
-        if tel.mission_state != M.MISSION_STATE_ACTIVE:
+        if tel.mission_state not in (M.MISSION_STATE_ACTIVE, M.MISSION_STATE_PAUSED):
             return
         seqs = tel.mission_seqs[getattr(self, "_mission_offset", 0):]
         while self._reached < min(s.mission_reached, len(seqs)):
@@ -398,8 +398,9 @@ class VehicleEndpoint:
             if self._reached >= len(seqs):
                 tel.mission_state = M.MISSION_STATE_COMPLETE
             self.send(tel._mission_current(s)[0])
-        if tel.mission_state == M.MISSION_STATE_ACTIVE and s.mode != "mission" and self._reached < len(seqs):
-            tel.mission_state = M.MISSION_STATE_PAUSED
+        if tel.mission_state != M.MISSION_STATE_COMPLETE:  # paused while the vehicle does something else
+            flying_it = s.mode in ("mission", "takeoff") or not s.flying
+            tel.mission_state = M.MISSION_STATE_ACTIVE if flying_it else M.MISSION_STATE_PAUSED
 
     def _datalink(self, s: VehicleState) -> None:
         """PX4's data link loss failsafe: no GCS heartbeat for COM_DL_LOSS_T while flying -> NAV_DLL_ACT."""

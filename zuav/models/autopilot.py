@@ -149,6 +149,7 @@ class Autopilot:
         self.mission_end = np.full(n, THEN_LAND, dtype=np.int64)
         self.mission_progress = np.zeros(n, dtype=np.int64)  # waypoints reached
         self.mission_active = np.zeros(n, dtype=bool)
+        self.takeoff_then_mission = np.ones(n, dtype=bool)  # a take-off command ends in hold (PX4), the scenario's in its mission
         self.events: list[Event] = []
         self.saturated_for = np.zeros(n)
         self.wind_estimate = np.zeros((n, 3))  # ENU m/s, set by the runtime from the controller's integral
@@ -194,6 +195,7 @@ class Autopilot:
             self.takeoff_alt[i] = altitude if altitude is not None else self.takeoff_alt[i]
             self.takeoff_time[i] = t
             self.mission_active[i] = False
+            self.takeoff_then_mission[i] = False
 
     def _cmd_arm(self, i, t, **_):
         if not self.armed[i] and not self.ready[i]:
@@ -249,6 +251,7 @@ class Autopilot:
             self._start_mission(i, t)
         else:
             self.takeoff_time[i] = min(self.takeoff_time[i], t)
+            self.takeoff_then_mission[i] = True
 
     # what a finished task does next, per THEN_* action
     def _then_hold(self, i, t):
@@ -446,7 +449,7 @@ class Autopilot:
             self.a_ref[i] = 0.0
             self.events.append(Event(t, i, "armed", ""))
             self.takeoff_time[i] = np.inf
-            then = THEN_MISSION if len(self.missions[i]) else THEN_HOLD
+            then = THEN_MISSION if len(self.missions[i]) and self.takeoff_then_mission[i] else THEN_HOLD
             goal = np.array([self.p_ref[i, 0], self.p_ref[i, 1], self.takeoff_alt[i]])
             self._start_task(i, t, [goal], then, TAKEOFF)
         # failsafe: estimate unusable -> hold, then land (PX4 COM_POS_FS_EPH / COM_FAIL_ACT_T)

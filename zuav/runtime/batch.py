@@ -170,6 +170,9 @@ def run_batch(scenario: Scenario, out_dir: str | Path | None = None, *, progress
         summary["wall_time_s"] = round(time.perf_counter() - t_wall0, 3)
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if not quiet:
+        if scenario.mavlink.enabled or any(a.kind == "mavlink" for a in scenario.attackers):
+            print("note: MAVLink endpoints, the ground link and MAVLink attackers run in the distributed "
+                  "runtime only (zuav run without --batch, or zuav up)")
         if scenario.observers or any(a.kind == "rid-spoof" for a in scenario.attackers):
             print("note: Remote ID observers and ghost emitters run in the distributed runtime only "
                   "(zuav run without --batch); this batch run has neither")

@@ -75,9 +75,10 @@ class BatchWorld:
     def __init__(self, scn: Scenario, stack) -> None:
         self.scn = scn
         self.emitters = scenario_emitters(scn)
-        # Remote ID ghosts act on observers, which only the distributed runtime runs
+        # Remote ID ghosts act on observers and MAVLink attackers on the radio links, which only the
+        # distributed runtime runs
         self.attackers: list[Attacker] = [a for a in scenario_attackers(scn, 1.0 / scn.timing.autopilot_hz)
-                                          if a.kind != "rid-spoof"]
+                                          if a.kind not in ("rid-spoof", "mavlink")]
         self._pending: list[Emission] = []  # emitted in the previous lockstep step
         self.active = bool(scn.emitters or scn.faults or scn.attackers)
 

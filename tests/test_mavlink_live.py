@@ -1,0 +1,249 @@
+"""MAVLink against a running zuav world (`zuav up`), over real sockets on 127.0.0.1: MAVSDK-Python
+(mavsdk 4.1.0, its bundled library) flies a whole sortie; a scripted pymavlink ground station does
+what QGroundControl does on connect (reference §A.3), changes the mode by SET_MODE, and talks over the
+TCP port too; the positions MAVSDK reports are checked against the simulated truth on the bus."""
+
+import asyncio
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from conftest import stop_orchestrator
+from procs import ProcessTree, unique_world
+from zuav.bus import codec, keys
+from zuav.bus import messages as m
+from zuav.bus.session import free_tcp_port, wait_for_tcp
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+import mavsdk  # noqa: E402,F401  (a dev dependency: mavsdk==4.1.0 bundles its library)
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("mavlive")
+    name = unique_world("mav")
+    api, gcs, tcp, router = free_udp_port(), free_udp_port(), free_tcp_port(), free_tcp_port()
+    scn = tmp / "live.toml"
+    scn.write_text(f'name = "{name}"\nduration_s = 9999.0\nseed = 4\n[mavlink]\nenabled = true\n'
+                   f'api_port = {api}\ngcs_port = {gcs}\ntcp_port = {tcp}\n'
+                   '[[vehicles]]\nid = 1\nstart = [0.0, 0.0, 0.0]\ntakeoff_time_s = 1e12\n')
+    ep = f"tcp/127.0.0.1:{router}"
+    p = subprocess.Popen([sys.executable, "-m", "zuav.cli", "up", str(scn), "--listen", ep, "--out", str(tmp / "o")],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         env=os.environ | {"PYTHONUNBUFFERED": "1"})
+    p.tree = ProcessTree(p.pid)
+    lines: list[str] = []
+    threading.Thread(target=lambda: [lines.append(x) for x in p.stdout], daemon=True).start()
+    try:
+        assert wait_for_tcp("127.0.0.1", router, 30), "".join(lines)
+        assert wait_for_tcp("127.0.0.1", tcp, 60), "the ground link's TCP port never opened:\n" + "".join(lines)
+        yield dict(name=name, api=api, gcs=gcs, tcp=tcp, ep=ep, lines=lines, scenario=str(scn))
+    finally:
+        p.send_signal(signal.SIGINT)
+        try:
+            p.wait(60)
+        finally:
+            stop_orchestrator(p, str(scn))
+    assert p.survivors == []
+
+
+def _gcs(url: str):
+    c = mavutil.mavlink_connection(url, source_system=255, source_component=190, dialect="common")
+    hb = c.wait_heartbeat(timeout=30)
+    assert hb is not None and hb.get_srcComponent() == 1, "no heartbeat from the vehicle's autopilot"
+    return c
+
+
+def _recv(c, kind: str, timeout: float = 5.0, cond=lambda x: True):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        x = c.recv_match(type=kind, blocking=True, timeout=max(deadline - time.monotonic(), 0.01))
+        if x is not None and cond(x):
+            return x
+    raise AssertionError(f"no {kind} within {timeout} s")
+
+
+def test_a_pymavlink_ground_station_connects_as_qgroundcontrol_does_and_sets_the_mode(world):
+    c = _gcs(f"udpin:127.0.0.1:{world['gcs']}")
+    try:
+        assert c.mavlink20() and c.target_system == 1
+        c.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0)
+        ack = _recv(c, "COMMAND_ACK", cond=lambda a: a.command == mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE)
+        assert ack.result == 0 and (ack.target_system, ack.target_component) == (255, 190)
+        assert _recv(c, "AUTOPILOT_VERSION").capabilities == 57823
+        for msg_id in (397, 435):
+            c.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0, msg_id, 0, 0, 0, 0, 0, 0)
+            assert _recv(c, "COMMAND_ACK").result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
+        c.mav.param_request_list_send(1, 1)
+        first = _recv(c, "PARAM_VALUE")
+        seen = {first.param_index}
+        while len(seen) < first.param_count:
+            seen.add(_recv(c, "PARAM_VALUE").param_index)
+        assert seen == set(range(first.param_count))
+        for mt in (0, 1, 2):
+            c.mav.mission_request_list_send(1, 1, mt)
+            assert _recv(c, "MISSION_COUNT", cond=lambda x: x.mission_type == mt).count == 0
+        c.mav.request_data_stream_send(1, 1, mavutil.mavlink.MAV_DATA_STREAM_ALL, 4, 1)  # MAVProxy's 4 Hz
+        # the mode, QGC's way (SET_MODE, no ACK: the heartbeat shows it): Mission on the ground
+        c.mav.set_mode_send(1, mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0x04040000)
+        hb = _recv(c, "HEARTBEAT", 5, cond=lambda h: h.get_srcComponent() == 1 and h.custom_mode == 0x04040000)
+        assert mavutil.interpret_px4_mode(hb.base_mode, hb.custom_mode) == "MISSION"
+        c.mav.set_mode_send(1, mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0x03040000)
+        _recv(c, "HEARTBEAT", 5, cond=lambda h: h.get_srcComponent() == 1 and h.custom_mode == 0x03040000)
+    finally:
+        c.close()
+
+
+def test_the_tcp_port_speaks_mavlink_too_and_garbage_does_not_break_the_link(world):
+    c = _gcs(f"tcp:127.0.0.1:{world['tcp']}")
+    try:
+        c.write(os.urandom(300) + b"\xfd\x09\x00\x00\x07\xff\xbe\x4c\x00")  # random bytes, a truncated frame
+        c.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 242, 0, 0, 0, 0, 0, 0)
+        assert _recv(c, "HOME_POSITION", 5).latitude != 0
+    finally:
+        c.close()
+
+
+class _Truth:
+    """The vehicle's simulated truth, from the bus."""
+
+    def __init__(self, ep: str, world: str) -> None:
+        import zenoh
+
+        from zuav.bus.session import open_session
+
+        self.session = open_session([ep])
+        self.latest = None
+        self.sub = self.session.declare_subscriber(keys.truth(world, 1), self._on)
+
+    def _on(self, sample) -> None:
+        self.latest = codec.decode(sample.payload.to_bytes(), m.UavTruth)
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.session.close()
+
+
+def _horizontal_m(lat1, lon1, lat2, lon2) -> float:
+    dn = (lat1 - lat2) * 111_320.0
+    de = (lon1 - lon2) * 111_320.0 * math.cos(math.radians(lat1))
+    return math.hypot(dn, de)
+
+
+def test_mavsdk_flies_a_whole_sortie_and_reports_the_positions_the_simulation_has(world):
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    truth = _Truth(world["ep"], world["name"])
+    checks: list[float] = []
+
+    async def until(gen, pred, timeout, what):
+        async def inner():
+            async for x in gen:
+                if pred(x):
+                    return x
+        try:
+            return await asyncio.wait_for(inner(), timeout)
+        except asyncio.TimeoutError:
+            raise AssertionError(f"MAVSDK: timed out waiting for {what}") from None
+
+    async def agrees_with_truth(tel):
+        """MAVSDK's position against the truth, at rest (the estimate's error, plus a tick of latency)."""
+        p = await until(tel.subscribe_position(), lambda p: True, 5, "a position")
+        tr = truth.latest
+        h = _horizontal_m(p.latitude_deg, p.longitude_deg, tr.lat_deg, tr.lon_deg)
+        checks.append(h)
+        assert h < 1.5 and abs(p.absolute_altitude_m - tr.alt_m) < 1.5, (p, tr)
+
+    async def sortie():
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        await sdk.add_any_connection(f"udpin://127.0.0.1:{world['api']}")
+        system = await sdk.first_autopilot(30)
+        assert system is not None, "MAVSDK found no autopilot"
+        tel, act, mis = TelemetryAsync(system), ActionAsync(system), MissionAsync(system)
+        await until(tel.subscribe_health(), lambda h: h.is_gyrometer_calibration_ok and h.is_accelerometer_calibration_ok
+                    and h.is_magnetometer_calibration_ok and h.is_local_position_ok and h.is_global_position_ok
+                    and h.is_home_position_ok, 30, "health all OK")
+        await agrees_with_truth(tel)
+        await act.set_takeoff_altitude(6.0)
+        assert abs(await act.get_takeoff_altitude() - 6.0) < 1e-6
+        await act.set_return_to_launch_altitude(10.0)
+        await act.arm()
+        await until(tel.subscribe_armed(), lambda a: a, 5, "armed")
+        await act.takeoff()
+        await until(tel.subscribe_position(), lambda p: p.relative_altitude_m > 5.5, 30, "the take-off altitude")
+        home = await until(tel.subscribe_home(), lambda h: True, 5, "home")
+        lat = home.latitude_deg + 15.0 / 111_320.0
+        await act.goto_location(lat, home.longitude_deg, home.absolute_altitude_m + 6.0, 0.0)
+        await until(tel.subscribe_position(), lambda p: _horizontal_m(p.latitude_deg, p.longitude_deg, lat,
+                                                                      home.longitude_deg) < 1.0, 40, "the go-to target")
+        await asyncio.sleep(1.5)
+        await agrees_with_truth(tel)
+        east = 1.0 / (111_320.0 * math.cos(math.radians(home.latitude_deg)))
+        items = [MissionItem(latitude_deg=home.latitude_deg + dn / 111_320.0, longitude_deg=home.longitude_deg + de * east,
+                             relative_altitude_m=8.0, speed_m_s=5.0, is_fly_through=False, acceptance_radius_m=2.0)
+                 for dn, de in ((15.0, 15.0), (0.0, 15.0))]
+        await mis.upload_mission(MissionPlan(items))
+        await mis.start_mission()
+
+        async def finished():
+            while not await mis.is_mission_finished():
+                await asyncio.sleep(0.3)
+        await asyncio.wait_for(finished(), 60)
+        await asyncio.sleep(1.5)
+        await agrees_with_truth(tel)
+        p = await until(tel.subscribe_position(), lambda p: True, 5, "a position")
+        assert _horizontal_m(p.latitude_deg, p.longitude_deg, home.latitude_deg, home.longitude_deg + 15 * east) < 2.5
+        await act.return_to_launch()
+        await until(tel.subscribe_landed_state(), lambda s: int(s) == 4, 60, "landing (RTL)")  # LANDING
+        await act.land()
+        await until(tel.subscribe_armed(), lambda a: not a, 60, "disarmed after landing")
+        await act.disarm()  # already disarmed: accepted
+        p = await until(tel.subscribe_position(), lambda p: True, 5, "a position")
+        assert _horizontal_m(p.latitude_deg, p.longitude_deg, home.latitude_deg, home.longitude_deg) < 2.5
+        assert truth.latest.landed
+        sdk.destroy()
+
+    try:
+        asyncio.run(asyncio.wait_for(sortie(), 300))
+    finally:
+        truth.close()
+    assert len(checks) == 3
+
+
+def test_a_forged_in_flight_disarm_crashes_the_unsigned_and_misconfigured_drones_but_not_the_strict_one(tmp_path):
+    """scenarios/mavlink-signing.toml, distributed in lockstep: the attacker's frames travel the bus as
+    raw MAVLink on each drone's uplink, the endpoints apply each link's signing policy."""
+    import json
+
+    from conftest import zuav_run
+
+    r = zuav_run("scenarios/mavlink-signing.toml", "--out", str(tmp_path), timeout=300)
+    assert r.returncode == 1, r.stdout + r.stderr  # 1: two missions were cut short (by the crashes)
+    by_id = {v["id"]: v for v in json.loads((tmp_path / "summary.json").read_text())["vehicles"]}
+    off, strict, misconfigured = by_id[1], by_id[2], by_id[3]
+    assert off["crashed"] and misconfigured["crashed"]
+    assert not strict["crashed"] and strict["mission_complete"]
+    assert strict["mavlink"]["signing"] == "strict"
+    assert strict["mavlink"]["rejected_by_signing"] >= 25 and strict["mavlink"]["commands"] == 0
+    for v in (off, misconfigured):
+        assert v["mavlink"]["rejected_by_signing"] == 0
+        assert any("ARM_DISARM from 255/190: MAV_RESULT_ACCEPTED" in line for line in v["mavlink"]["log"])
+        assert any("action: terminate" in line for line in v["mavlink"]["log"])
