@@ -89,7 +89,12 @@ class GroundLinkAgent(BusAgent):
         self.step_dt = 1.0 / scenario.timing.autopilot_hz
         self.params = link_params(scenario)
         self.ground = np.asarray(mv.ground_pos, float)
-        rng = np.random.default_rng([scenario.seed, 0x6C696E6B])  # "link"
+        self.gcs_heartbeat = mv.gcs_heartbeat
+        self._gcs_wire = None
+        if mv.gcs_heartbeat:
+            from zuav.mavlink.wire import Wire
+
+            self._gcs_wire = Wire(255, 190)  # QGroundControl's ids
         self.ports: dict[int, _Port] = {}
         self.down: dict[int, Direction] = {}
         self.up: dict[int, Direction] = {}
@@ -97,11 +102,13 @@ class GroundLinkAgent(BusAgent):
         for i, v in enumerate(scenario.vehicles):
             self.ports[v.id] = _Port(v.id, mv.host, mv.api_port + i, mv.gcs_port,
                                      mv.tcp_port + i if mv.tcp_port else None)
-            self.down[v.id] = Direction(self.params, rng)
-            self.up[v.id] = Direction(self.params, rng)
+            # each direction draws its losses from its own generator: independent of delivery order
+            self.down[v.id] = Direction(self.params, np.random.default_rng([scenario.seed, 0x6C696E6B, v.id, 0]))
+            self.up[v.id] = Direction(self.params, np.random.default_rng([scenario.seed, 0x6C696E6B, v.id, 1]))
             self.pos[v.id] = np.asarray(v.start, float)
         self._down_in: collections.deque = collections.deque(maxlen=100_000)  # (vid, frame, t)
         self._up_in: collections.deque = collections.deque(maxlen=100_000)  # (vid, frame)
+        self.lost_log: dict[int, int] = {}
         self._pending: list = []  # heap of (arrival, n, direction, vid, frame)
         self._n = itertools.count()
         self._air: dict[str, tuple[float, object]] = {}
@@ -189,6 +196,13 @@ class GroundLinkAgent(BusAgent):
             arrival = self.down[vid].offer(max(tf, t - req.dt), frame, sinr_down[vid])
             if arrival is not None:
                 heapq.heappush(self._pending, (arrival, next(self._n), "down", vid, frame))
+        if self._gcs_wire is not None and int(round(t / req.dt)) % int(round(1.0 / req.dt)) == 0:
+            from zuav.mavlink.wire import mavlink as M
+
+            beat = self._gcs_wire.encode(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                                      M.MAV_STATE_ACTIVE, 3))
+            for vid in sorted(self.ports):
+                self._up_in.append((vid, beat))
         while self._up_in:
             vid, data = self._up_in.popleft()
             arrival = self.up[vid].offer(t, data, sinr_up[vid])

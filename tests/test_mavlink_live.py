@@ -247,3 +247,32 @@ def test_a_forged_in_flight_disarm_crashes_the_unsigned_and_misconfigured_drones
         assert v["mavlink"]["rejected_by_signing"] == 0
         assert any("ARM_DISARM from 255/190: MAV_RESULT_ACCEPTED" in line for line in v["mavlink"]["log"])
         assert any("action: terminate" in line for line in v["mavlink"]["log"])
+
+
+def test_a_jammed_telemetry_link_triggers_the_data_link_failsafe_and_an_eavesdropper_reads_the_downlink(tmp_path):
+    """scenarios/mavlink-link-jamming.toml, distributed in lockstep through the ground link's radio model."""
+    import json
+
+    from mcap.reader import make_reader
+
+    from conftest import zuav_run
+
+    r = zuav_run("scenarios/mavlink-link-jamming.toml", "--out", str(tmp_path), timeout=300)
+    assert r.returncode == 1, r.stdout + r.stderr  # the mission is cut short by the failsafe
+    v = json.loads((tmp_path / "summary.json").read_text())["vehicles"][0]
+    lost = [f for f in v["failsafe"] if "data link lost" in f["detail"]]
+    assert len(lost) == 1 and lost[0]["detail"].endswith("rtl")
+    assert 35.0 < lost[0]["t_s"] < 70.0  # 10 s after the jammer (on from 25 s) drowns the uplink near it
+    assert v["waypoints_reached"] == 0 and not v["crashed"] and v["landed"]
+    events = []
+    with open(tmp_path / "run.mcap", "rb") as f:
+        for _, ch, msg in make_reader(f).iter_messages():
+            if "/event/" in ch.topic:
+                events.append(json.loads(msg.data))
+    ears = [e for e in events if e["kind"] == "link_attack" and e["source"] == "attacker/ears"]
+    assert len(ears) == 1 and "home within 0.0 m" in ears[0]["detail"]
+    heard = int(ears[0]["detail"].split("uav 1: ")[1].split(" positions")[0])
+    assert heard > 500  # GLOBAL_POSITION_INT at 5 Hz for most of 150 s
+    truth = [json.loads(msg.data) for _, ch, msg in make_reader(open(tmp_path / "run.mcap", "rb")).iter_messages()
+             if ch.topic.endswith("/uav/1/truth")]
+    assert math.hypot(*truth[-1]["pos_enu"][0:2]) < 3.0  # home again

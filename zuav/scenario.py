@@ -154,6 +154,9 @@ class Mavlink(msgspec.Struct, forbid_unknown_fields=True):
     key_file: str = ""
     dll_action: int = 0  # PX4 NAV_DLL_ACT on data link loss: 0 off, 1 hold, 2 return, 3 land
     dl_loss_s: int = 10  # PX4 COM_DL_LOSS_T
+    # the ground station beats at 1 Hz as QGroundControl does (MAV_TYPE_GCS, 255/190) even with no
+    # client attached, so the data link failsafe can be studied in a scripted run
+    gcs_heartbeat: bool = False
     link: Link = msgspec.field(default_factory=Link)
 
 
