@@ -66,6 +66,8 @@ SENSOR_MESSAGES = {
 
 MAVLINK_ENCODING = "application/mavlink2"  # raw MAVLink 2 frames, one per sample
 
+HIL_WAIT_ARMED_S = 0.5  # [D] per physics step; ten of them stay inside the clock's 10 s step time-out
+
 # emissions older than this are off the air (an emitter that stopped publishing)
 EMISSION_TTL_S = 1.0
 # real time: at most this much simulated time is computed for one tick when catching up [D]
@@ -87,7 +89,8 @@ class UavAgent(BusAgent):
         self.stack = VehicleStack(scenario, mine)
         # something may reach the sensors from outside: fly the nominal twin too (summary deviations)
         attacked = bool(scenario.emitters or scenario.attackers or scenario.faults)
-        self.twin = NominalTwin(self.stack) if attacked else None
+        external = mine[0].autopilot != "zuav"  # an external autopilot: no nominal twin of zuav's to compare with
+        self.twin = NominalTwin(self.stack) if attacked and not external else None
         self.scenario = scenario
         self._commands: collections.deque = collections.deque()
         self.geofence = Geofence()
@@ -114,7 +117,10 @@ class UavAgent(BusAgent):
             self.rid_power = TX_POWER_DBM[v.remote_id]
             self.k_rid = keys.air(w, "rid", f"uav-{vehicle_id}")
         self.mav = None
-        if scenario.mavlink.enabled:
+        self.bridge = None
+        if v.autopilot != "zuav":
+            self._setup_bridge(scenario, v)
+        elif scenario.mavlink.enabled:
             self._setup_mavlink(scenario, v)
         self.k_sensor = {s: keys.sensor(w, i, s) for s in SENSOR_MESSAGES}
         self.subscribe(keys.cmd(w, i), self._on_cmd)
@@ -147,6 +153,28 @@ class UavAgent(BusAgent):
         self._mav_in: collections.deque = collections.deque(maxlen=10_000)  # a flood beyond this is dropped
         self.k_mav_down = keys.mavlink(self.world, self.vid, "down")
         self.subscribe(keys.mavlink(self.world, self.vid, "up"), self._on_mavlink)
+
+    def _setup_bridge(self, scenario: Scenario, v: Vehicle) -> None:
+        """PX4 SITL (HIL) or ArduPilot SITL (JSON) flies this vehicle on zuav's physics (zuav.mavlink.hil)."""
+        from zuav.mavlink.hil import ArduPilotJsonBridge, Px4HilBridge
+
+        mv = scenario.mavlink
+        instance = [x.id for x in scenario.vehicles].index(v.id)
+        if v.autopilot == "px4-hil":
+            self.bridge = Px4HilBridge(self.stack, mv.host, mv.hil_port + instance, wait_armed_s=HIL_WAIT_ARMED_S)
+            where = f"PX4 SITL: TCP {mv.host}:{mv.hil_port + instance} (px4 -i {instance})"
+        else:
+            self.bridge = ArduPilotJsonBridge(self.stack, mv.host, mv.json_port + instance, wait_s=HIL_WAIT_ARMED_S)
+            where = f"ArduPilot SITL: UDP {mv.host}:{mv.json_port + instance} (--model JSON)"
+        self.stack.external_control = self.bridge
+        self.stack.autopilot.takeoff_time[0] = np.inf  # zuav's mode logic steps aside
+        print(f"{self.name}: waiting for {where}", flush=True)
+
+    def _bridge_events(self) -> None:
+        b, st = self.bridge, self.stack
+        for kind, detail in b.events:
+            st.autopilot.events.append(Event(st.t, 0, kind, detail))
+        b.events.clear()
 
     def _on_mavlink(self, rx) -> None:
         self._mav_in.append(rx.payload)
@@ -269,6 +297,8 @@ class UavAgent(BusAgent):
 
         effects = self._effects(st.t, req.dt)
         st.run(n, effects, collect)
+        if self.bridge is not None:
+            self._bridge_events()
         if self.twin is not None:
             self.twin.advance(st)
         # readings are converted once, after the step (the IMU's arrays hold its last sample until then)
@@ -342,6 +372,11 @@ class UavAgent(BusAgent):
                 "rejected_by_signing": c.unsigned_rejected, "wrong_target": c.wrong_target,
                 "commands": c.commands, "commands_accepted": c.commands_accepted,
                 "datalink_lost": ep.link_lost, "log": [f"{t:.2f} {what}: {detail}" for t, what, detail in ep.log[-200:]]}
+
+    def close(self) -> None:
+        super().close()
+        if getattr(self, "bridge", None) is not None:
+            self.bridge.close()
 
     def publish_summary(self) -> None:
         self.publish(keys.summary(self.world, self.vid), self.summary(), self.stack.t)

@@ -53,6 +53,9 @@ class Vehicle(msgspec.Struct, forbid_unknown_fields=True):
     redundant_imu: bool = False  # a second IMU of another make, and voting between the two (zuav.runtime.stack)
     remote_id: Literal["bt4", "bt5", "wifi-beacon", "wifi-nan", "off"] = "bt5"  # its broadcast Remote ID transport
     signing: Literal["off", "accept-unsigned", "strict", "misconfigured"] | None = None  # MAVLink: [mavlink].signing
+    # who flies it: zuav's own autopilot, PX4 SITL over HIL (TCP [mavlink].hil_port + instance), or
+    # ArduPilot SITL over its JSON backend (UDP [mavlink].json_port + instance); distributed runtime only
+    autopilot: Literal["zuav", "px4-hil", "ardupilot-json"] = "zuav"
 
 
 class GeofenceSpec(msgspec.Struct, forbid_unknown_fields=True):
@@ -157,6 +160,8 @@ class Mavlink(msgspec.Struct, forbid_unknown_fields=True):
     # the ground station beats at 1 Hz as QGroundControl does (MAV_TYPE_GCS, 255/190) even with no
     # client attached, so the data link failsafe can be studied in a scripted run
     gcs_heartbeat: bool = False
+    hil_port: int = 4560  # PX4 SITL connects to TCP hil_port + instance (simulator_mavlink -c)
+    json_port: int = 9002  # ArduPilot SITL sends servo packets to UDP json_port + instance (--model JSON)
     link: Link = msgspec.field(default_factory=Link)
 
 
@@ -379,9 +384,13 @@ def _check_mavlink(scn: Scenario, fail) -> None:
     for i, v in enumerate(scn.vehicles):
         if mv.enabled and v.id in (245, 255):
             fail(f"vehicles[{i}].id", f"{v.id} is a ground station's MAVLink id (245 MAVSDK, 255 QGC/MAVProxy)")
+    n = len(scn.vehicles)
+    if any(v.autopilot != "zuav" for v in scn.vehicles):
+        for fld, base in (("hil_port", mv.hil_port), ("json_port", mv.json_port)):
+            if not 1024 <= base <= 65535 - n:
+                fail(f"mavlink.{fld}", f"{base}: must be in 1024..{65535 - n}")
     if not mv.enabled:
         return
-    n = len(scn.vehicles)
     for fld, base in (("api_port", mv.api_port), ("gcs_port", mv.gcs_port), ("tcp_port", mv.tcp_port)):
         if not (fld == "tcp_port" and base == 0) and not 1024 <= base <= 65535 - n:
             fail(f"mavlink.{fld}", f"{base}: must be in 1024..{65535 - n} (0 turns tcp_port off)")

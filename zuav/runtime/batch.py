@@ -114,6 +114,14 @@ class Progress:
 def run_batch(scenario: Scenario, out_dir: str | Path | None = None, *, progress: bool | None = None,
               record: bool = True, quiet: bool = False) -> dict:
     """Run a scenario to its end in this process; write summary.json and timeseries.npz into out_dir."""
+    external = [i for i, v in enumerate(scenario.vehicles) if v.autopilot != "zuav"]
+    if external:
+        from zuav.scenario import ScenarioError
+
+        i = external[0]
+        raise ScenarioError(f"{scenario.source or scenario.name}: vehicles[{i}].autopilot: "
+                            f"{scenario.vehicles[i].autopilot!r} needs its SITL process and runs in the "
+                            "distributed runtime only (zuav run without --batch, or zuav up)")
     t_wall0 = time.perf_counter()
     st = VehicleStack(scenario)
     steps = int(round(scenario.duration_s * scenario.timing.physics_hz))

@@ -168,6 +168,9 @@ class VehicleStack:
             self.autopilot.set_mission(i, wps, v.takeoff_time_s, alt, v.mission_end)
         self.wrench = np.zeros((n, 4))
         self.thrust_cmd = np.zeros((n, 4))
+        # (stack) -> rotor thrusts (N, 4): set when an external autopilot replaces zuav's controller and
+        # mode logic (PX4 HIL, ArduPilot JSON); sensors, estimator, dynamics and effects stay zuav's
+        self.external_control = None
         self.integral = np.zeros((n, 3))  # the controller's velocity-error integral [m/s^2]
         self.wind_estimate = np.zeros((n, 3))  # the controller's wind estimate [m/s] ENU
         self._wind_tau = TrackingLimits().wind_observer_tau_s
@@ -254,6 +257,9 @@ class VehicleStack:
                                          for i, name, detail in self.detectors.take_alarms())
 
     def control(self) -> None:
+        if self.external_control is not None:  # an external autopilot (zuav.mavlink.hil) flies it
+            self.thrust_cmd[:] = self.external_control(self)
+            return
         ap, p = self.autopilot, self.params
         if self._truth_view:
             pos, vel, euler, rates = self.state[:, 0:3], self.state[:, 6:9], self.state[:, 3:6], self.state[:, 9:12]
