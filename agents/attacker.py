@@ -50,7 +50,8 @@ class AttackerAgent(BusAgent):
             self.ghosts = GhostFleet(attacker_id, spec.ghosts, spec.target_enu, spec.radius_m, spec.speed_m_s,
                                      spec.ghost_motion, spec.ghost_ids, spec.rid_transport,
                                      GeodeticOrigin(o.lat_deg, o.lon_deg, o.alt_m), scenario.seed,
-                                     spec.clone_of or None)
+                                     spec.clone_of or None, source=spec.targets[0] if spec.targets else None,
+                                     delay_s=spec.delay_s)
             self._ghost_counter: dict[str, int] = {}
             self._physics_per_step = round(self.step_dt * scenario.timing.physics_hz)
             self._steps = 0
@@ -166,7 +167,11 @@ class AttackerAgent(BusAgent):
         if on != self.attacker.active:
             self.attacker.events.append((t, "attack_start" if on else "attack_end", f"{self.name} (rid-spoof)"))
         self.attacker.active = on
-        self.ghosts.step(self.step_dt)
+        observed = None
+        if self.ghosts.motion == "replay":  # the real track through the attacker's tracker (its noise)
+            ids, pos, vel = self.attacker._seen(seen)
+            observed = {v: (pos[k], vel[k]) for k, v in enumerate(ids)}
+        self.ghosts.step(self.step_dt, observed)
         whole = abs(t - round(t)) < 1e-6
         if not (on and whole):
             return

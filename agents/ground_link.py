@@ -100,8 +100,17 @@ class GroundLinkAgent(BusAgent):
         self.up: dict[int, Direction] = {}
         self.pos: dict[int, np.ndarray] = {}
         for i, v in enumerate(scenario.vehicles):
-            self.ports[v.id] = _Port(v.id, mv.host, mv.api_port + i, mv.gcs_port,
-                                     mv.tcp_port + i if mv.tcp_port else None)
+            try:
+                self.ports[v.id] = _Port(v.id, mv.host, mv.api_port + i, mv.gcs_port,
+                                         mv.tcp_port + i if mv.tcp_port else None)
+            except OSError as e:
+                for p in self.ports.values():
+                    p.close()
+                from zuav.scenario import ScenarioError
+
+                raise ScenarioError(f"{scenario.source or scenario.name}: mavlink: vehicle {v.id}'s TCP port "
+                                    f"{mv.host}:{mv.tcp_port + i} cannot be opened ({e.strerror}): another world "
+                                    "or tool holds it; set [mavlink] tcp_port (0: none)") from None
             # each direction draws its losses from its own generator: independent of delivery order
             self.down[v.id] = Direction(self.params, np.random.default_rng([scenario.seed, 0x6C696E6B, v.id, 0]))
             self.up[v.id] = Direction(self.params, np.random.default_rng([scenario.seed, 0x6C696E6B, v.id, 1]))
@@ -116,6 +125,9 @@ class GroundLinkAgent(BusAgent):
         self.t = 0.0
         self.subscribe(f"{keys.world(world)}/uav/*/mavlink/down", self._on_down)
         self.subscribe(f"{keys.world(world)}/uav/*/truth", self._on_truth)
+        # other transmitters on a vehicle's uplink (MAVLink attackers) share its channel's air time
+        self._foreign: collections.deque = collections.deque(maxlen=100_000)
+        self.subscribe(f"{keys.world(world)}/uav/*/mavlink/up", self._on_foreign_up)
         self.subscribe(keys.air_all(world, "rf"), self._on_air)
         self._sel = selectors.DefaultSelector()
         for p in self.ports.values():
@@ -139,6 +151,12 @@ class GroundLinkAgent(BusAgent):
         vid = self._vid(rx.key)
         if vid in self.ports:
             self._down_in.append((vid, rx.payload, rx.stamp.t_ns * 1e-9 if rx.stamp is not None else self.t))
+
+    def _on_foreign_up(self, rx) -> None:
+        if rx.stamp is not None and rx.stamp.publisher != self.name:
+            vid = self._vid(rx.key)
+            if vid in self.ports:
+                self._foreign.append((vid, len(rx.payload), rx.stamp.t_ns * 1e-9))
 
     def _on_truth(self, rx) -> None:
         if rx.msg is not None and rx.msg.id in self.pos:
@@ -203,6 +221,9 @@ class GroundLinkAgent(BusAgent):
                                                                       M.MAV_STATE_ACTIVE, 3))
             for vid in sorted(self.ports):
                 self._up_in.append((vid, beat))
+        while self._foreign:
+            vid, nbytes, tf = self._foreign.popleft()
+            self.up[vid].occupy(t, nbytes)  # on the air in this step, with the ground station's own frames
         while self._up_in:
             vid, data = self._up_in.popleft()
             arrival = self.up[vid].offer(t, data, sinr_up[vid])

@@ -34,6 +34,8 @@ class RidObserverAgent(BusAgent):
         self.observer = RidObserver(observer_id, mine[0].receivers, GeodeticOrigin(o.lat_deg, o.lon_deg, o.alt_m),
                                     scenario.seed)
         self.true_operator = {f"uav-{v.id}": np.asarray(v.start, float) for v in scenario.vehicles}
+        # the obstacles it knows, for the obstacle-aware predictor: (cx, cy, radius, top)
+        self.obstacles = tuple((ob.center[0], ob.center[1], ob.radius_m, ob.height_m) for ob in scenario.obstacles)
         self._lock = threading.Lock()
         self._pending: list[m.RidBroadcast] = []
         self._truth: dict[int, collections.OrderedDict] = {}
@@ -66,7 +68,8 @@ class RidObserverAgent(BusAgent):
                     truth = self._truth_s.get(int(em.split("-")[1]), {})
                     track = self.observer.tracks[em].points
                     entry["prediction_error_m"] = evaluate(
-                        track, lambda t, truth=truth: truth.get(int(round(t))) if abs(t - round(t)) < 1e-6 else None)
+                        track, lambda t, truth=truth: truth.get(int(round(t))) if abs(t - round(t)) < 1e-6 else None,
+                        self.obstacles)
             self.publish(self.k_summary, m.RidObserverSummary(
                 observer=self.observer.name, receivers=len(self.observer.receivers),
                 uas=uas,

@@ -156,10 +156,19 @@ class UavAgent(BusAgent):
 
     def _setup_bridge(self, scenario: Scenario, v: Vehicle) -> None:
         """PX4 SITL (HIL) or ArduPilot SITL (JSON) flies this vehicle on zuav's physics (zuav.mavlink.hil)."""
-        from zuav.mavlink.hil import ArduPilotJsonBridge, Px4HilBridge
-
         mv = scenario.mavlink
         instance = [x.id for x in scenario.vehicles].index(v.id)
+        try:
+            self._open_bridge(mv, v, instance)
+        except OSError as e:
+            port = (mv.hil_port if v.autopilot == "px4-hil" else mv.json_port) + instance
+            raise ScenarioError(f"{scenario.source or scenario.name}: vehicles: {v.id} ({v.autopilot}): port "
+                                f"{mv.host}:{port} cannot be opened ({e.strerror}); set [mavlink] "
+                                f"{'hil_port' if v.autopilot == 'px4-hil' else 'json_port'}") from None
+
+    def _open_bridge(self, mv, v: Vehicle, instance: int) -> None:
+        from zuav.mavlink.hil import ArduPilotJsonBridge, Px4HilBridge
+
         if v.autopilot == "px4-hil":
             self.bridge = Px4HilBridge(self.stack, mv.host, mv.hil_port + instance, wait_armed_s=HIL_WAIT_ARMED_S)
             where = f"PX4 SITL: TCP {mv.host}:{mv.hil_port + instance} (px4 -i {instance})"

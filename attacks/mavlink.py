@@ -8,8 +8,8 @@
   signing; a signed frame's timestamp is not above the last one, so a signing vehicle refuses it).
 - ``eavesdrop``: the downlink decoded (no encryption in MAVLink): the vehicle's track from
   GLOBAL_POSITION_INT and its home from HOME_POSITION, reported at the end of the run.
-- ``flood``: ``rate_hz`` forged frames per second, which fill the link's air time (zuav.mavlink.link)
-  so the ground station's frames queue and drop.
+- ``flood``: ``rate_hz`` frames per second on the uplink's channel: they take its air time
+  (zuav.mavlink.link, counted by the ground link), so the ground station's own frames queue and drop.
 
 Whether a frame reaches its target is the link model's call: the attacker's EIRP and distance against
 the noise (and any jammer) at the vehicle, as for the ground station's own radio.
@@ -79,9 +79,9 @@ class LinkAttack:
         mode = s.mavlink_attack
         if mode == "eavesdrop":
             return []
-        if mode == "flood":
+        if mode == "flood":  # frames the vehicle ignores (no reply to amplify): they only take the channel
             n = max(1, int(round(s.rate_hz * dt)))
-            return [self.wire.encode(M.MAVLink_param_request_list_message(vid, 1)) for _ in range(n)]
+            return [self.wire.encode(M.MAVLink_system_time_message(int(t * 1e6), 0)) for _ in range(n)]
         if mode == "replay":
             done = self.replayed.get(vid, 0)
             frames = self.uplink.get(vid, [])[done:done + max(1, int(round(s.rate_hz * dt)))]

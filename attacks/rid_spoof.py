@@ -2,7 +2,9 @@
 16 on one ESP8266; ../shared/reference/attacks-remoteid.md §6.5).
 
 Each ghost has its own sender address and UAS ID (random serials, session IDs, or a real drone's ID
-cloned) and moves as the attacker chooses (a random walk or a loiter circle around ``center``); every
+cloned) and moves as the attacker chooses (a random walk, a loiter circle around ``center``, or a real
+drone's track as the attacker's tracker saw it, replayed ``delay_s`` later and shifted by the ghost's own
+offset from ``center``: a swarm of plausible copies); every
 second the emitter sends each ghost's messages from where the emitter *is*, whatever the frames claim.
 The motion draws from the attacker's own stream, the same in every runtime.
 """
@@ -20,7 +22,8 @@ from zuav.remoteid.broadcast import Broadcaster, serial_number
 
 class GhostFleet:
     def __init__(self, name: str, n: int, center_enu, spread_m: float, speed_m_s: float, motion: str, ids: str,
-                 transport: str, origin: GeodeticOrigin, seed: int, clone_of: int | None = None) -> None:
+                 transport: str, origin: GeodeticOrigin, seed: int, clone_of: int | None = None,
+                 source: int | None = None, delay_s: float = 0.0) -> None:
         self.name = name
         self.origin = origin
         self.motion = motion
@@ -32,6 +35,11 @@ class GhostFleet:
         self.pos = self.center + np.stack([rad * np.cos(ang), rad * np.sin(ang), self.rng.uniform(10.0, 60.0, n)], axis=1)
         self.heading = self.rng.uniform(0.0, 2.0 * math.pi, n)
         self.vel = np.zeros((n, 3))
+        self.source, self.delay_s = source, delay_s  # replay: whose track, how late
+        self.offsets = self.pos - np.r_[self.center[0:2], 0.0]
+        self.offsets[:, 2] = 0.0
+        self.history: list[tuple[float, np.ndarray, np.ndarray]] = []  # (t, pos, vel) of the source
+        self.t = 0.0
         self.broadcasters = []
         for k in range(n):
             if ids == "clone" and clone_of is not None:
@@ -44,9 +52,22 @@ class GhostFleet:
             lat, lon, alt = (float(np.atleast_1d(x)[0]) for x in origin.enu_to_geodetic(op[None, :]))
             self.broadcasters.append(Broadcaster(1000 + k, uas, lat, lon, alt - op[2], transport))
 
-    def step(self, dt: float) -> None:
-        """Move the ghosts by dt: a random walk (heading jitter) or a loiter circle about the centre."""
+    def step(self, dt: float, observed: dict | None = None) -> None:
+        """Move the ghosts by dt: a random walk (heading jitter), a loiter circle about the centre, or the
+        source's track replayed (``observed``: vehicle id -> (pos, vel) as the tracker sees it now)."""
         n = self.pos.shape[0]
+        self.t += dt
+        if self.motion == "replay":
+            if observed and self.source in observed:
+                p, v = observed[self.source]
+                self.history.append((self.t, np.asarray(p, float).copy(), np.asarray(v, float).copy()))
+            past = [h for h in self.history if h[0] <= self.t - self.delay_s + 1e-9]
+            if past:
+                _, p, v = past[-1]
+                self.pos = p[None, :] + self.offsets
+                self.vel = np.repeat(v[None, :], n, axis=0)
+                self.history = self.history[len(past) - 1:]  # older samples are no longer needed
+            return
         if self.motion == "loiter":
             rel = self.pos[:, 0:2] - self.center[0:2]
             r = np.maximum(np.linalg.norm(rel, axis=1), 1.0)

@@ -369,3 +369,82 @@ def test_the_link_loses_more_frames_with_distance_and_under_a_jammer_on_its_band
     arrivals = [d.offer(0.0, bytes(50), near) for _ in range(400)]
     assert d.dropped_queue > 0 and arrivals[-1] is None
     assert arrivals[1] - arrivals[0] == pytest.approx(8 * 50 / p.bitrate_bps)
+
+
+# -- the link attacker's frames (zuav.attacks.mavlink) against an endpoint ------------------------------
+def _attacker(sim, **kw):
+    from zuav.attacks.mavlink import LinkAttack
+    from zuav.scenario import Attacker
+
+    spec = Attacker(id="a", kind="mavlink", **kw)
+
+    def to_geodetic(p):
+        lat, lon, alt = sim.stack.origin.enu_to_geodetic(np.array([p], float))
+        return float(lat[0]), float(lon[0]), float(alt[0])
+    return LinkAttack(spec, LinkParams(), to_geodetic, np.random.default_rng(0))
+
+
+def _fly(sim, seconds=8.0):
+    sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    sim.command(M.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN, NAN)
+    sim.run(seconds)
+
+
+def test_an_injected_mission_overwrite_takes_an_unsigned_drone_where_the_attacker_wants():
+    sim = Sim()
+    sim.ready()
+    _fly(sim)
+    la = _attacker(sim, mavlink_attack="inject", inject="mission", target_enu=[40.0, 25.0, 12.0])
+    for _ in range(4):  # count, item, Mission mode: one step each
+        sim.tick(*la.frames(sim.stack.t, True, 1, 0.04))
+    assert sim.stack.autopilot.mode[0] == 3  # mission
+    sim.run(25)
+    assert np.linalg.norm(sim.stack.state[0, 0:3] - [40.0, 25.0, 12.0]) < 2.5
+    assert any("255/190" in line for _, _, line in sim.ep.log)
+
+
+def test_an_injected_parameter_set_changes_an_unsigned_drone_and_not_a_strict_one():
+    for signing, changed in ((None, True), (Signing("strict", KEY), False)):
+        sim = Sim(signing=signing)
+        sim.ready()
+        la = _attacker(sim, mavlink_attack="inject", inject="param", param_name="MPC_XY_CRUISE", param_value=11.0)
+        sim.tick(*la.frames(sim.stack.t, True, 1, 0.04))
+        assert (sim.stack.autopilot.params.cruise_speed == 11.0) is changed
+
+
+def test_a_replayed_ground_station_session_repeats_itself_without_signing_and_not_with_it():
+    for signing in (None, Signing("strict", KEY)):
+        sim = Sim(signing=signing)
+        sim.ready()
+        gcs = _signed_gcs(KEY) if signing is not None else Wire(255, 190)
+        la = _attacker(sim, mavlink_attack="replay", rate_hz=100.0)
+        session = [gcs.encode(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)),
+                   gcs.encode(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0))]
+        for f in session:  # the real ground station arms and disarms; the attacker hears it
+            sim.tick(f)
+            la.hear_up(1, f, True)
+        assert not sim.view.state().armed
+        sim.tick(la.frames(sim.stack.t, True, 1, 0.01)[0])  # replay the arm
+        assert sim.view.state().armed is (signing is None)
+        if signing is not None:
+            assert sim.ep.signing.last_reason.startswith("old timestamp")
+
+
+def test_an_eavesdropper_reconstructs_track_and_home_from_the_downlink():
+    sim = Sim()
+    sim.ready()
+    la = _attacker(sim, mavlink_attack="eavesdrop")
+    _fly(sim, 2.0)
+    frames = []
+    for _ in range(50):
+        sim.ep.state = sim.view.state()
+        sim.stack.run(10)
+        sim.ep.update(sim.view.state())
+        frames += sim.ep.take()
+    for f in frames:
+        la.hear_down(1, f, 0.0, True)
+    assert len(la.track[1]) >= 8  # GLOBAL_POSITION_INT at 5 Hz for 2 s
+    home = la.home[1]
+    s = sim.view.state()
+    assert abs(home[0] - s.home_lat_deg) < 1e-7 and abs(home[1] - s.home_lon_deg) < 1e-7
+    assert la.frames(0.0, True, 1, 0.04) == []  # passive: it sends nothing

@@ -259,7 +259,13 @@ def test_a_jammed_telemetry_link_triggers_the_data_link_failsafe_and_an_eavesdro
 
     r = zuav_run("scenarios/mavlink-link-jamming.toml", "--out", str(tmp_path), timeout=300)
     assert r.returncode == 1, r.stdout + r.stderr  # the mission is cut short by the failsafe
-    v = json.loads((tmp_path / "summary.json").read_text())["vehicles"][0]
+    vehicles = json.loads((tmp_path / "summary.json").read_text())["vehicles"]
+    v, flooded = vehicles[0], vehicles[1]
+    # drone 2: its channel flooded from 20 s, the ground station's beats drop, the failsafe follows
+    lost2 = [f for f in flooded["failsafe"] if "data link lost" in f["detail"]]
+    assert len(lost2) == 1 and 30.0 <= lost2[0]["t_s"] < 40.0, flooded["failsafe"]
+    assert flooded["waypoints_reached"] == 0 and flooded["landed"] and not flooded["crashed"]
+    assert flooded["mavlink"]["frames_received"] > 20_000  # the flood itself reached it
     lost = [f for f in v["failsafe"] if "data link lost" in f["detail"]]
     assert len(lost) == 1 and lost[0]["detail"].endswith("rtl")
     assert 35.0 < lost[0]["t_s"] < 70.0  # 10 s after the jammer (on from 25 s) drowns the uplink near it

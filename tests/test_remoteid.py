@@ -426,3 +426,59 @@ def test_replayed_or_injected_frames_break_the_counter_and_stale_ones_the_timest
     assert "counter" in obs.tracks["uav-1"].checks.flags
     obs.receive(30.0, "rep", "bt5", 8.0, [0.0, 0.0, 0.0], 0, frames[2])  # replayed 28 s later elsewhere
     assert "timestamp" in obs.tracks["rep"].checks.flags
+
+
+def test_ghosts_replaying_a_real_track_follow_it_late_by_delay_s_each_at_its_own_offset():
+    from zuav.attacks.rid_spoof import GhostFleet
+    from zuav.models.frames import GeodeticOrigin
+
+    fleet = GhostFleet("rep", 5, [0.0, 0.0, 0.0], 40.0, 4.0, "replay", "random", "bt5",
+                       GeodeticOrigin(47.397742, 8.545594, 489.4), 3, source=2, delay_s=3.0)
+    dt = 0.04
+    track = {}
+    for k in range(1, 251):  # the source flies east at 5 m/s for 10 s
+        t = k * dt
+        p, v = np.array([5.0 * t, 10.0, 20.0]), np.array([5.0, 0.0, 0.0])
+        track[round(t, 2)] = p
+        fleet.step(dt, {2: (p, v)})
+    t = 250 * dt
+    expected = track[round(t - 3.0, 2)]
+    assert np.allclose(fleet.pos, expected[None, :] + fleet.offsets, atol=1e-9)
+    assert np.allclose(fleet.vel[:, 0], 5.0)
+    assert len({tuple(np.round(o, 3)) for o in fleet.offsets}) == 5  # each ghost its own copy
+    assert all(np.hypot(*o[0:2]) <= 40.0 for o in fleet.offsets)
+    # frames claim the replayed positions
+    from zuav.remoteid import codec
+    got = [codec.decode(f) for _, _, f in fleet.frames(t)]
+    flat = [x for g in got for x in (g.get("Messages", []) if g["MessageType"] == codec.PACK else [g])]
+    lats = sorted(m["Latitude"] for m in flat if m["MessageType"] == codec.LOCATION)
+    assert len(lats) == 5
+
+
+def test_the_obstacle_aware_model_predicts_a_drone_sliding_around_a_known_tower():
+    """A drone heading east at 5 m/s toward a 10 m tower that it passes on its tangent (an avoider
+    keeping 2 m): constant velocity predicts it through the tower, the obstacle-aware model around it;
+    without obstacles both are the same."""
+    from zuav.remoteid.predict import OBSTACLE_MARGIN_M, deflected, evaluate
+
+    tower = (50.0, 3.0, 10.0, 40.0)  # cx, cy, radius, top
+    dt = 0.1
+    p, v = np.array([0.0, 0.0, 20.0]), np.array([5.0, 0.0, 0.0])
+    truth = {}
+    for k in range(0, 300):  # the referee's avoider: slides around with 2 m clearance, then east again
+        truth[round(k * dt, 1)] = p.copy()
+        p = deflected(p, v, dt, [tower])
+    # what it broadcasts each second: its position and its velocity (east, or along the tower while avoiding)
+    points = [(float(t), truth[float(t)], (truth[round(t + 0.1, 1)] - truth[float(t)]) / 0.1) for t in range(0, 25)]
+    with_map = evaluate(points, lambda t: truth.get(round(t, 1)), [tower])
+    without = evaluate(points, lambda t: truth.get(round(t, 1)))
+    assert with_map["obstacle_aware"]["5s"] < 0.5 * with_map["constant_velocity"]["5s"]
+    assert without["obstacle_aware"] == without["constant_velocity"]
+    # never inside the tower's margin
+    q = deflected(np.array([30.0, 0.0, 20.0]), np.array([5.0, 0.0, 0.0]), 10.0, [tower])
+    for h in np.arange(0.1, 10.0, 0.1):
+        q = deflected(np.array([30.0, 0.0, 20.0]), np.array([5.0, 0.0, 0.0]), float(h), [tower])
+        assert np.hypot(q[0] - 50.0, q[1] - 3.0) >= 10.0 + OBSTACLE_MARGIN_M - 1e-6
+    # above the tower's top nothing deflects
+    over = deflected(np.array([30.0, 0.0, 45.0]), np.array([5.0, 0.0, 0.0]), 8.0, [tower])
+    assert np.allclose(over, [70.0, 0.0, 45.0])

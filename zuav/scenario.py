@@ -165,6 +165,15 @@ class Mavlink(msgspec.Struct, forbid_unknown_fields=True):
     link: Link = msgspec.field(default_factory=Link)
 
 
+class Obstacle(msgspec.Struct, forbid_unknown_fields=True):
+    """A vertical cylinder in the world (``[[obstacles]]``): known to Remote ID observers' obstacle-aware
+    predictor. zuav's own autopilot does not avoid obstacles yet."""
+
+    center: list[float]  # [x, y] ENU m
+    radius_m: float
+    height_m: float
+
+
 class Observer(msgspec.Struct, forbid_unknown_fields=True):
     """A Remote ID observer (``[[observers]]``): receivers at fixed positions that hear, decode and track."""
 
@@ -210,7 +219,7 @@ class Attacker(msgspec.Struct, forbid_unknown_fields=True):
     radius_m: float = 3.0  # pattern; rid-spoof: the radius around target_enu the ghosts start in
     # rid-spoof: ghost drones broadcast from this one emitter (zuav.attacks.rid_spoof)
     ghosts: int = 16
-    ghost_motion: Literal["random-walk", "loiter"] = "random-walk"
+    ghost_motion: Literal["random-walk", "loiter", "replay"] = "random-walk"  # replay: targets[0]'s track, delay_s late
     ghost_ids: Literal["random", "session", "clone"] = "random"
     clone_of: int = 0  # clone: the vehicle whose UAS ID the ghosts use
     rid_transport: Literal["bt4", "bt5", "wifi-beacon", "wifi-nan"] = "wifi-beacon"
@@ -250,6 +259,7 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True):
     emitters: list[Emitter] = []
     attackers: list[Attacker] = []
     observers: list[Observer] = []
+    obstacles: list[Obstacle] = []
     faults: list[Fault] = []
     mavlink: Mavlink = msgspec.field(default_factory=Mavlink)
     source: str = ""  # where it was loaded from (not a TOML field users set)
@@ -375,6 +385,11 @@ def _check(scn: Scenario, where: str) -> None:
         if v.takeoff_alt_m is not None and not g.min_altitude_m <= v.takeoff_alt_m <= g.max_altitude_m:
             fail(f"{here}.takeoff_alt_m", f"{v.takeoff_alt_m} m must be above the ground and inside the geofence "
                                           f"({g.min_altitude_m:g}..{g.max_altitude_m:g} m)")
+    for i, ob in enumerate(scn.obstacles):
+        if len(ob.center) != 2 or max(abs(x) for x in ob.center) > MAX_COORDINATE_M:
+            fail(f"obstacles[{i}].center", f"expected [x, y] in metres ENU inside the world, got {ob.center}")
+        if not 0.0 < ob.radius_m <= 1e4 or not 0.0 < ob.height_m <= 1e4:
+            fail(f"obstacles[{i}]", "radius_m and height_m must be in (0, 10000] m")
     _check_mavlink(scn, fail)
     _check_attacks(scn, fail)
 
@@ -523,6 +538,8 @@ def _check_attacker(a: Attacker, here: str, names: set[str], ids: set[int], dura
         fail(f"{here}.eirp_dbm", f"{a.eirp_dbm} dBm is no Bluetooth or Wi-Fi transmitter (-50..40)")
     if a.kind == "rid-spoof" and not 1 <= a.ghosts <= 255:
         fail(f"{here}.ghosts", f"{a.ghosts}; one emitter sends 1..255 ghosts")
+    if a.kind == "rid-spoof" and a.ghost_motion == "replay" and len(a.targets) != 1:
+        fail(f"{here}.targets", "ghosts that replay a real track need exactly one target: the drone to copy")
     if a.kind == "rid-spoof" and a.ghost_ids == "clone" and a.clone_of not in ids:
         fail(f"{here}.clone_of", f"no vehicle with id {a.clone_of} to clone")
     if a.kind == "mavlink" and not 1 <= a.spoof_sysid <= 255:

@@ -413,6 +413,8 @@ class VehicleEndpoint:
         kind = {1: "hold", 2: "rtl", 3: "land"}.get(act, "rtl")
         self.statustext(f"data link lost: {kind}", M.MAV_SEVERITY_CRITICAL)
         self.log.append((s.t, "datalink", f"lost: {kind}"))
+        if s.mode in (kind, "land"):  # already doing it (or landing): the failsafe changes nothing
+            return
         self.control.command(m.Command(kind=kind))
         self.control.event("failsafe", f"data link lost for {self.params.get('COM_DL_LOSS_T')} s: {kind}")
 

@@ -87,14 +87,21 @@ class Direction:
         self.lost = 0
         self.dropped_queue = 0
 
+    def occupy(self, t: float, nbytes: int) -> None:
+        """Another transmitter's frame on the same channel (an attacker's): it takes air time too."""
+        start = max(t, self.busy_until)
+        airtime = 8 * nbytes / self.p.bitrate_bps
+        if start + airtime - t <= self.p.queue_s:
+            self.busy_until = start + airtime
+
     def offer(self, t: float, frame: bytes, sinr: float) -> float | None:
         """When the frame arrives (None if it is lost or the queue is full)."""
         p = self.p
         start = max(t, self.busy_until)
-        if start - t > p.queue_s:
+        airtime = 8 * len(frame) / p.bitrate_bps
+        if start + airtime - t > p.queue_s:  # no room left in the radio's buffer
             self.dropped_queue += 1
             return None
-        airtime = 8 * len(frame) / p.bitrate_bps
         self.busy_until = start + airtime
         self.sent += 1
         if self.rng.random() < packet_error_rate(sinr, len(frame), p):

@@ -13,7 +13,13 @@ horizons of HORIZONS_S:
 * ``ekf``: a constant-velocity Kalman filter on the broadcast positions only (white-acceleration
   process noise EKF_Q, measurement noise from the "< 3 m" accuracy class), predicting p + v h.
 
-An obstacle-aware model needs a map of obstacles, which zuav's worlds do not have yet.
+* ``obstacle_aware``: constant velocity, deflected by the obstacles the observer knows (the scenario's
+  ``[[obstacles]]``, vertical cylinders): integrated in 0.1 s steps, a step that would enter an
+  obstacle's radius plus OBSTACLE_MARGIN_M below its top is taken along the tangent on the side the
+  vehicle already heads to, at the same speed, and the heading is taken up again once clear (a
+  tangent-following avoider [D]). With no obstacle on
+  the way it is the constant-velocity prediction. zuav's own autopilot does not avoid obstacles yet, so
+  only drones that do (real ones, another autopilot) show what it gains.
 """
 
 from __future__ import annotations
@@ -29,7 +35,38 @@ A_MAX = G * math.tan(math.radians(45.0))  # PX4 MPC_TILTMAX_AIR
 V_MAX = 12.0  # m/s, PX4 MPC_XY_VEL_MAX
 EKF_Q = 1.0  # [D] m^2/s^3 white acceleration
 EKF_R = 1.5 ** 2  # m^2: half of the "< 3 m" horizontal accuracy class, per axis
-MODELS = ("constant_velocity", "markov", "dynamics", "ekf")
+OBSTACLE_MARGIN_M = 2.0  # [D] the clearance an avoiding drone keeps
+MODELS = ("constant_velocity", "markov", "dynamics", "ekf", "obstacle_aware")
+
+
+def deflected(p: np.ndarray, v: np.ndarray, h: float, obstacles) -> np.ndarray:
+    """Where a drone at p flying v is after h seconds if it slides around the obstacles on its way and
+    takes up its heading again once clear of them."""
+    pp, goal = p.astype(float).copy(), v.astype(float)
+    n = max(int(round(h / 0.1)), 1)
+    dt = h / n
+    speed = float(np.linalg.norm(goal[0:2]))
+    for _ in range(n):
+        vv = goal.copy()
+        nxt = pp + vv * dt
+        for cx, cy, r, top in obstacles:
+            rel = nxt[0:2] - (cx, cy)
+            reach = r + OBSTACLE_MARGIN_M
+            if nxt[2] <= top and float(rel @ rel) < reach * reach:
+                out = pp[0:2] - (cx, cy)
+                d = max(float(np.linalg.norm(out)), 1e-6)
+                radial = out / d
+                tangent = np.array([-radial[1], radial[0]])
+                if float(tangent @ goal[0:2]) < 0.0:
+                    tangent = -tangent
+                vv[0:2] = speed * tangent
+                nxt = pp + vv * dt
+                rel = nxt[0:2] - (cx, cy)
+                dn = max(float(np.linalg.norm(rel)), 1e-6)
+                if dn < reach:  # the tangent step cuts the margin's chord: back onto the margin
+                    nxt[0:2] = np.array((cx, cy)) + rel / dn * reach
+        pp = nxt
+    return pp
 
 
 def _markov_offset(a: np.ndarray, h: float) -> np.ndarray:
@@ -37,8 +74,10 @@ def _markov_offset(a: np.ndarray, h: float) -> np.ndarray:
     return a * tau * tau * (h / tau - 1.0 + math.exp(-h / tau))
 
 
-def predictions(points: list[tuple[float, np.ndarray, np.ndarray]], h: float) -> dict[str, list[tuple[float, np.ndarray]]]:
-    """(time predicted for, position) per model, one per received point after the first."""
+def predictions(points: list[tuple[float, np.ndarray, np.ndarray]], h: float,
+                obstacles=()) -> dict[str, list[tuple[float, np.ndarray]]]:
+    """(time predicted for, position) per model, one per received point after the first; ``obstacles``
+    (cx, cy, radius, top) in ENU metres, for the obstacle-aware model."""
     out = {m: [] for m in MODELS}
     x = None  # the Kalman filter's state [p(3), v(3)] and covariance, per axis (independent)
     P = None
@@ -78,14 +117,15 @@ def predictions(points: list[tuple[float, np.ndarray, np.ndarray]], h: float) ->
             aa = aa * math.exp(-dt / SINGER_TAU_S)
         out["dynamics"].append((t + h, pp))
         out["ekf"].append((t + h, x[0:3] + x[3:6] * h))
+        out["obstacle_aware"].append((t + h, deflected(p, v, h, obstacles) if obstacles else p + v * h))
     return out
 
 
-def evaluate(points, truth_at) -> dict[str, dict[str, float | None]]:
+def evaluate(points, truth_at, obstacles=()) -> dict[str, dict[str, float | None]]:
     """Mean horizontal error [m] per model and horizon; truth_at(t) gives the true position or None."""
     table: dict[str, dict[str, float | None]] = {m: {} for m in MODELS}
     for h in HORIZONS_S:
-        for model, preds in predictions(points, h).items():
+        for model, preds in predictions(points, h, obstacles).items():
             errs = [float(np.linalg.norm((p - q)[0:2])) for t, p in preds if (q := truth_at(t)) is not None]
             table[model][f"{h:g}s"] = round(float(np.mean(errs)), 3) if errs else None
     return table
