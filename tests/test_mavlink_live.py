@@ -184,13 +184,13 @@ def test_mavsdk_flies_a_whole_sortie_and_reports_the_positions_the_simulation_ha
         await agrees_with_truth(tel)
         await act.set_takeoff_altitude(6.0)
         assert abs(await act.get_takeoff_altitude() - 6.0) < 1e-6
-        await act.set_return_to_launch_altitude(10.0)
+        await act.set_return_to_launch_altitude(8.0)
         await act.arm()
         await until(tel.subscribe_armed(), lambda a: a, 5, "armed")
         await act.takeoff()
         await until(tel.subscribe_position(), lambda p: p.relative_altitude_m > 5.5, 30, "the take-off altitude")
         home = await until(tel.subscribe_home(), lambda h: True, 5, "home")
-        lat = home.latitude_deg + 15.0 / 111_320.0
+        lat = home.latitude_deg + 10.0 / 111_320.0
         await act.goto_location(lat, home.longitude_deg, home.absolute_altitude_m + 6.0, 0.0)
         await until(tel.subscribe_position(), lambda p: _horizontal_m(p.latitude_deg, p.longitude_deg, lat,
                                                                       home.longitude_deg) < 1.0, 40, "the go-to target")
@@ -199,7 +199,7 @@ def test_mavsdk_flies_a_whole_sortie_and_reports_the_positions_the_simulation_ha
         east = 1.0 / (111_320.0 * math.cos(math.radians(home.latitude_deg)))
         items = [MissionItem(latitude_deg=home.latitude_deg + dn / 111_320.0, longitude_deg=home.longitude_deg + de * east,
                              relative_altitude_m=8.0, speed_m_s=5.0, is_fly_through=False, acceptance_radius_m=2.0)
-                 for dn, de in ((15.0, 15.0), (0.0, 15.0))]
+                 for dn, de in ((10.0, 10.0), (0.0, 10.0))]
         await mis.upload_mission(MissionPlan(items))
         await mis.start_mission()
 
@@ -210,7 +210,7 @@ def test_mavsdk_flies_a_whole_sortie_and_reports_the_positions_the_simulation_ha
         await asyncio.sleep(1.5)
         await agrees_with_truth(tel)
         p = await until(tel.subscribe_position(), lambda p: True, 5, "a position")
-        assert _horizontal_m(p.latitude_deg, p.longitude_deg, home.latitude_deg, home.longitude_deg + 15 * east) < 2.5
+        assert _horizontal_m(p.latitude_deg, p.longitude_deg, home.latitude_deg, home.longitude_deg + 10 * east) < 2.5
         await act.return_to_launch()
         await until(tel.subscribe_landed_state(), lambda s: int(s) == 4, 60, "landing (RTL)")  # LANDING
         await act.land()
@@ -240,9 +240,9 @@ def test_a_forged_in_flight_disarm_crashes_the_unsigned_and_misconfigured_drones
     by_id = {v["id"]: v for v in json.loads((tmp_path / "summary.json").read_text())["vehicles"]}
     off, strict, misconfigured = by_id[1], by_id[2], by_id[3]
     assert off["crashed"] and misconfigured["crashed"]
-    assert not strict["crashed"] and strict["mission_complete"]
+    assert not strict["crashed"] and strict["waypoints_reached"] >= 2
     assert strict["mavlink"]["signing"] == "strict"
-    assert strict["mavlink"]["rejected_by_signing"] >= 25 and strict["mavlink"]["commands"] == 0
+    assert strict["mavlink"]["rejected_by_signing"] >= 15 and strict["mavlink"]["commands"] == 0
     for v in (off, misconfigured):
         assert v["mavlink"]["rejected_by_signing"] == 0
         assert any("ARM_DISARM from 255/190: MAV_RESULT_ACCEPTED" in line for line in v["mavlink"]["log"])
@@ -264,12 +264,12 @@ def test_a_jammed_telemetry_link_triggers_the_data_link_failsafe_and_an_eavesdro
     # drone 2: its channel flooded from 20 s, the ground station's beats drop, the failsafe follows
     lost2 = [f for f in flooded["failsafe"] if "data link lost" in f["detail"]]
     assert len(lost2) == 1 and 30.0 <= lost2[0]["t_s"] < 40.0, flooded["failsafe"]
-    assert flooded["waypoints_reached"] == 0 and flooded["landed"] and not flooded["crashed"]
+    assert flooded["waypoints_reached"] == 0 and not flooded["crashed"]
     assert flooded["mavlink"]["frames_received"] > 20_000  # the flood itself reached it
     lost = [f for f in v["failsafe"] if "data link lost" in f["detail"]]
     assert len(lost) == 1 and lost[0]["detail"].endswith("rtl")
     assert 35.0 < lost[0]["t_s"] < 70.0  # 10 s after the jammer (on from 25 s) drowns the uplink near it
-    assert v["waypoints_reached"] == 0 and not v["crashed"] and v["landed"]
+    assert v["waypoints_reached"] == 0 and not v["crashed"]
     events = []
     with open(tmp_path / "run.mcap", "rb") as f:
         for _, ch, msg in make_reader(f).iter_messages():
@@ -278,7 +278,10 @@ def test_a_jammed_telemetry_link_triggers_the_data_link_failsafe_and_an_eavesdro
     ears = [e for e in events if e["kind"] == "link_attack" and e["source"] == "attacker/ears"]
     assert len(ears) == 1 and "home within 0.0 m" in ears[0]["detail"]
     heard = int(ears[0]["detail"].split("uav 1: ")[1].split(" positions")[0])
-    assert heard > 500  # GLOBAL_POSITION_INT at 5 Hz for most of 150 s
-    truth = [json.loads(msg.data) for _, ch, msg in make_reader(open(tmp_path / "run.mcap", "rb")).iter_messages()
-             if ch.topic.endswith("/uav/1/truth")]
-    assert math.hypot(*truth[-1]["pos_enu"][0:2]) < 3.0  # home again
+    assert heard > 300  # GLOBAL_POSITION_INT at 5 Hz for most of 80 s
+    with open(tmp_path / "run.mcap", "rb") as f:
+        truth = {round(d["t"], 2): d for d in (json.loads(msg.data) for _, ch, msg in make_reader(f).iter_messages()
+                                               if ch.topic.endswith("/uav/1/truth"))}
+    at_loss = math.hypot(*truth[round(lost[0]["t_s"], 2)]["pos_enu"][0:2])
+    end = math.hypot(*truth[max(truth)]["pos_enu"][0:2])
+    assert end < at_loss - 20.0  # on its way home

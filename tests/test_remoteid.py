@@ -294,6 +294,8 @@ def test_rid_privacy_observers_reconstruct_tracks_and_operators_from_broadcasts(
 
     from conftest import zuav_run
 
+    from zuav.remoteid.predict import MODELS
+
     proc = zuav_run(str(ROOT / "scenarios" / "rid-privacy.toml"), "--out", str(tmp_path), "--no-progress", timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -305,7 +307,8 @@ def test_rid_privacy_observers_reconstruct_tracks_and_operators_from_broadcasts(
         assert near["mean_position_error_m"] < 1.0 and near["operator_error_m"] < 1.0  # the pilot, found
         assert 20 <= far["locations"] <= 90  # 4 km off: near the sensitivity, part of them
         pred = near["prediction_error_m"]
-        assert set(pred) == {"constant_velocity", "markov", "dynamics", "ekf"}
+        assert set(pred) == set(MODELS)
+        assert pred["obstacle_aware"] == pred["constant_velocity"]  # no [[obstacles]] in this world
         assert all(pred[m]["1s"] < pred[m]["5s"] for m in pred) and pred["constant_velocity"]["1s"] < 2.0
     with open(tmp_path / "run.mcap", "rb") as f:
         reader = make_reader(f)
@@ -318,6 +321,9 @@ def test_rid_privacy_observers_reconstruct_tracks_and_operators_from_broadcasts(
     assert main(["report", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "observer north (2 receivers)" in out and "ZUAV6000004" in out
+    assert "prediction error m (mean over 4 drones)" in out  # every model, every horizon, in one table
+    for model in MODELS:
+        assert f"    {model} " in out
 
 
 # -- ghosts and how to catch them ---------------------------------------------------------------------

@@ -110,7 +110,27 @@ def observers_table(observers: list[dict]) -> str:
             rows.append(f"  {u['emitter']:<12} {u['uas_id'][:22]:<22} {u['locations']:>5} "
                         f"{fmt(u['mean_position_error_m']):>9} {fmt(u['operator_error_m']):>8} {pred:>16}  "
                         + (",".join(sorted(u.get("flags", {}))) or "-"))
+        rows += prediction_table(o["uas"])
     return "\n".join(rows)
+
+
+def prediction_table(uas: list[dict]) -> list[str]:
+    """Each prediction model's mean horizontal error over the real drones an observer tracked, per
+    horizon (zuav.remoteid.predict: all evaluated the same way, against the truth)."""
+    from zuav.remoteid.predict import HORIZONS_S, MODELS
+
+    errs = [u["prediction_error_m"] for u in uas if u.get("prediction_error_m")]
+    if not errs:
+        return []
+    heads = [f"{h:g}s" for h in HORIZONS_S]
+    out = [f"  prediction error m (mean over {len(errs)} drones)  " + " ".join(f"{h:>7}" for h in heads)]
+    for model in MODELS:
+        cells = []
+        for h in heads:
+            vals = [e[model][h] for e in errs if model in e and e[model].get(h) is not None]
+            cells.append(f"{sum(vals) / len(vals):7.2f}" if vals else f"{'-':>7}")
+        out.append(f"    {model:<44}" + " ".join(cells))
+    return out
 
 
 def report(run_dir: str | Path) -> list[Path]:
