@@ -87,9 +87,13 @@ class AttackerAgent(BusAgent):
         self.link = LinkAttack(spec, link_params(scenario), to_geodetic, rng)
         self.truth_home = {v.id: to_geodetic(v.start) for v in scenario.vehicles}
         self._heard: collections.deque = collections.deque(maxlen=100_000)
+        self.ground = np.asarray(scenario.mavlink.ground_pos, float)
+        self.k_rf = keys.air(self.world, "rf", spec.id)  # mitm: the relay's own transmissions
         for vid in self.attacker.targets:
             self.subscribe(keys.mavlink(self.world, vid, "down"), self._on_link_frame)
             self.subscribe(keys.mavlink(self.world, vid, "up"), self._on_link_frame)
+            if spec.mavlink_attack == "mitm":
+                self.subscribe(keys.mavlink(self.world, vid, "air"), self._on_link_frame)
 
     def _on_link_frame(self, rx) -> None:
         if rx.stamp is not None and rx.stamp.publisher == self.name:
@@ -107,14 +111,33 @@ class AttackerAgent(BusAgent):
             a.events.append((req.t, "attack_start" if on else "attack_end",
                              f"{self.name} (mavlink {a.spec.mavlink_attack})"))
         a.active = on
+        mitm = a.spec.mavlink_attack == "mitm"
+        relayed: list[tuple[int, bytes]] = []
         while self._heard:
             vid, direction, frame, t = self._heard.popleft()
+            if direction == "air":  # the ground station transmitting: heard if it reaches the relay
+                if mitm and on:
+                    relayed += [(vid, f) for f in la.relay(frame, la.reaches(self.ground, own, len(frame)))]
+                continue
             where = seen.get(vid, (None,))[0]
             reach = where is not None and la.reaches(where, own, len(frame))
             if direction == "down":
                 la.hear_down(vid, frame, t, reach)
-            else:
+            elif not mitm:
                 la.hear_up(vid, frame, reach)
+        if mitm:  # the relay's carrier on the link's band: what captures the vehicle's receiver
+            from zuav.models.propagation import Emission
+
+            c = la.link
+            self.publish(self.k_rf, message_from_emission(Emission(
+                emitter=a.spec.id, medium="rf", kind="noise_jammer", pos_enu=tuple(float(x) for x in own), active=on,
+                eirp_dbm=a.spec.eirp_dbm, center_hz=c.center_hz, bandwidth_hz=c.bandwidth_hz), req.t),
+                req.t)
+            for vid, frame in relayed:
+                if vid in seen and la.reaches(own, seen[vid][0], len(frame)):
+                    la.sent += 1
+                    la.delivered += 1
+                    self.publish_raw(keys.mavlink(self.world, vid, "up"), frame, "application/mavlink2", req.t)
         for vid in ids:
             for frame in la.frames(req.t, on, vid, self.step_dt):
                 la.sent += 1
@@ -136,7 +159,7 @@ class AttackerAgent(BusAgent):
             la = self.link
             self.publish(self.k_event, Event(t=req.t, source=self.name, kind="link_attack", detail=(
                 f"{self.attacker.spec.mavlink_attack}: {la.sent} frames sent, {la.delivered} reached their "
-                f"targets; eavesdropped: {la.report(self.truth_home)}")[:500]), req.t)
+                f"targets, {la.rewritten} rewritten; eavesdropped: {la.report(self.truth_home)}")[:500]), req.t)
             return
         if req.phase != "step":
             return

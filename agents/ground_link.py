@@ -90,6 +90,9 @@ class GroundLinkAgent(BusAgent):
         self.params = link_params(scenario)
         self.ground = np.asarray(mv.ground_pos, float)
         self.gcs_heartbeat = mv.gcs_heartbeat
+        # a man in the middle hears the ground station's frames where it is, not where the vehicle is:
+        # with one in the world, every uplink frame is also published as transmitted
+        self.publish_air = any(a.kind == "mavlink" and a.mavlink_attack == "mitm" for a in scenario.attackers)
         self._gcs_wire = None
         if mv.gcs_heartbeat:
             from zuav.mavlink.wire import Wire
@@ -226,6 +229,8 @@ class GroundLinkAgent(BusAgent):
             self.up[vid].occupy(t, nbytes)  # on the air in this step, with the ground station's own frames
         while self._up_in:
             vid, data = self._up_in.popleft()
+            if self.publish_air:
+                self.publish_raw(keys.mavlink(self.world, vid, "air"), data, MAVLINK_ENCODING, t)
             arrival = self.up[vid].offer(t, data, sinr_up[vid])
             if arrival is not None:
                 heapq.heappush(self._pending, (arrival, next(self._n), "up", vid, data))

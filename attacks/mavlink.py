@@ -10,6 +10,12 @@
   GLOBAL_POSITION_INT and its home from HOME_POSITION, reported at the end of the run.
 - ``flood``: ``rate_hz`` frames per second on the uplink's channel: they take its air time
   (zuav.mavlink.link, counted by the ground link), so the ground station's own frames queue and drop.
+- ``mitm``: a relay by the vehicle (Rodday et al., NOMS 2016, on an XBee telemetry link): its own
+  transmissions, on the link's band at ``eirp_dbm``, capture the vehicle's receiver so the ground
+  station's frames no longer get through (an RF emission the link model counts); it hears those frames
+  where it is and relays them, every mission item moved by ``mitm_offset_enu``. The vehicle then flies
+  the attacker's mission and the ground station's upload still succeeds. A signed frame it changed no
+  longer verifies: a signing vehicle refuses the rewritten items (and the upload fails).
 
 Whether a frame reaches its target is the link model's call: the attacker's EIRP and distance against
 the noise (and any jammer) at the vehicle, as for the ground station's own radio.
@@ -48,6 +54,7 @@ class LinkAttack:
         self.stage: dict[int, int] = {}
         self.sent = 0
         self.delivered = 0
+        self.rewritten = 0
         self.uplink: dict[int, list[bytes]] = {}  # captured ground-station frames per vehicle (replay)
         self.replayed: dict[int, int] = {}
         self.track: dict[int, list[tuple]] = {}  # eavesdropped (t, lat, lon, alt) per vehicle
@@ -64,6 +71,29 @@ class LinkAttack:
             elif kind == "HOME_POSITION":
                 self.home[vid] = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
 
+    def relay(self, frame: bytes, reach: bool) -> list[bytes]:
+        """mitm: the ground station's frame as the attacker passes it on (mission items moved)."""
+        if not reach:
+            return []
+        out = []
+        for msg in self.parser.parse(frame):
+            if msg.get_type() in ("MISSION_ITEM_INT", "MISSION_ITEM") and msg.command in (
+                    M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME, M.MAV_CMD_NAV_LOITER_UNLIM, M.MAV_CMD_NAV_LAND):
+                scale = 1e7 if msg.get_type() == "MISSION_ITEM_INT" else 1.0
+                lat, lon = msg.x / scale, msg.y / scale
+                dn, de = self.spec.mitm_offset_enu[1], self.spec.mitm_offset_enu[0]
+                lat2 = lat + dn / 111_320.0
+                lon2 = lon + de / (111_320.0 * math.cos(math.radians(lat)))
+                msg.x, msg.y = (int(round(lat2 * 1e7)), int(round(lon2 * 1e7))) if scale > 1 else (lat2, lon2)
+                msg.z = float(msg.z) + self.spec.mitm_offset_enu[2]
+                enc = M.MAVLink(None, srcSystem=msg.get_srcSystem(), srcComponent=msg.get_srcComponent())
+                enc.seq = msg.get_seq()  # as the ground station numbered it
+                out.append(bytes(msg.pack(enc)))
+                self.rewritten += 1
+            else:
+                out.append(bytes(msg.get_msgbuf()))
+        return out
+
     def hear_up(self, vid: int, frame: bytes, reach: bool) -> None:
         if reach and len(self.uplink.setdefault(vid, [])) < 10_000:
             self.uplink[vid].append(bytes(frame))
@@ -77,7 +107,7 @@ class LinkAttack:
             return []
         self.next_t.setdefault(vid, t)
         mode = s.mavlink_attack
-        if mode == "eavesdrop":
+        if mode in ("eavesdrop", "mitm"):  # mitm sends what it relays (relay), not frames of its own
             return []
         if mode == "flood":  # frames the vehicle ignores (no reply to amplify): they only take the channel
             n = max(1, int(round(s.rate_hz * dt)))

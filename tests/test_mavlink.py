@@ -448,3 +448,36 @@ def test_an_eavesdropper_reconstructs_track_and_home_from_the_downlink():
     s = sim.view.state()
     assert abs(home[0] - s.home_lat_deg) < 1e-7 and abs(home[1] - s.home_lon_deg) < 1e-7
     assert la.frames(0.0, True, 1, 0.04) == []  # passive: it sends nothing
+
+
+def test_a_man_in_the_middle_moves_the_uploaded_mission_and_the_upload_still_succeeds_unless_signed():
+    for signing in (None, Signing("strict", KEY)):
+        sim = Sim(signing=signing)
+        sim.ready()
+        if signing is not None:
+            sim.gcs = _signed_gcs(KEY)
+        la = _attacker(sim, mavlink_attack="mitm", mitm_offset_enu=[30.0, 0.0, 0.0])
+        items = [_waypoint(sim, 0, 10, 0, 8), _waypoint(sim, 1, 10, 10, 8)]
+        out = sim.tick(*la.relay(sim.gcs.encode(M.MAVLink_mission_count_message(1, 1, 2, 0)), True))
+        ack = None
+        for _ in range(10):
+            for x in out:
+                if x.get_type() == "MISSION_ACK":
+                    ack = x
+                if x.get_type() == "MISSION_REQUEST_INT":
+                    out = sim.tick(*la.relay(sim.gcs.encode(items[x.seq]), True))
+                    break
+            else:
+                out = sim.tick()
+            if ack is not None:
+                break
+        stored = sim.ep.missions.stores[0]
+        if signing is None:
+            assert ack is not None and ack.type == M.MAV_MISSION_ACCEPTED
+            assert [(it.x, it.y) for it in stored] != [(i.x, i.y) for i in items]
+            for it, orig in zip(stored, items):  # 30 m east of what the ground station sent
+                east = (it.y - orig.y) * 1e-7 * 111_320.0 * math.cos(math.radians(orig.x * 1e-7))
+                assert abs(east - 30.0) < 0.05 and it.x == orig.x
+            assert la.rewritten == 2
+        else:  # the rewritten items fail their signature: the vehicle keeps no such mission
+            assert stored == [] and sim.ep.counters.unsigned_rejected >= 1 and ack is None

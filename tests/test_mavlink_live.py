@@ -41,7 +41,12 @@ def world(tmp_path_factory):
     scn = tmp / "live.toml"
     scn.write_text(f'name = "{name}"\nduration_s = 9999.0\nseed = 4\n[mavlink]\nenabled = true\n'
                    f'api_port = {api}\ngcs_port = {gcs}\ntcp_port = {tcp}\n'
-                   '[[vehicles]]\nid = 1\nstart = [0.0, 0.0, 0.0]\ntakeoff_time_s = 1e12\n')
+                   '[[vehicles]]\nid = 1\nstart = [0.0, 0.0, 0.0]\ntakeoff_time_s = 1e12\n'
+                   # drone 2, 500 m out, has a man in the middle 5 m from it (test_a_man_in_the_middle...)
+                   '[[vehicles]]\nid = 2\nstart = [500.0, 0.0, 0.0]\ntakeoff_time_s = 1e12\n'
+                   '[[attackers]]\nid = "mitm"\nkind = "mavlink"\nmavlink_attack = "mitm"\ntargets = [2]\n'
+                   'pos = [505.0, 0.0, 2.0]\neirp_dbm = 0.0\nmitm_offset_enu = [30.0, 0.0, 0.0]\n'
+                   'activation = { windows = [[0.0, 9999.0]] }\n')
     ep = f"tcp/127.0.0.1:{router}"
     p = subprocess.Popen([sys.executable, "-m", "zuav.cli", "up", str(scn), "--listen", ep, "--out", str(tmp / "o")],
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -62,26 +67,28 @@ def world(tmp_path_factory):
     assert p.survivors == []
 
 
-def _gcs(url: str):
+def _gcs(url: str, sysid: int = 1):
     c = mavutil.mavlink_connection(url, source_system=255, source_component=190, dialect="common")
-    hb = c.wait_heartbeat(timeout=30)
-    assert hb is not None and hb.get_srcComponent() == 1, "no heartbeat from the vehicle's autopilot"
+    _recv(c, "HEARTBEAT", 30, src=sysid)
+    c.target_system, c.target_component = sysid, 1
     return c
 
 
-def _recv(c, kind: str, timeout: float = 5.0, cond=lambda x: True):
+def _recv(c, kind: str, timeout: float = 5.0, cond=lambda x: True, src: int = 1):
+    """The next message of kind from vehicle src's autopilot that meets cond (the GCS port hears every
+    vehicle of the world, as QGroundControl's 14550 does)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         x = c.recv_match(type=kind, blocking=True, timeout=max(deadline - time.monotonic(), 0.01))
-        if x is not None and cond(x):
+        if x is not None and x.get_srcSystem() == src and x.get_srcComponent() == 1 and cond(x):
             return x
-    raise AssertionError(f"no {kind} within {timeout} s")
+    raise AssertionError(f"no {kind} from {src}/1 within {timeout} s")
 
 
 def test_a_pymavlink_ground_station_connects_as_qgroundcontrol_does_and_sets_the_mode(world):
     c = _gcs(f"udpin:127.0.0.1:{world['gcs']}")
     try:
-        assert c.mavlink20() and c.target_system == 1
+        assert c.mavlink20()
         c.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0)
         ack = _recv(c, "COMMAND_ACK", cond=lambda a: a.command == mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE)
         assert ack.result == 0 and (ack.target_system, ack.target_component) == (255, 190)
@@ -101,10 +108,10 @@ def test_a_pymavlink_ground_station_connects_as_qgroundcontrol_does_and_sets_the
         c.mav.request_data_stream_send(1, 1, mavutil.mavlink.MAV_DATA_STREAM_ALL, 4, 1)  # MAVProxy's 4 Hz
         # the mode, QGC's way (SET_MODE, no ACK: the heartbeat shows it): Mission on the ground
         c.mav.set_mode_send(1, mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0x04040000)
-        hb = _recv(c, "HEARTBEAT", 5, cond=lambda h: h.get_srcComponent() == 1 and h.custom_mode == 0x04040000)
+        hb = _recv(c, "HEARTBEAT", 5, cond=lambda h: h.custom_mode == 0x04040000)
         assert mavutil.interpret_px4_mode(hb.base_mode, hb.custom_mode) == "MISSION"
         c.mav.set_mode_send(1, mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0x03040000)
-        _recv(c, "HEARTBEAT", 5, cond=lambda h: h.get_srcComponent() == 1 and h.custom_mode == 0x03040000)
+        _recv(c, "HEARTBEAT", 5, cond=lambda h: h.custom_mode == 0x03040000)
     finally:
         c.close()
 
@@ -115,6 +122,41 @@ def test_the_tcp_port_speaks_mavlink_too_and_garbage_does_not_break_the_link(wor
         c.write(os.urandom(300) + b"\xfd\x09\x00\x00\x07\xff\xbe\x4c\x00")  # random bytes, a truncated frame
         c.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 242, 0, 0, 0, 0, 0, 0)
         assert _recv(c, "HOME_POSITION", 5).latitude != 0
+    finally:
+        c.close()
+
+
+def test_a_man_in_the_middle_moves_a_mission_a_ground_station_uploads_over_the_real_link(world):
+    """Drone 2's relay captures its receiver and passes the ground station's frames on with every
+    mission item 30 m east: the upload succeeds, and the mission read back from the drone is the
+    attacker's."""
+    c = _gcs(f"udpin:127.0.0.1:{world['api'] + 1}", sysid=2)
+    try:
+        c.mav.command_long_send(2, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 242, 0, 0, 0, 0, 0, 0)
+        home = _recv(c, "HOME_POSITION", 10, src=2)
+        sent = [(home.latitude + 100 * k, home.longitude) for k in (1, 2)]  # ~1.1 and 2.2 m north
+        c.mav.mission_count_send(2, 1, len(sent), 0)
+        ack = None
+        deadline = time.monotonic() + 30
+        while ack is None and time.monotonic() < deadline:
+            x = c.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], blocking=True, timeout=2)
+            if x is None or x.get_srcSystem() != 2:
+                continue
+            if x.get_type() == "MISSION_ACK":
+                ack = x
+            else:
+                lat, lon = sent[x.seq]
+                c.mav.mission_item_int_send(2, 1, x.seq, mavutil.mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                            mavutil.mavlink.MAV_CMD_NAV_WAYPOINT, int(x.seq == 0), 1, 0, 2.0, 0,
+                                            float("nan"), lat, lon, 10.0, 0)
+        assert ack is not None and ack.type == mavutil.mavlink.MAV_MISSION_ACCEPTED
+        c.mav.mission_request_list_send(2, 1, 0)
+        assert _recv(c, "MISSION_COUNT", 10, src=2).count == 2
+        for k, (lat, lon) in enumerate(sent):
+            c.mav.mission_request_int_send(2, 1, k, 0)
+            item = _recv(c, "MISSION_ITEM_INT", 10, cond=lambda x, k=k: x.seq == k, src=2)
+            east = (item.y - lon) * 1e-7 * 111_320.0 * math.cos(math.radians(lat * 1e-7))
+            assert item.x == lat and abs(east - 30.0) < 0.1, (item, lat, lon)
     finally:
         c.close()
 

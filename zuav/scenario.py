@@ -224,7 +224,7 @@ class Attacker(msgspec.Struct, forbid_unknown_fields=True):
     clone_of: int = 0  # clone: the vehicle whose UAS ID the ghosts use
     rid_transport: Literal["bt4", "bt5", "wifi-beacon", "wifi-nan"] = "wifi-beacon"
     # mavlink (zuav.attacks.mavlink): what it does on the telemetry radio link of its targets
-    mavlink_attack: Literal["inject", "replay", "eavesdrop", "mitm", "flood"] = "inject"
+    mavlink_attack: Literal["inject", "replay", "eavesdrop", "mitm", "flood"] = "inject"  # mitm: eirp_dbm is its relay's
     inject: Literal["disarm", "land", "rtl", "hold", "mission", "param", "takeoff"] = "disarm"  # inject: the forged command
     spoof_sysid: int = 255  # inject/flood: the ground station it pretends to be (QGC and MAVProxy use 255)
     rate_hz: float = 1.0  # inject: resends per second while active; flood: frames per second

@@ -36,6 +36,8 @@ ROWS: tuple[KeyRow, ...] = (
       for kind, cls in m.SENSOR_TYPES.items()),
     KeyRow("uav/*/mavlink/up", None, "any", raw="mavlink2", doc="MAVLink 2 frames to the vehicle"),
     KeyRow("uav/*/mavlink/down", None, "uav", raw="mavlink2", doc="MAVLink 2 frames from the vehicle"),
+    KeyRow("uav/*/mavlink/air", None, "ground-link", raw="mavlink2",
+           doc="the ground station's uplink frames as transmitted: what other radios on the band hear"),
     KeyRow("uav/*/foxglove/pose", m.PoseInFrame, "recorder", doc="recording only"),
     KeyRow("uav/*/foxglove/location", m.LocationFix, "recorder", doc="recording only"),
     KeyRow("uav/*/foxglove/scene", m.SceneUpdate, "recorder", doc="recording only"),

@@ -64,8 +64,8 @@ def sensor(w, vid, kind: str) -> str:
 
 
 def mavlink(w, vid, direction: str) -> str:
-    if direction not in ("up", "down"):
-        raise ValueError("MAVLink direction is 'up' or 'down'")
+    if direction not in ("up", "down", "air"):
+        raise ValueError("MAVLink direction is 'up', 'down' or 'air' (the uplink as transmitted)")
     return uav(w, vid, f"mavlink/{direction}")
 
 
