@@ -49,6 +49,10 @@ def test_what_qgroundcontrol_does_on_connect_gets_an_answer_each():
     for msg_id in (397, 395, 435):  # COMPONENT_METADATA, COMPONENT_INFORMATION, AVAILABLE_MODES: at once
         assert sim.command(M.MAV_CMD_REQUEST_MESSAGE, msg_id).result == M.MAV_RESULT_UNSUPPORTED
     assert sim.command(31999).result == M.MAV_RESULT_UNSUPPORTED  # anything unknown
+    caps = sim.command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1)  # MAVSDK's legacy retry
+    assert caps.result == M.MAV_RESULT_ACCEPTED
+    assert sim.command(M.MAV_CMD_REQUEST_PROTOCOL_VERSION, 1).result in (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_UNSUPPORTED)
+    assert sim.ep.counters.bad_frames == 0  # every one answered, none broke a handler
     # the parameter list: every index once, one count, the same order each time
     first = [x for x in sim.tick(M.MAVLink_param_request_list_message(1, 1)) if x.get_type() == "PARAM_VALUE"]
     again = [x for x in sim.tick(M.MAVLink_param_request_list_message(1, 1)) if x.get_type() == "PARAM_VALUE"]

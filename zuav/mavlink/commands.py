@@ -197,13 +197,18 @@ def request_message(ep, a: Args):
     return M.MAV_RESULT_ACCEPTED, ""
 
 
-def autopilot_capabilities(ep, a: Args):
+def autopilot_capabilities(ep, a: Args):  # the legacy request MAVSDK alternates with REQUEST_MESSAGE(148)
     ep.after_ack.extend(ep.one_off(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0.0))
     return M.MAV_RESULT_ACCEPTED, ""
 
 
 def protocol_version(ep, a: Args):
-    ep.after_ack.extend(ep.one_off(M.MAVLINK_MSG_ID_PROTOCOL_VERSION, 0.0))
+    """PROTOCOL_VERSION (300) is not in every pymavlink's common dialect (2.4.50 lacks it): UNSUPPORTED
+    then, which tells QGroundControl at once to assume MAVLink 2 from the capabilities."""
+    msgs = ep.one_off(getattr(M, "MAVLINK_MSG_ID_PROTOCOL_VERSION", 300), 0.0)
+    if not msgs:
+        return M.MAV_RESULT_UNSUPPORTED, ""
+    ep.after_ack.extend(msgs)
     return M.MAV_RESULT_ACCEPTED, ""
 
 

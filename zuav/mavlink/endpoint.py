@@ -133,7 +133,12 @@ class VehicleEndpoint:
             if fn is None:
                 result, text = M.MAV_RESULT_UNSUPPORTED, ""
             else:
-                result, text = fn(self, a)
+                try:
+                    result, text = fn(self, a)
+                except Exception as e:  # noqa: BLE001 - a handler's bug still gets its ACK (FAILED), and is logged
+                    self.after_ack.clear()
+                    result, text = M.MAV_RESULT_FAILED, f"command {a.command} failed: {type(e).__name__}"
+                    self.log.append((t, "error", f"command {a.command}: {type(e).__name__}: {e}"))
         self._recent[key] = (a.confirmation, result, t)
         if result == M.MAV_RESULT_ACCEPTED:
             self.counters.commands_accepted += 1
@@ -350,7 +355,7 @@ class VehicleEndpoint:
             return [M.MAVLink_autopilot_version_message(
                 px4.CAPABILITIES, px4.FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x1209, 0x5A55,
                 0x5A55_0000_0000_0000 | self.sysid, [0] * 18)]
-        if msg_id == getattr(M, "MAVLINK_MSG_ID_PROTOCOL_VERSION", -1):  # not in every pymavlink's common
+        if hasattr(M, "MAVLink_protocol_version_message") and msg_id == M.MAVLINK_MSG_ID_PROTOCOL_VERSION:
             return [M.MAVLink_protocol_version_message(200, 100, 200, [0] * 8, [0] * 8)]
         if msg_id == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
             if param2 is None or (isinstance(param2, float) and math.isnan(param2)):
