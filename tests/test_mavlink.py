@@ -485,3 +485,25 @@ def test_a_man_in_the_middle_moves_the_uploaded_mission_and_the_upload_still_suc
             assert la.rewritten == 2
         else:  # the rewritten items fail their signature: the vehicle keeps no such mission
             assert stored == [] and sim.ep.counters.unsigned_rejected >= 1 and ack is None
+
+
+def test_a_jammed_receiver_shows_as_unhealthy_gps_in_sys_status_and_gps_raw_int():
+    from zuav.models.effects import Effects
+
+    sim = Sim()
+    sim.ready()
+    sim.run(3.0)
+    gps_bit = M.MAV_SYS_STATUS_SENSOR_GPS
+    status = sim.until(lambda x: x.get_type() == "SYS_STATUS", 2, "SYS_STATUS")
+    assert status.onboard_control_sensors_health & gps_bit and status.onboard_control_sensors_present & gps_bit
+    assert status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    # a jammer's power at the antenna through the effect input (-70 dBm: 58 dB over the GPS signal)
+    jam = Effects.none(1)
+    jam.gnss_jam_power_dbm[:] = -70.0
+    sim.stack.effects = jam
+    sim.run(8.0)
+    status = sim.until(lambda x: x.get_type() == "SYS_STATUS", 2, "SYS_STATUS")
+    raw = sim.until(lambda x: x.get_type() == "GPS_RAW_INT", 2, "GPS_RAW_INT")
+    assert raw.fix_type < 3
+    assert status.onboard_control_sensors_present & gps_bit and not status.onboard_control_sensors_health & gps_bit
+    assert not status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK  # not armable
