@@ -39,7 +39,8 @@ def world(tmp_path_factory):
     name = unique_world("mav")
     api, gcs, tcp, router = free_udp_port(), free_udp_port(), free_tcp_port(), free_tcp_port()
     scn = tmp / "live.toml"
-    scn.write_text(f'name = "{name}"\nduration_s = 9999.0\nseed = 4\n[mavlink]\nenabled = true\n'
+    # [mavlink] not enabled in the file: `zuav up` exposes every vehicle unless told --no-mavlink
+    scn.write_text(f'name = "{name}"\nduration_s = 9999.0\nseed = 4\n[mavlink]\n'
                    f'api_port = {api}\ngcs_port = {gcs}\ntcp_port = {tcp}\n'
                    '[[vehicles]]\nid = 1\nstart = [0.0, 0.0, 0.0]\ntakeoff_time_s = 1e12\n'
                    # drone 2, 500 m out, has a man in the middle 5 m from it (test_a_man_in_the_middle...)

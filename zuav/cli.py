@@ -53,14 +53,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
+    args.mavlink = not args.no_mavlink  # a live world is for tools to join: MAVLink on unless told not to
     scn = load(args.scenario, args)
     from zuav.runtime.distributed import run_distributed
 
     out = Path(args.out) if args.out else Path("runs") / f"{scn.name}-live"
     _interruptible()
     print(f"zuav up: world {scn.name!r} in real time on {args.listen}; Ctrl-C stops it", flush=True)
+    if scn.mavlink.enabled:
+        mv = scn.mavlink
+        print(f"zuav up: MAVLink: vehicle i on udp {mv.host}:{mv.api_port}+i (MAVSDK), {mv.host}:{mv.gcs_port} "
+              f"(QGroundControl, MAVProxy)" + (f", tcp {mv.host}:{mv.tcp_port}+i" if mv.tcp_port else ""), flush=True)
     code, _ = run_distributed(scn, args.scenario, out, ideal=args.ideal, seed=args.seed, realtime=True,
-                              listen=args.listen, record=not args.no_record)
+                              listen=args.listen, record=not args.no_record, mavlink=args.mavlink)
     return EXIT_OK if code in (EXIT_OK, EXIT_INCOMPLETE, EXIT_INTERRUPTED) else code
 
 
@@ -243,6 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--listen", default=DEFAULT_ENDPOINT, metavar="ENDPOINT", help="where the router listens")
     p.add_argument("--out", metavar="DIR")
     p.add_argument("--no-record", action="store_true")
+    p.add_argument("--no-mavlink", action="store_true", help="do not expose the vehicles over MAVLink")
     p.add_argument("--ideal", action="store_true")
     p.add_argument("--seed", type=int)
     p.set_defaults(func=cmd_up)

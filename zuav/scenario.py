@@ -394,6 +394,15 @@ def _check(scn: Scenario, where: str) -> None:
     _check_attacks(scn, fail)
 
 
+def enable_mavlink(scn: Scenario) -> None:
+    """Turn the scenario's [mavlink] on (``zuav up`` does unless --no-mavlink), with the same checks."""
+    scn.mavlink.enabled = True
+
+    def fail(field: str, msg: str):
+        raise ScenarioError(f"{scn.source or scn.name}: {field}: {msg} (MAVLink is on: zuav up --no-mavlink turns it off)")
+    _check_mavlink(scn, fail)
+
+
 def _check_mavlink(scn: Scenario, fail) -> None:
     mv = scn.mavlink
     for i, v in enumerate(scn.vehicles):

@@ -37,8 +37,12 @@ SHUTDOWN_GRACE_S = 8.0  # [D] time to close the bus and finalise files once told
 
 # -- the process shell ------------------------------------------------------------------------------
 def load(path: str, args: argparse.Namespace):
-    """The scenario file, with --ideal and --seed applied."""
+    """The scenario file, with --ideal, --seed and --mavlink applied."""
     scn = load_scenario(path)
+    if getattr(args, "mavlink", False) and not scn.mavlink.enabled:
+        from zuav.scenario import enable_mavlink
+
+        enable_mavlink(scn)
     if getattr(args, "ideal", False):
         scn.sensors.ideal = True
     if getattr(args, "seed", None) is not None:
@@ -135,6 +139,7 @@ def scenario_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world", metavar="W", help="world name (default: the scenario's name)")
     p.add_argument("--ideal", action="store_true", help="turn every sensor noise and bias off")
     p.add_argument("--seed", type=int, help="override the scenario's seed")
+    p.add_argument("--mavlink", action="store_true", help="expose every vehicle over MAVLink ([mavlink] enabled)")
 
 
 def _uav_options(p):

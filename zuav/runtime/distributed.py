@@ -67,10 +67,11 @@ def observer_summaries(path: Path) -> list[dict]:
 
 def world_agents(scn: Scenario, scn_path: str, ep: str, *, ideal: bool = False, seed: int | None = None,
                  policy: str = "abort", step_timeout_s: float = 10.0, record: bool = True, realtime: bool = False,
-                 mcap_path: Path | None = None, result_path: Path | None = None) -> list[AgentSpec]:
+                 mcap_path: Path | None = None, result_path: Path | None = None,
+                 mavlink: bool = False) -> list[AgentSpec]:
     """Every agent of a scenario's world, in start order: router, recorder, the scenario's own agents
     (a UAV per vehicle, an emitter per [[emitters]] entry), the clock last."""
-    common = {"scenario": scn_path, "ideal": ideal, "seed": seed}
+    common = {"scenario": scn_path, "ideal": ideal, "seed": seed, "mavlink": mavlink}
     w = scn.name
     specs = [AgentSpec("router", "0", w, (ep,))]
     if record:
@@ -79,7 +80,7 @@ def world_agents(scn: Scenario, scn_path: str, ep: str, *, ideal: bool = False, 
     specs += [AgentSpec("emitter", e.id, w, (ep,), common) for e in scn.emitters]
     specs += [AgentSpec("jammer" if a.kind == "jammer" else "attacker", a.id, w, (ep,), common) for a in scn.attackers]
     specs += [AgentSpec("rid-observer", o.id, w, (ep,), common) for o in scn.observers]
-    if scn.mavlink.enabled:
+    if scn.mavlink.enabled or mavlink:
         specs.append(AgentSpec("ground-link", "0", w, (ep,), common))
     clock = {**common, "policy": policy, "step_timeout": step_timeout_s, "result": result_path,
              "expect": ["recorder/0"] if record else None, "realtime": realtime, "forever": realtime}
@@ -95,7 +96,7 @@ def _label(spec: AgentSpec) -> str:
 def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool = False, seed: int | None = None,
                     policy: str = "abort", realtime: bool = False, listen: str | None = None,
                     record: bool = True, step_timeout_s: float = 10.0, out=None,
-                    progress: bool = True) -> tuple[int, dict]:
+                    progress: bool = True, mavlink: bool = False) -> tuple[int, dict]:
     """Run a scenario as separate processes. Returns (exit code, summary)."""
     out = out or sys.stdout
     t_wall0 = time.perf_counter()
@@ -126,7 +127,8 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
     failure = ""
     interrupted = False
     specs = world_agents(scn, scn_path, ep, ideal=ideal, seed=seed, policy=policy, step_timeout_s=step_timeout_s,
-                         record=record, realtime=realtime, mcap_path=mcap_path, result_path=result_path)
+                         record=record, realtime=realtime, mcap_path=mcap_path, result_path=result_path,
+                         mavlink=mavlink)
     # stopped in reverse: the clock first, the router last (so the recorder gets everything)
     order = [_label(s) for s in reversed(specs)]
     session = None
