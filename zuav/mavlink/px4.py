@@ -73,10 +73,13 @@ SENSOR_BITS = {"gyro": S.MAV_SYS_STATUS_SENSOR_3D_GYRO, "accel": S.MAV_SYS_STATU
                "range": S.MAV_SYS_STATUS_SENSOR_LASER_POSITION, "gyro2": S.MAV_SYS_STATUS_SENSOR_3D_GYRO2,
                "accel2": S.MAV_SYS_STATUS_SENSOR_3D_ACCEL2, "ahrs": S.MAV_SYS_STATUS_AHRS,
                "prearm": S.MAV_SYS_STATUS_PREARM_CHECK, "battery": S.MAV_SYS_STATUS_SENSOR_BATTERY}
-# always present and healthy on a simulated vehicle: the control loops, the motor outputs
+# always present and healthy on a simulated vehicle: the control loops, the motor outputs, and the
+# geofence (zuav.models.commands checks every target against it; MAVProxy reads a geofence bit that is
+# present but not healthy as a breach)
 CONTROL_BITS = (S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
                 | S.MAV_SYS_STATUS_SENSOR_YAW_POSITION | S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-                | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+                | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+                | S.MAV_SYS_STATUS_GEOFENCE)
 
 
 def encode_param(value: float | int, ptype: int) -> float:
