@@ -37,6 +37,7 @@ class AttackerAgent(BusAgent):
         self.step_dt = 1.0 / scenario.timing.autopilot_hz
         self.attacker = Attacker(spec, scenario.seed, self.step_dt, [v.id for v in scenario.vehicles])
         self.link = None
+        self._lock = threading.Lock()  # before any subscription: handlers may run at once
         if spec.kind == "mavlink":
             self._setup_link(scenario, spec)
         else:
@@ -59,7 +60,6 @@ class AttackerAgent(BusAgent):
         # the last few truth samples per vehicle: a UAV may publish its next step's truth before this
         # agent reads the one it needs
         self._truth: dict[int, collections.deque[tuple[float, np.ndarray, np.ndarray]]] = {}
-        self._lock = threading.Lock()
         self._switches: collections.deque[bool] = collections.deque()
         self._events_sent = 0
         for vid in self.attacker.targets:
@@ -96,10 +96,10 @@ class AttackerAgent(BusAgent):
                 self.subscribe(keys.mavlink(self.world, vid, "air"), self._on_link_frame)
 
     def _on_link_frame(self, rx) -> None:
-        if rx.stamp is not None and rx.stamp.publisher == self.name:
-            return  # its own frames
         info = keys.parse(rx.key)
-        self._heard.append((int(info.rest[0]), info.rest[-1], rx.payload, rx.stamp.t_ns * 1e-9 if rx.stamp else 0.0))
+        with self._lock:
+            self._heard.append((rx.key, rx.stamp.seq if rx.stamp else 0, int(info.rest[0]), info.rest[-1], rx.payload,
+                                rx.stamp.t_ns * 1e-9 if rx.stamp else 0.0))
 
     def _link_step(self, req: StepRequest, seen) -> None:
         la, a = self.link, self.attacker
@@ -113,8 +113,14 @@ class AttackerAgent(BusAgent):
         a.active = on
         mitm = a.spec.mavlink_attack == "mitm"
         relayed: list[tuple[int, bytes]] = []
-        while self._heard:
-            vid, direction, frame, t = self._heard.popleft()
+        with self._lock:  # frames sent before this step, in key and sequence order (whatever the delivery
+            # order; a vehicle may already have published its next step's frames: they wait)
+            ready = [h for h in self._heard if h[5] <= req.t + 1e-9]
+            later = [h for h in self._heard if h[5] > req.t + 1e-9]
+            self._heard.clear()
+            self._heard.extend(later)
+        heard = sorted(ready, key=lambda h: (h[0], h[1]))
+        for _key, _seq, vid, direction, frame, t in heard:
             if direction == "air":  # the ground station transmitting: heard if it reaches the relay
                 if mitm and on:
                     relayed += [(vid, f) for f in la.relay(frame, la.reaches(self.ground, own, len(frame)))]
@@ -137,13 +143,13 @@ class AttackerAgent(BusAgent):
                 if vid in seen and la.reaches(own, seen[vid][0], len(frame)):
                     la.sent += 1
                     la.delivered += 1
-                    self.publish_raw(keys.mavlink(self.world, vid, "up"), frame, "application/mavlink2", req.t)
+                    self.publish_raw(keys.mavlink_radio(self.world, vid, a.spec.id), frame, "application/mavlink2", req.t)
         for vid in ids:
             for frame in la.frames(req.t, on, vid, self.step_dt):
                 la.sent += 1
                 if la.reaches(own, seen[vid][0], len(frame)):
                     la.delivered += 1
-                    self.publish_raw(keys.mavlink(self.world, vid, "up"), frame, "application/mavlink2", req.t)
+                    self.publish_raw(keys.mavlink_radio(self.world, vid, a.spec.id), frame, "application/mavlink2", req.t)
 
     def _on_truth(self, rx) -> None:
         msg = rx.msg

@@ -123,14 +123,15 @@ class GroundLinkAgent(BusAgent):
         self.lost_log: dict[int, int] = {}
         self._pending: list = []  # heap of (arrival, n, direction, vid, frame)
         self._n = itertools.count()
-        self._air: dict[str, tuple[float, object]] = {}
+        self._air: dict[str, collections.deque] = {}  # the last few emissions per emitter key, (t, emission)
+        self._truth: dict[int, collections.deque] = {}
         self._lock = threading.Lock()
         self.t = 0.0
         self.subscribe(f"{keys.world(world)}/uav/*/mavlink/down", self._on_down)
         self.subscribe(f"{keys.world(world)}/uav/*/truth", self._on_truth)
         # other transmitters on a vehicle's uplink (MAVLink attackers) share its channel's air time
         self._foreign: collections.deque = collections.deque(maxlen=100_000)
-        self.subscribe(f"{keys.world(world)}/uav/*/mavlink/up", self._on_foreign_up)
+        self.subscribe(keys.mavlink_radio_all(world), self._on_foreign_up)
         self.subscribe(keys.air_all(world, "rf"), self._on_air)
         self._sel = selectors.DefaultSelector()
         for p in self.ports.values():
@@ -153,21 +154,24 @@ class GroundLinkAgent(BusAgent):
     def _on_down(self, rx) -> None:
         vid = self._vid(rx.key)
         if vid in self.ports:
-            self._down_in.append((vid, rx.payload, rx.stamp.t_ns * 1e-9 if rx.stamp is not None else self.t))
+            with self._lock:
+                self._down_in.append((vid, rx.payload, rx.stamp.t_ns * 1e-9 if rx.stamp is not None else self.t))
 
     def _on_foreign_up(self, rx) -> None:
-        if rx.stamp is not None and rx.stamp.publisher != self.name:
-            vid = self._vid(rx.key)
-            if vid in self.ports:
-                self._foreign.append((vid, len(rx.payload), rx.stamp.t_ns * 1e-9))
+        vid = self._vid(rx.key)
+        if vid in self.ports:
+            with self._lock:
+                self._foreign.append((vid, len(rx.payload), rx.stamp.t_ns * 1e-9 if rx.stamp else self.t))
 
     def _on_truth(self, rx) -> None:
         if rx.msg is not None and rx.msg.id in self.pos:
-            self.pos[rx.msg.id] = np.asarray(rx.msg.pos_enu, float)
+            with self._lock:
+                self._truth.setdefault(rx.msg.id, collections.deque(maxlen=4)).append(
+                    (rx.msg.t, np.asarray(rx.msg.pos_enu, float)))
 
     def _on_air(self, rx) -> None:
         with self._lock:
-            self._air[rx.key] = (rx.msg.t, emission_from_message(rx.msg))
+            self._air.setdefault(rx.key, collections.deque(maxlen=4)).append((rx.msg.t, emission_from_message(rx.msg)))
 
     def _read_sockets(self) -> None:
         while not self.stopped.is_set():
@@ -200,9 +204,32 @@ class GroundLinkAgent(BusAgent):
                                 port.tcp_clients.remove(key.fileobj)
                         key.fileobj.close()
 
-    def _emissions(self, t: float) -> list:
+    def _take(self, queue: collections.deque, ready) -> list:
+        """The queued items that are ready, in their order; the others stay queued."""
         with self._lock:
-            return [e for te, e in self._air.values() if t - EMISSION_TTL_S <= te < t + 1e-9]
+            items = list(queue)
+            queue.clear()
+            queue.extend(x for x in items if not ready(x))
+        return [x for x in items if ready(x)]
+
+    def _emissions(self, t: float) -> list:
+        """The emissions of the step before (lockstep: an emitter may already be on its next step)."""
+        out = []
+        with self._lock:
+            for history in self._air.values():
+                before = [(te, e) for te, e in history if t - EMISSION_TTL_S <= te < t - 1e-9]
+                if before:
+                    out.append(max(before, key=lambda x: x[0])[1])
+        return out
+
+    def _positions(self, t: float) -> None:
+        """Each vehicle's truth at t (published at the end of the step before; a vehicle may already
+        have published its next one)."""
+        with self._lock:
+            for vid, history in self._truth.items():
+                before = [h for h in history if h[0] <= t + 1e-9]
+                if before:
+                    self.pos[vid] = max(before, key=lambda h: h[0])[1]
 
     def on_step(self, req) -> None:
         if req.phase != "step":
@@ -210,10 +237,12 @@ class GroundLinkAgent(BusAgent):
         t, end = req.t, req.t + req.dt
         self.t = t
         air = self._emissions(t)
+        self._positions(t)
         sinr_down = {vid: sinr_db(self.pos[vid], self.ground, air, self.params) for vid in self.ports}
         sinr_up = {vid: sinr_db(self.ground, self.pos[vid], air, self.params) for vid in self.ports}
-        while self._down_in:
-            vid, frame, tf = self._down_in.popleft()
+        # frames published before this step only (a vehicle or attacker may already be a step ahead), so
+        # the link decides the same whatever the delivery order
+        for vid, frame, tf in self._take(self._down_in, lambda x: x[2] <= t + 1e-9):
             arrival = self.down[vid].offer(max(tf, t - req.dt), frame, sinr_down[vid])
             if arrival is not None:
                 heapq.heappush(self._pending, (arrival, next(self._n), "down", vid, frame))
@@ -224,8 +253,7 @@ class GroundLinkAgent(BusAgent):
                                                                       M.MAV_STATE_ACTIVE, 3))
             for vid in sorted(self.ports):
                 self._up_in.append((vid, beat))
-        while self._foreign:
-            vid, nbytes, tf = self._foreign.popleft()
+        for vid, nbytes, tf in self._take(self._foreign, lambda x: x[2] < t - 1e-9):
             self.up[vid].occupy(t, nbytes)  # on the air in this step, with the ground station's own frames
         while self._up_in:
             vid, data = self._up_in.popleft()
@@ -258,7 +286,7 @@ def run(args) -> int:
 
     def make(session, world, scn):
         if scn is None or not scn.mavlink.enabled:
-            raise ScenarioError("ground-link: the scenario needs [mavlink] enabled = true")
+            raise ScenarioError("ground-link: the scenario needs [mavlink] enabled = true (or --mavlink)")
         agent = GroundLinkAgent(session, world, scn)
         mv = scn.mavlink
         for i, v in enumerate(scn.vehicles):

@@ -152,7 +152,9 @@ class UavAgent(BusAgent):
             self.mav.params.params[self.mav.params.index[name]].value = int(value)
         self._mav_in: collections.deque = collections.deque(maxlen=10_000)  # a flood beyond this is dropped
         self.k_mav_down = keys.mavlink(self.world, self.vid, "down")
-        self.subscribe(keys.mavlink(self.world, self.vid, "up"), self._on_mavlink)
+        self._mav_lock = threading.Lock()
+        self.subscribe(keys.mavlink(self.world, self.vid, "up"), self._on_mavlink)  # the ground station
+        self.subscribe(keys.mavlink_radio_all(self.world, self.vid), self._on_mavlink)  # other transmitters
 
     def _setup_bridge(self, scenario: Scenario, v: Vehicle) -> None:
         """PX4 SITL (HIL) or ArduPilot SITL (JSON) flies this vehicle on zuav's physics (zuav.mavlink.hil)."""
@@ -186,13 +188,21 @@ class UavAgent(BusAgent):
         b.events.clear()
 
     def _on_mavlink(self, rx) -> None:
-        self._mav_in.append(rx.payload)
+        with self._mav_lock:
+            self._mav_in.append((rx.key, rx.stamp.seq if rx.stamp else 0, rx.payload,
+                                 rx.stamp.t_ns * 1e-9 if rx.stamp else -1.0))
 
     def _mavlink_in(self) -> None:
-        """Frames that arrived since the last step reach the endpoint at the start of this one."""
+        """Frames that arrived since the last step reach the endpoint at the start of this one, in key and
+        sequence order (the same whatever order the bus delivered them in)."""
         self.mav.state = self.mav_view.state()
-        while self._mav_in:
-            self.mav.receive(self._mav_in.popleft())
+        t = self.stack.t
+        with self._mav_lock:  # sent before this step (a sender may already be a step ahead: those wait)
+            items = list(self._mav_in)
+            self._mav_in.clear()
+            self._mav_in.extend(f for f in items if f[3] >= t - 1e-9)
+        for _key, _seq, payload, _t in sorted((f for f in items if f[3] < t - 1e-9), key=lambda f: (f[0], f[1])):
+            self.mav.receive(payload)
 
     def _mavlink_out(self, latest: dict) -> None:
         st = self.stack

@@ -34,7 +34,10 @@ ROWS: tuple[KeyRow, ...] = (
     KeyRow("uav/*/cmd", m.Command, "any", doc="high-level commands"),
     *(KeyRow(f"uav/*/sensor/{kind}", cls, "uav", doc=f"{kind} readings after attacks")
       for kind, cls in m.SENSOR_TYPES.items()),
-    KeyRow("uav/*/mavlink/up", None, "any", raw="mavlink2", doc="MAVLink 2 frames to the vehicle"),
+    KeyRow("uav/*/mavlink/up", None, "ground-link", raw="mavlink2",
+           doc="MAVLink 2 frames to the vehicle from its ground station, through the link model"),
+    KeyRow("uav/*/mavlink/radio/*", None, "attacker", raw="mavlink2",
+           doc="MAVLink 2 frames another transmitter puts on the vehicle's link (one key each)"),
     KeyRow("uav/*/mavlink/down", None, "uav", raw="mavlink2", doc="MAVLink 2 frames from the vehicle"),
     KeyRow("uav/*/mavlink/air", None, "ground-link", raw="mavlink2",
            doc="the ground station's uplink frames as transmitted: what other radios on the band hear"),

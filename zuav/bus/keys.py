@@ -63,6 +63,18 @@ def sensor(w, vid, kind: str) -> str:
     return uav(w, vid, f"sensor/{kind}")
 
 
+def mavlink_radio(w, vid, transmitter: str) -> str:
+    """Frames another transmitter puts on a vehicle's link (an attacker's radio): one key per
+    transmitter, so lockstep's per-key watermarks stay exact (``uav/<id>/mavlink/up`` is the ground
+    link's alone)."""
+    return uav(w, vid, f"mavlink/radio/{_chunk(transmitter, 'transmitter')}")
+
+
+def mavlink_radio_all(w, vid=None) -> str:
+    """Every other transmitter on one vehicle's link (vid), or on every vehicle's (None)."""
+    return f"{world(w)}/uav/{'*' if vid is None else _chunk(vid, 'uav id')}/mavlink/radio/*"
+
+
 def mavlink(w, vid, direction: str) -> str:
     if direction not in ("up", "down", "air"):
         raise ValueError("MAVLink direction is 'up', 'down' or 'air' (the uplink as transmitted)")
