@@ -24,7 +24,7 @@ import numpy as np
 from zuav.bus import keys
 from zuav.bus.agent import BusAgent
 from zuav.mavlink.link import Direction, LinkParams, sinr_db
-from zuav.runtime.world import emission_from_message
+from zuav.runtime.world import emission_from_message, emissions_before
 from zuav.scenario import BAND_HZ, Scenario
 
 MAVLINK_ENCODING = "application/mavlink2"
@@ -214,13 +214,8 @@ class GroundLinkAgent(BusAgent):
 
     def _emissions(self, t: float) -> list:
         """The emissions of the step before (lockstep: an emitter may already be on its next step)."""
-        out = []
         with self._lock:
-            for history in self._air.values():
-                before = [(te, e) for te, e in history if t - EMISSION_TTL_S <= te < t - 1e-9]
-                if before:
-                    out.append(max(before, key=lambda x: x[0])[1])
-        return out
+            return emissions_before(self._air, t, EMISSION_TTL_S)
 
     def _positions(self, t: float) -> None:
         """Each vehicle's truth at t (published at the end of the step before; a vehicle may already

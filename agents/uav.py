@@ -27,7 +27,7 @@ from zuav.runtime.metrics import run_summaries
 from zuav.runtime.stack import VehicleStack
 from zuav.runtime.twin import NominalTwin
 from zuav.runtime.warmup import warm_up
-from zuav.runtime.world import emission_from_message, vehicle_effects
+from zuav.runtime.world import emission_from_message, emissions_before, vehicle_effects
 from zuav.scenario import Scenario, ScenarioError, Vehicle
 
 
@@ -238,12 +238,8 @@ class UavAgent(BusAgent):
     def _effects(self, t: float, dt: float):
         """This step's effects: the emissions of the step before (lockstep), or the latest ones
         within EMISSION_TTL_S (real time), at this vehicle's true position now."""
-        emissions = []
         with self._air_lock:
-            for history in self._air.values():
-                before = [(te, e) for te, e in history if t - EMISSION_TTL_S <= te < t - 1e-9]
-                if before:
-                    emissions.append(max(before, key=lambda x: x[0])[1])
+            emissions = emissions_before(self._air, t, EMISSION_TTL_S)
         st = self.stack
         return vehicle_effects(self.scenario, st.ids, t, st.state[:, 0:3], emissions)
 

@@ -106,6 +106,18 @@ def _air_messages() -> dict[str, type]:
     return {"rf": m.RfEmission, "acoustic": m.AcousticEmission, "optical": m.OpticalEmission}
 
 
+def emissions_before(air: dict, t: float, ttl_s: float) -> list[Emission]:
+    """Per emitter, its latest emission sent before t and no older than ttl_s: in lockstep the one of the
+    step before (an emitter may already have published its next one), in real time the latest.
+    ``air`` maps an emitter's key to its last few (t, Emission)."""
+    out = []
+    for history in air.values():
+        before = [(te, e) for te, e in history if t - ttl_s <= te < t - 1e-9]
+        if before:
+            out.append(max(before, key=lambda x: x[0])[1])
+    return out
+
+
 def emission_from_message(msg) -> Emission:
     for medium, cls in _air_messages().items():
         if isinstance(msg, cls):
