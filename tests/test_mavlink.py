@@ -114,9 +114,7 @@ def test_qgroundcontrol_takes_off_while_disarmed_then_arms_and_the_vehicle_climb
 def test_an_unforced_disarm_in_flight_is_denied_and_a_forced_one_stops_the_motors():
     sim = Sim()
     sim.ready()
-    sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    sim.command(M.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN, NAN)
-    sim.run(8)
+    _fly(sim)
     assert sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == M.MAV_RESULT_DENIED
     assert sim.stack.autopilot.armed[0]
     assert sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196).result == M.MAV_RESULT_ACCEPTED
@@ -127,9 +125,7 @@ def test_an_unforced_disarm_in_flight_is_denied_and_a_forced_one_stops_the_motor
 def test_a_resent_command_is_answered_again_without_acting_twice():
     sim = Sim()
     sim.ready()
-    sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    sim.command(M.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN, NAN)
-    sim.run(8)
+    _fly(sim)
     speed = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 3.0, -1, 0, 0, 0, 0)
     again = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_CHANGE_SPEED, 1, 1, 3.0, -1, 0, 0, 0, 0)
     sim.tick(speed)
@@ -507,3 +503,18 @@ def test_a_jammed_receiver_shows_as_unhealthy_gps_in_sys_status_and_gps_raw_int(
     assert raw.fix_type < 3
     assert status.onboard_control_sensors_present & gps_bit and not status.onboard_control_sensors_health & gps_bit
     assert not status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK  # not armable
+
+
+def test_the_remote_id_broadcast_goes_out_as_open_drone_id_messages_once_a_second():
+    from zuav.remoteid.broadcast import Broadcaster
+
+    sim = Sim()
+    sim.ready()
+    b = Broadcaster(1, "ZUAV6000001", 47.397742, 8.545594, 489.4, "bt5")
+    sim.view.remote_id = b.messages(1.0, 47.3978, 8.5456, 500.0, np.zeros(3), 10.0, True)
+    out = sim.run(3.0)
+    basic = [x for x in out if x.get_type() == "OPEN_DRONE_ID_BASIC_ID"]
+    loc = [x for x in out if x.get_type() == "OPEN_DRONE_ID_LOCATION"]
+    assert 2 <= len(basic) <= 4 and 2 <= len(loc) <= 4 and any(x.get_type() == "OPEN_DRONE_ID_SYSTEM" for x in out)
+    assert bytes(basic[0].uas_id).rstrip(b"\0") == b"ZUAV6000001"
+    assert abs(loc[0].latitude * 1e-7 - 47.3978) < 1e-6

@@ -171,16 +171,6 @@ class Telemetry:
         return [M.MAVLink_altitude_message(int(s.t * 1e6), s.alt_amsl_m, s.alt_amsl_m, -s.pos_ned[2], s.rel_alt_m,
                                            float("nan"), float("nan"))]
 
-    def _odid(self, kind):
-        from zuav.remoteid import codec
-        from zuav.remoteid.mavlink import to_mavlink
-
-        want = {"basic": codec.BASIC_ID, "location": codec.LOCATION, "system": codec.SYSTEM}[kind]
-
-        def build(self, s):
-            return [to_mavlink(m) for m in s.remote_id if m.get("MessageType") == want]
-        return build
-
     def _hil_state(self, s):
         if s.ground_truth is None:
             return []
@@ -194,6 +184,18 @@ class Telemetry:
                                                        int(round(alt * 1000)), *v, 0, 0, 0, 0, 0)]
 
 
+def _odid(kind: str):
+    """A builder of the OPEN_DRONE_ID_* message of one F3411 type from the vehicle's latest broadcast."""
+    from zuav.remoteid import codec
+    from zuav.remoteid.mavlink import to_mavlink
+
+    want = {"basic": codec.BASIC_ID, "location": codec.LOCATION, "system": codec.SYSTEM}[kind]
+
+    def build(self, s):
+        return [to_mavlink(m) for m in s.remote_id if m.get("MessageType") == want]
+    return build
+
+
 _BUILDERS = {
     M.MAVLINK_MSG_ID_SYS_STATUS: Telemetry._sys_status, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: Telemetry._extended,
     M.MAVLINK_MSG_ID_HOME_POSITION: Telemetry._home, M.MAVLINK_MSG_ID_GPS_RAW_INT: Telemetry._gps_raw,
@@ -201,8 +203,8 @@ _BUILDERS = {
     M.MAVLINK_MSG_ID_ATTITUDE: Telemetry._attitude, M.MAVLINK_MSG_ID_VFR_HUD: Telemetry._vfr_hud,
     M.MAVLINK_MSG_ID_BATTERY_STATUS: Telemetry._battery, M.MAVLINK_MSG_ID_MISSION_CURRENT: Telemetry._mission_current,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: Telemetry._system_time, M.MAVLINK_MSG_ID_ALTITUDE: Telemetry._altitude,
-    M.MAVLINK_MSG_ID_OPEN_DRONE_ID_BASIC_ID: Telemetry._odid(None, "basic"),
-    M.MAVLINK_MSG_ID_OPEN_DRONE_ID_LOCATION: Telemetry._odid(None, "location"),
-    M.MAVLINK_MSG_ID_OPEN_DRONE_ID_SYSTEM: Telemetry._odid(None, "system"),
+    M.MAVLINK_MSG_ID_OPEN_DRONE_ID_BASIC_ID: _odid("basic"),
+    M.MAVLINK_MSG_ID_OPEN_DRONE_ID_LOCATION: _odid("location"),
+    M.MAVLINK_MSG_ID_OPEN_DRONE_ID_SYSTEM: _odid("system"),
     M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: Telemetry._hil_state,
 }
