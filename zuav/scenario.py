@@ -12,7 +12,7 @@ from typing import Literal
 import msgspec
 
 from zuav.models.effects import FAULT_DIMS
-from zuav.models.wind import TURBULENCE_W20_M_S
+from zuav.models.wind import TURBULENCE_W20_M_S, WIND_PROFILES
 
 
 class ScenarioError(ValueError):
@@ -255,6 +255,9 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True):
     # Dryden turbulence intensity: a name (none, light, moderate, severe: W20 = 0, 15, 30, 45 kt) or
     # W20 itself, the wind speed at 20 ft in m/s (zuav.models.wind)
     turbulence: str | float = "none"
+    # the mean wind near the ground: "log" slows it (and its gusts) below 20 ft by MIL-F-8785C's log law,
+    # "uniform" keeps it down to the ground (zuav.models.wind)
+    wind_profile: str = "log"
     geofence: GeofenceSpec = msgspec.field(default_factory=GeofenceSpec)
     emitters: list[Emitter] = []
     attackers: list[Attacker] = []
@@ -338,6 +341,8 @@ def _check(scn: Scenario, where: str) -> None:
         fail("geofence", "needs 0 <= min_altitude_m < max_altitude_m <= 10000 m")
     if not 1 <= g.max_waypoints <= 100_000:
         fail("geofence.max_waypoints", "must be in 1..100000")
+    if scn.wind_profile not in WIND_PROFILES:
+        fail("wind_profile", f"{scn.wind_profile!r}: expected one of {', '.join(WIND_PROFILES)}")
     if isinstance(scn.turbulence, str) and scn.turbulence not in TURBULENCE_W20_M_S:
         fail("turbulence", f"{scn.turbulence!r}: expected one of {', '.join(TURBULENCE_W20_M_S)} or W20 in m/s")
     if not isinstance(scn.turbulence, str) and not 0.0 <= scn.turbulence <= 40.0:

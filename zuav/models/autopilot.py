@@ -52,7 +52,11 @@ class AutopilotParams:
     #   to the controller for gusts and corrections
     min_ground_speed: float = 1.0  # m/s [D] slowest leg the wind may force
     min_headway: float = 0.2  # m/s [D] toward the target: held at the tilt limit with less is "not getting there"
-    saturation_timeout_s: float = 5.0  # s [D] held back by the tilt limit this long: the wind is too strong
+    saturation_timeout_s: float = 20.0  # s [D] held back by the tilt limit this long (leaky timer): give up. Longer
+    #   than light turbulence's gusts beyond the limit last (L_u / V ~ 10 s at 12 m in 7 m/s, MIL-F-8785C)
+    mean_wind_tau_s: float = 30.0  # s [D] averaging time of the mean wind estimate (3x the Dryden u gust's L_u / V)
+    mean_wind_min_height: float = 6.0  # m [D] averaged from about 20 ft up (MIL-F-8785C's shear reference height)
+    mean_wind_margin: float = 0.97  # [D] mean wind beyond this fraction of the hold airspeed: cannot hold; land
     leg_timeout_s: float = 30.0  # s [D] past a leg's planned end without reaching its target: give the leg up
     xy_err_max: float = 2.0  # m, PX4 MPC_XY_ERR_MAX: the trajectory waits for a vehicle this far behind it
     disarm_preflight_s: float = 10.0  # s, PX4 COM_DISARM_PRFLT: armed on the ground without taking off
@@ -94,8 +98,9 @@ def stretch_time(t_start, p_ref, v_ref, pos, stretching, dt, err_max):
 
     The time a setpoint advances in dt is dt (1 - min(e / MPC_XY_ERR_MAX, 1)), e the horizontal distance
     from the vehicle to the setpoint, unless the vehicle is ahead of it (setpoint - vehicle against the
-    setpoint's velocity). The untaken time moves the primitive's start later. Take-off is not stretched:
-    PX4 climbs off the ground on its own take-off ramp, not on the smoothed trajectory.
+    setpoint's velocity). The untaken time moves the primitive's start later. Take-off and landing are
+    not stretched: PX4 climbs off the ground on its own take-off ramp and descends at MPC_LAND_SPEED,
+    whatever the horizontal error (a landing in wind too strong to hold must still come down).
     """
     for v in range(t_start.shape[0]):
         if not stretching[v]:
@@ -154,6 +159,11 @@ class Autopilot:
         self.saturated_for = np.zeros(n)
         self.wind_estimate = np.zeros((n, 3))  # ENU m/s, set by the runtime from the controller's integral
         self.max_airspeed = np.inf  # set by the runtime: g tan(planning tilt) m / KDV
+        self.hold_airspeed = np.inf  # set by the runtime: g tan(MPC_TILTMAX_AIR) m / KDV, the strongest wind held
+        # mean wind: an exponentially weighted mean of wind_estimate with its weight (bias-corrected, so that
+        # it is the plain mean of what was seen until mean_wind_tau_s has passed)
+        self._wind_sum = np.zeros((n, 2))
+        self._wind_weight = np.zeros(n)
         self._pending: list[int] = []
 
     # -- configuration and commands ----------------------------------------------------------
@@ -380,7 +390,7 @@ class Autopilot:
         the controller's integral, as PX4's velocity integral absorbs the wind's drag).
         """
         p = self.params
-        w = self.wind_estimate[idx, 0:2]
+        w = self.mean_wind[idx]
         dist = np.hypot(d[:, 0], d[:, 1])
         u = d[:, 0:2] / np.maximum(dist, 1e-9)[:, None]
         along = np.einsum("ni,ni->n", w, u)
@@ -388,6 +398,21 @@ class Autopilot:
         air = self.max_airspeed
         speed = np.sqrt(np.maximum(air * air - cross * cross, 0.0)) + along
         return np.clip(speed, p.min_ground_speed, p.cruise_speed)
+
+    @property
+    def mean_wind(self) -> np.ndarray:
+        """(N, 2) horizontal mean wind estimate [m/s] ENU; the instantaneous estimate until there is one."""
+        seen = self._wind_weight > 1e-9
+        mean = self._wind_sum / np.maximum(self._wind_weight, 1e-9)[:, None]
+        return np.where(seen[:, None], mean, self.wind_estimate[:, 0:2])
+
+    def _average_wind(self, est_pos: np.ndarray, dt: float) -> None:
+        a = min(dt / self.params.mean_wind_tau_s, 1.0)
+        up = self.armed & (est_pos[:, 2] >= self.params.mean_wind_min_height)
+        self._wind_sum[up] += a * (self.wind_estimate[up, 0:2] - self._wind_sum[up])
+        self._wind_weight[up] += a * (1.0 - self._wind_weight[up])
+        self._wind_sum[~self.armed] = 0.0
+        self._wind_weight[~self.armed] = 0.0
 
     def _install(self, i: int, t: float, prim: planner.Primitives, row: int) -> None:
         self.legs[i] += 1
@@ -409,6 +434,16 @@ class Autopilot:
         row (or a leg overdue by leg_timeout_s) the vehicle gives up and lands where it is.
         """
         p = self.params
+        self._average_wind(est_pos, dt)
+        strong = self.armed & (np.hypot(*self.mean_wind.T) > p.mean_wind_margin * self.hold_airspeed) \
+            & (self.mode != LAND) & ~self.failsafe & (self._wind_weight > 0.5)
+        for i in np.flatnonzero(strong):
+            self.failsafe[i] = True
+            self.failsafe_since[i] = t
+            self.events.append(Event(t, i, "saturated", f"mean wind {np.hypot(*self.mean_wind[i]):.1f} m/s: beyond "
+                                     f"{p.mean_wind_margin:.0%} of the {self.hold_airspeed:.1f} m/s this vehicle holds at "
+                                     "its tilt limit; landing here"))
+            self._land(i, t, here=est_pos[i])
         if saturated is not None and (saturated.any() or self.saturated_for.any()):
             # held back *and* making no headway toward the target (flying upwind at the tilt limit is fine)
             to_target = self.target[:, 0:2] - est_pos[:, 0:2]
@@ -500,7 +535,7 @@ class Autopilot:
         """Sample the current setpoints into p_ref, v_ref, a_ref; given the vehicles' estimated positions
         and the control period, the trajectory first waits for vehicles behind it (:func:`stretch_time`)."""
         if pos is not None:
-            stretch_time(self.t_start, self.p_ref, self.v_ref, pos, self.armed & (self.mode != TAKEOFF), dt,
+            stretch_time(self.t_start, self.p_ref, self.v_ref, pos, self.armed & (self.mode != TAKEOFF) & (self.mode != LAND), dt,
                          self.params.xy_err_max)
         sample_setpoints(t, self.t_start, self.duration, self.p0, self.v0, self.a0, self.alpha, self.beta,
                          self.gamma, self.post_vel, self.p_ref, self.v_ref, self.a_ref)

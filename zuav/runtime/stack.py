@@ -35,7 +35,7 @@ from zuav.models.sensors.mag import MagParams, Magnetometer, earth_field_enu
 from zuav.models.sensors.base import Truth
 from zuav.models.sensors.rangefinder import FlowParams, OpticalFlow, Rangefinder, RangefinderParams
 from zuav.runtime.metrics import AttackLog, FlightMetrics
-from zuav.models.wind import DrydenParams, DrydenTurbulence
+from zuav.models.wind import DrydenParams, DrydenTurbulence, WindField
 from zuav.scenario import Scenario, Vehicle, turbulence_w20
 
 
@@ -131,9 +131,10 @@ class VehicleStack:
         self.state[:, 5] = np.radians([v.yaw_deg for v in vehicles])
         self.motors[:] = 0.0
         self.mean_wind = np.tile(np.asarray(scenario.wind, float), (n, 1))
-        self.wind = self.mean_wind.copy()  # mean plus turbulence, what drag acts on
         self.turbulence = DrydenTurbulence(DrydenParams(turbulence_w20(scenario)),
                                            nz.NoiseBank(scenario.seed, ids, nz.STREAM_WIND, 3), self.mean_wind)
+        self.wind_field = WindField(self.mean_wind, self.turbulence, scenario.wind_profile)
+        self.wind = self.mean_wind.copy()  # mean plus turbulence near the ground's profile: what drag acts on
         self.landed = self.state[:, 2] <= 0.0
         self.state[self.landed, 2] = -self.params.static_sag_m  # parked: resting on its feet
         self.starts_on_ground = self.landed.copy()  # what the vehicle knows: it is parked on the ground
@@ -162,6 +163,8 @@ class VehicleStack:
         self.autopilot = Autopilot(AutopilotParams(), start, self.state[:, 5].copy(), self.params.hover_thrust)
         self.autopilot.max_airspeed = (self.params.gravity * math.tan(math.radians(self.autopilot.params.planning_tilt_deg))
                                        * self.params.mass / self.params.drag_linear)
+        self.autopilot.hold_airspeed = (self.params.gravity * math.tan(TrackingLimits().tilt_max_rad)
+                                        * self.params.mass / self.params.drag_linear)
         for i, v in enumerate(vehicles):
             wps = np.array(v.mission, float).reshape(-1, 3)
             alt = v.takeoff_alt_m if v.takeoff_alt_m is not None else (wps[0, 2] if len(wps) else 10.0)
@@ -286,8 +289,8 @@ class VehicleStack:
         mix(self.wrench, self._p, self.thrust_cmd)
 
     def advance(self) -> None:
-        if self.turbulence.active:
-            self.wind = self.mean_wind + self.turbulence.step(self.state[:, 2], self.state[:, 6:9], self.dt)
+        if self.wind_field.varies:
+            self.wind = self.wind_field.step(self.state[:, 2], self.state[:, 6:9], self.dt)
         step_dynamics(self.state, self.motors, self.thrust_cmd, self.wind, self._p, self.dt, self.landed,
                       self.specific_force, self.rot, self.mean_rates)
         self.k += 1
