@@ -32,6 +32,7 @@ def test_demo_missions_complete_and_land_with_tracking_under_one_metre(demo_run)
     for v in summary["vehicles"]:
         assert v["mission_complete"] and v["landed"]
         assert v["max_tracking_error_m"] < 1.0
+        assert v["tilt_limited_s"] == 0.0  # calm air: the plan never asks for more than 45 deg
         assert 0 < v["max_estimation_error_m"] < 1.5
         assert v["path_length_m"] > 80.0
     assert summary["sim_time_s"] == 100.0 and summary["realtime_factor"] > 1.0 and summary["wall_time_s"] > 0

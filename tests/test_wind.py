@@ -122,6 +122,8 @@ def test_in_7_m_s_wind_with_turbulence_every_mission_completes_and_lands_and_big
             assert v["mission_complete"] and v["landed"] and not v["crashed"], v
             assert v["waypoints_reached"] == len(scn.vehicles[v["id"] - 1].mission)
             assert v["max_estimation_error_m"] < 1.5, v
+            if v["max_tracking_error_m"] > 2.0:  # summary.json says why
+                assert v["tilt_limited_s"] > 1.0, v
         assert not [e for e in _events(out) if e["kind"] in ("saturated", "leg_timeout", "failsafe")]
         ts = np.load(out / "timeseries.npz")
         err = np.linalg.norm(ts["truth_pos"] - ts["plan_pos"], axis=2)
@@ -131,9 +133,10 @@ def test_in_7_m_s_wind_with_turbulence_every_mission_completes_and_lands_and_big
         hz = round(1.0 / (ts["t"][1] - ts["t"][0]))
         for k, i in zip(*np.nonzero(flying & (err > 2.0))):
             assert tilt[max(k - 5 * hz, 0):k + 1, i].max() > 44.0, (out.name, i, ts["t"][k])
-        rows.append(" ".join(f"{v['max_tracking_error_m']:5.2f}" for v in summary["vehicles"]))
+        rows.append(" ".join(f"{v['max_tracking_error_m']:5.2f} m {v['tilt_limited_s']:4.1f} s"
+                             for v in summary["vehicles"]))
     with capsys.disabled():
-        print("\nwind.toml max tracking error per vehicle [m], seeds 1-4:\n" + "\n".join(rows))
+        print("\nwind.toml max tracking error and time at the tilt limit per vehicle, seeds 1-4:\n" + "\n".join(rows))
 
 
 def test_in_10_m_s_wind_every_vehicle_says_it_cannot_hold_keeps_its_estimate_and_lands_nearby(tmp_path):
@@ -149,6 +152,7 @@ def test_in_10_m_s_wind_every_vehicle_says_it_cannot_hold_keeps_its_estimate_and
         ts = np.load(out / "timeseries.npz")
         for i, v in enumerate(summary["vehicles"]):
             assert v["landed"] and not v["crashed"] and v["max_estimation_error_m"] < 5.0, v
+            assert v["tilt_limited_s"] > 10.0, v
             assert np.linalg.norm(ts["truth_pos"][-1, i, :2] - ts["truth_pos"][0, i, :2]) < 100.0, v
 
 

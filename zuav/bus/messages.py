@@ -242,6 +242,7 @@ class UavSummary(Message):
     waypoints: int
     gnss_pos_resets: int
     rejected_messages: int = 0
+    tilt_limited_s: float = 0.0  # time the controller's tilt limit bound while tracking
     attacks: list[AttackInterval] = []
     alarms: list[Alarm] = []
     time_to_detect_s: float | None = None

@@ -9,8 +9,10 @@ import numpy as np
 
 
 @numba.njit(cache=True)
-def _update(max_track, max_est, path, last, truth, est, plan, tracking, estimating):
+def _update(max_track, max_est, path, last, truth, est, plan, tracking, estimating, limited_s, saturated, dt):
     for v in range(truth.shape[0]):
+        if tracking[v] and saturated[v]:
+            limited_s[v] += dt
         dt2 = 0.0
         de2 = 0.0
         dp2 = 0.0
@@ -42,10 +44,12 @@ def _crash(t, state, crash_t):
 
 
 class FlightMetrics:
-    """max tracking error (truth vs plan), max estimation error (estimate vs truth), path length."""
+    """max tracking error (truth vs plan), max estimation error (estimate vs truth), path length, and the
+    time the controller's tilt limit bound while tracking (the wind or a manoeuvre asked for more)."""
 
     def __init__(self, n: int, start: np.ndarray) -> None:
         self.max_tracking_error_m = np.zeros(n)
+        self.tilt_limited_s = np.zeros(n)
         self.crash_t = np.full(n, np.nan)
         self.max_estimation_error_m = np.zeros(n)
         self.path_length_m = np.zeros(n)
@@ -55,9 +59,9 @@ class FlightMetrics:
         _crash(t, state, self.crash_t)
 
     def update(self, truth_pos: np.ndarray, est_pos: np.ndarray, plan_pos: np.ndarray, tracking: np.ndarray,
-               estimating: np.ndarray) -> None:
+               estimating: np.ndarray, saturated: np.ndarray, dt: float) -> None:
         _update(self.max_tracking_error_m, self.max_estimation_error_m, self.path_length_m, self._last, truth_pos,
-                est_pos, plan_pos, tracking, estimating)
+                est_pos, plan_pos, tracking, estimating, self.tilt_limited_s, saturated, dt)
 
 
 class AttackLog:
@@ -97,6 +101,7 @@ def vehicle_summaries(ids, metrics: FlightMetrics, autopilot, landed: np.ndarray
             "id": int(vid),
             "mission_complete": bool(n_wp > 0 and autopilot.mission_progress[i] >= n_wp),
             "max_tracking_error_m": round(float(metrics.max_tracking_error_m[i]), 6),
+            "tilt_limited_s": round(float(metrics.tilt_limited_s[i]), 6),
             "max_estimation_error_m": round(float(metrics.max_estimation_error_m[i]), 6),
             "path_length_m": round(float(metrics.path_length_m[i]), 6),
             "landed": bool(landed[i] and not autopilot.armed[i]),
@@ -135,10 +140,12 @@ def run_summaries(stack, twin=None) -> list[dict]:
 
 
 def format_table(vehicles: list[dict]) -> str:
-    head = f"{'id':>4} {'mission':>8} {'landed':>7} {'track max m':>12} {'est max m':>10} {'path m':>8}"
+    head = (f"{'id':>4} {'mission':>8} {'landed':>7} {'track max m':>12} {'est max m':>10} {'path m':>8} "
+            f"{'tilt-limited s':>14}")
     rows = [head, "-" * len(head)]
     for v in vehicles:
         rows.append(f"{v['id']:>4} {('yes' if v['mission_complete'] else 'NO'):>8} "
                     f"{('yes' if v['landed'] else 'NO'):>7} {v['max_tracking_error_m']:>12.3f} "
-                    f"{v['max_estimation_error_m']:>10.3f} {v['path_length_m']:>8.1f}")
+                    f"{v['max_estimation_error_m']:>10.3f} {v['path_length_m']:>8.1f} "
+                    f"{v.get('tilt_limited_s', 0.0):>14.1f}")
     return "\n".join(rows)

@@ -308,7 +308,7 @@ class VehicleStack:
             self.estimate(self.sense(effects))
         self.control()
         ap, ekf = self.autopilot, self.ekf
-        self.metrics.update(self.state[:, 0:3], ekf.pos, ap.p_ref, ap.tracking, ekf.initialised)
+        self.metrics.update(self.state[:, 0:3], ekf.pos, ap.p_ref, ap.tracking, ekf.initialised, self.saturated, self.dt)
         self.metrics.check_crash(self.t, self.state)
         if effects is not self._logged_effects:  # a new effects input (once per lockstep step)
             self._logged_effects = effects
