@@ -113,6 +113,29 @@ def stretch_time(t_start, p_ref, v_ref, pos, stretching, dt, err_max):
         t_start[v] += dt * (1.0 - stretch)
 
 
+@numba.njit(cache=True)
+def average_wind(wind_sum, weight, wind_estimate, armed, height, min_height, a, limit2, min_weight, strong):
+    """Advance every vehicle's mean wind (an exponentially weighted mean with its weight, by a, from
+    min_height up; reset while disarmed) and set strong where the mean's square passes limit2 once
+    min_weight of history exists; returns how many are strong."""
+    count = 0
+    for v in range(wind_sum.shape[0]):
+        strong[v] = False
+        if not armed[v]:
+            wind_sum[v, 0] = wind_sum[v, 1] = weight[v] = 0.0
+            continue
+        if height[v] >= min_height:
+            wind_sum[v, 0] += a * (wind_estimate[v, 0] - wind_sum[v, 0])
+            wind_sum[v, 1] += a * (wind_estimate[v, 1] - wind_sum[v, 1])
+            weight[v] += a * (1.0 - weight[v])
+        if weight[v] > min_weight:
+            mx, my = wind_sum[v, 0] / weight[v], wind_sum[v, 1] / weight[v]
+            if mx * mx + my * my > limit2:
+                strong[v] = True
+                count += 1
+    return count
+
+
 class Autopilot:
     """Mode logic of N vehicles. Per-vehicle work happens only for vehicles whose state changes."""
 
@@ -164,6 +187,7 @@ class Autopilot:
         # it is the plain mean of what was seen until mean_wind_tau_s has passed)
         self._wind_sum = np.zeros((n, 2))
         self._wind_weight = np.zeros(n)
+        self._strong = np.zeros(n, dtype=bool)
         self._pending: list[int] = []
 
     # -- configuration and commands ----------------------------------------------------------
@@ -406,13 +430,15 @@ class Autopilot:
         mean = self._wind_sum / np.maximum(self._wind_weight, 1e-9)[:, None]
         return np.where(seen[:, None], mean, self.wind_estimate[:, 0:2])
 
-    def _average_wind(self, est_pos: np.ndarray, dt: float) -> None:
-        a = min(dt / self.params.mean_wind_tau_s, 1.0)
-        up = self.armed & (est_pos[:, 2] >= self.params.mean_wind_min_height)
-        self._wind_sum[up] += a * (self.wind_estimate[up, 0:2] - self._wind_sum[up])
-        self._wind_weight[up] += a * (1.0 - self._wind_weight[up])
-        self._wind_sum[~self.armed] = 0.0
-        self._wind_weight[~self.armed] = 0.0
+    def _too_windy(self, t: float, est_pos: np.ndarray) -> None:
+        p = self.params
+        for i in np.flatnonzero(self._strong & (self.mode != LAND) & ~self.failsafe):
+            self.failsafe[i] = True
+            self.failsafe_since[i] = t
+            self.events.append(Event(t, i, "saturated", f"mean wind {np.hypot(*self.mean_wind[i]):.1f} m/s: beyond "
+                                     f"{p.mean_wind_margin:.0%} of the {self.hold_airspeed:.1f} m/s this vehicle holds at "
+                                     "its tilt limit; landing here"))
+            self._land(i, t, here=est_pos[i])
 
     def _install(self, i: int, t: float, prim: planner.Primitives, row: int) -> None:
         self.legs[i] += 1
@@ -434,16 +460,10 @@ class Autopilot:
         row (or a leg overdue by leg_timeout_s) the vehicle gives up and lands where it is.
         """
         p = self.params
-        self._average_wind(est_pos, dt)
-        strong = self.armed & (np.hypot(*self.mean_wind.T) > p.mean_wind_margin * self.hold_airspeed) \
-            & (self.mode != LAND) & ~self.failsafe & (self._wind_weight > 0.5)
-        for i in np.flatnonzero(strong):
-            self.failsafe[i] = True
-            self.failsafe_since[i] = t
-            self.events.append(Event(t, i, "saturated", f"mean wind {np.hypot(*self.mean_wind[i]):.1f} m/s: beyond "
-                                     f"{p.mean_wind_margin:.0%} of the {self.hold_airspeed:.1f} m/s this vehicle holds at "
-                                     "its tilt limit; landing here"))
-            self._land(i, t, here=est_pos[i])
+        if average_wind(self._wind_sum, self._wind_weight, self.wind_estimate, self.armed, est_pos[:, 2],
+                        p.mean_wind_min_height, min(dt / p.mean_wind_tau_s, 1.0),
+                        (p.mean_wind_margin * self.hold_airspeed) ** 2, 0.5, self._strong):
+            self._too_windy(t, est_pos)
         if saturated is not None and (saturated.any() or self.saturated_for.any()):
             # held back *and* making no headway toward the target (flying upwind at the tilt limit is fine)
             to_target = self.target[:, 0:2] - est_pos[:, 0:2]
