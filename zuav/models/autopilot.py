@@ -93,7 +93,7 @@ def sample_setpoints(t, t_start, duration, p0, v0, a0, alpha, beta, gamma, post_
 
 
 @numba.njit(cache=True)
-def stretch_time(t_start, p_ref, v_ref, pos, stretching, dt, err_max):
+def stretch_time(t_start, p_ref, v_ref, pos, armed, mode, dt, err_max):
     """Slow the trajectory's clock for vehicles behind it, as PX4's PositionSmoothing does.
 
     The time a setpoint advances in dt is dt (1 - min(e / MPC_XY_ERR_MAX, 1)), e the horizontal distance
@@ -103,7 +103,7 @@ def stretch_time(t_start, p_ref, v_ref, pos, stretching, dt, err_max):
     whatever the horizontal error (a landing in wind too strong to hold must still come down).
     """
     for v in range(t_start.shape[0]):
-        if not stretching[v]:
+        if not armed[v] or mode[v] == TAKEOFF or mode[v] == LAND:
             continue
         ex = p_ref[v, 0] - pos[v, 0]
         ey = p_ref[v, 1] - pos[v, 1]
@@ -555,7 +555,7 @@ class Autopilot:
         """Sample the current setpoints into p_ref, v_ref, a_ref; given the vehicles' estimated positions
         and the control period, the trajectory first waits for vehicles behind it (:func:`stretch_time`)."""
         if pos is not None:
-            stretch_time(self.t_start, self.p_ref, self.v_ref, pos, self.armed & (self.mode != TAKEOFF) & (self.mode != LAND), dt,
+            stretch_time(self.t_start, self.p_ref, self.v_ref, pos, self.armed, self.mode, dt,
                          self.params.xy_err_max)
         sample_setpoints(t, self.t_start, self.duration, self.p0, self.v0, self.a0, self.alpha, self.beta,
                          self.gamma, self.post_vel, self.p_ref, self.v_ref, self.a_ref)

@@ -119,11 +119,8 @@ class WindField:
         self.turbulence = turbulence
         self.profile = profile
         self.wind = mean_wind.copy()
-
-    @property
-    def varies(self) -> bool:
-        """False when the wind is the same everywhere, always (no turbulence, no shear to apply)."""
-        return self.turbulence.active or (self.profile == "log" and bool(np.any(self.mean != 0.0)))
+        # False when the wind is the same everywhere, always (no turbulence, no shear to apply)
+        self.varies = turbulence.active or (profile == "log" and bool(np.any(mean_wind != 0.0)))
 
     def step(self, height: np.ndarray, vel: np.ndarray, dt: float) -> np.ndarray:
         """Advance by dt for vehicles at heights [m] moving at vel (N, 3) ENU; returns the wind (N, 3)."""
