@@ -113,7 +113,9 @@ def test_replay_gives_a_subscriber_the_same_payloads_in_order_at_the_recorded_rh
     speed = 25.0
     p = procs.start("replay", "replay", str(rec), "--speed", str(speed), "--connect", ep)
     assert p.wait(60) == 0, p.output
-    time.sleep(0.3)
+    deadline = time.monotonic() + 5.0  # the last samples may still be on their way: wait for them, not a guess
+    while sum(k == topic for k, *_ in got) < len(original[topic]) and time.monotonic() < deadline:
+        time.sleep(0.02)
     sub.undeclare()
     session.close()
     mine = [(d, t) for k, d, e, t in got if k == topic]

@@ -11,6 +11,7 @@ import pytest
 
 from procs import unique_world
 from zuav.bus.session import free_tcp_port, wait_for_tcp
+from zuav.scenario import Timing
 
 DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
 
@@ -83,10 +84,13 @@ def test_an_observer_sees_the_world_but_its_commands_are_dropped(procs, mtls, tm
     time.sleep(2.0)
     clock = procs.start("clock", "clock", "--scenario", str(scn), "--config", mtls["agents"])
     assert clock.wait(60) == 0, clock.output
-    time.sleep(0.5)
+    deadline = time.monotonic() + 5.0  # wait for the last setpoints to be printed, not a guess
+    steps = round(6.0 * Timing().autopilot_hz)  # the scenario's 6 s, one setpoint per lockstep step
+    while sum("/setpoint" in line for line in echo.lines) < 2 * steps and time.monotonic() < deadline:
+        time.sleep(0.05)
     one = [line for line in echo.lines if "/uav/1/setpoint" in line]
     two = [line for line in echo.lines if "/uav/2/setpoint" in line]
-    assert len(one) == len(two) == 150  # the observer watched both ...
+    assert len(one) == len(two) == steps  # the observer watched both ...
     assert all('"armed":false' in r for r in one)  # ... its command to drone 1 never arrived ...
     assert '"armed":true' in two[-1]  # ... while the agent's command flew drone 2
 
