@@ -172,7 +172,7 @@ def test_ardupilot_sitl_flies_on_zuav_physics_over_the_json_backend(tmp_path):
     port = free_tcp_port()  # a number unlikely to be in use; the bridge binds UDP on it
     scn = tmp_path / "json.toml"
     scn.write_text(f'''name = "json-{port}"
-duration_s = 8.0
+duration_s = 14.0  # the bridge free-runs until the peer connects (a few s under load): time to climb after
 seed = 2
 [mavlink]
 json_port = {port}

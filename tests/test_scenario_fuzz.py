@@ -3,7 +3,7 @@ file and the field, or load as a scenario whose every number is finite and bound
 
 import math
 
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from zuav.scenario import MAX_MEMORY_BYTES, ScenarioError, memory_estimate_bytes, parse_scenario
@@ -36,14 +36,19 @@ def toml_value(v) -> str:
     raise TypeError(type(v))
 
 
+def _tables(v) -> bool:
+    """A list written as [[k]] tables: every entry a table (a mixed list, e.g. a mutated wind = [{}, 0, 0],
+    stays an inline array)."""
+    return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
+
+
 def to_toml(doc: dict) -> str:
-    lines = [f"{k} = {toml_value(v)}" for k, v in doc.items() if not isinstance(v, (dict, list)) or
-             (isinstance(v, list) and not (v and isinstance(v[0], dict)))]
+    lines = [f"{k} = {toml_value(v)}" for k, v in doc.items() if not isinstance(v, dict) and not _tables(v)]
     for k, v in doc.items():
         if isinstance(v, dict):
             lines.append(f"[{k}]")
             lines += [f"{kk} = {toml_value(vv)}" for kk, vv in v.items()]
-        elif isinstance(v, list) and v and isinstance(v[0], dict):
+        elif _tables(v):
             for entry in v:
                 lines.append(f"[[{k}]]")
                 lines += [f"{kk} = {toml_value(vv)}" for kk, vv in entry.items()]
@@ -110,6 +115,7 @@ def test_the_valid_document_is_valid():
 
 @settings(max_examples=400, deadline=None)
 @given(path=st.sampled_from(ALL_PATHS), value=HOSTILE, delete=st.booleans())
+@example(path=("wind", 0), value={}, delete=False)  # once broke this file's TOML writer, not the loader
 def test_a_mutated_scenario_is_rejected_with_file_and_field_or_loads_bounded(path, value, delete):
     try:
         text = to_toml(mutate(VALID, path, value, delete))

@@ -174,3 +174,41 @@ def test_wind_and_turbulence_reach_the_distributed_runtime_exactly_as_the_batch(
     for b, d in zip(batch["vehicles"], dist["vehicles"]):
         for key, value in b.items():
             assert d[key] == value, (b["id"], key)
+
+
+def test_legs_are_planned_for_the_airspeed_the_gusts_leave():
+    """Steady wind: a leg may plan for 85 % of the hold airspeed; gusty wind (2 m/s about the mean): no
+    more than planning_tilt_deg (30 deg) allows; before 0.5 of the averaging weight: 30 deg too."""
+    from zuav.models.autopilot import Autopilot, AutopilotParams, average_wind
+
+    p = AutopilotParams()
+    ap = Autopilot(p, np.zeros((2, 3)), np.zeros(2), 9.81)
+    ap.hold_airspeed, ap.max_airspeed = 9.81, 9.81 * math.tan(math.radians(p.planning_tilt_deg))
+    ap.armed[:] = True
+    rng = np.random.default_rng(5)
+    dt = 1.0 / 25
+    for k in range(int(60 / dt)):
+        ap.wind_estimate[0] = (5.0, 0.0, 0.0)
+        ap.wind_estimate[1] = (5.0 + 2.0 * rng.standard_normal(), 2.0 * rng.standard_normal(), 0.0)
+        average_wind(ap._wind_sum, ap._wind_var, ap._wind_weight, ap.wind_estimate, ap.armed, np.full(2, 10.0),
+                     p.mean_wind_min_height, dt / p.mean_wind_tau_s, 1e9, 0.5, ap._strong, ap._matured)
+        if k == 10:
+            assert ap.planning_airspeed == pytest.approx([ap.max_airspeed] * 2)  # too little history yet
+    assert ap.mean_wind[0] == pytest.approx([5.0, 0.0])
+    assert ap.planning_airspeed[0] == pytest.approx(0.85 * 9.81)
+    assert ap.planning_airspeed[1] == pytest.approx(ap.max_airspeed)
+
+
+def test_the_issue_s_5_m_s_case_two_drones_on_100_m_legs_fly_their_missions_and_land(tmp_path):
+    """Issue #6's report: in a steady 5 m/s wind two drones on 100 m legs (one upwind) lost their estimate
+    or never finished take-off. Now both fly every leg within 1 m and land inside 240 s (2 seeds)."""
+    legs = ("[[vehicles]]\nid = 1\nstart = [0.0, 0.0, 0.0]\n"
+            "mission = [[100.0, 0.0, 15.0], [100.0, 100.0, 15.0], [0.0, 0.0, 15.0]]\n"
+            "[[vehicles]]\nid = 2\nstart = [0.0, 10.0, 0.0]\n"
+            "mission = [[-100.0, 10.0, 20.0], [-100.0, 110.0, 20.0], [0.0, 10.0, 20.0]]\n")
+    path = tmp_path / "legs.toml"
+    path.write_text('name = "legs"\nduration_s = 240.0\nwind = [5.0, 0.0, 0.0]\n' + legs)
+    for summary, out in _runs(path, (1, 2), tmp_path):
+        for v in summary["vehicles"]:
+            assert v["mission_complete"] and v["landed"], v
+            assert v["max_tracking_error_m"] < 1.0 and v["max_estimation_error_m"] < 1.0, v

@@ -57,6 +57,10 @@ class AutopilotParams:
     mean_wind_tau_s: float = 30.0  # s [D] averaging time of the mean wind estimate (3x the Dryden u gust's L_u / V)
     mean_wind_min_height: float = 6.0  # m [D] averaged from about 20 ft up (MIL-F-8785C's shear reference height)
     mean_wind_margin: float = 0.97  # [D] mean wind beyond this fraction of the hold airspeed: cannot hold; land
+    planning_air_fraction: float = 0.85  # [D] airspeed a leg may plan for in steady wind, as a fraction of the hold
+    #   airspeed (40 deg of 45: the rest for the primitive's accelerations and corrections)
+    gust_margin_sigmas: float = 2.0  # [D] ... less this many standard deviations of the measured gusts, but never
+    #   less than planning_tilt_deg allows
     leg_timeout_s: float = 30.0  # s [D] past a leg's planned end without reaching its target: give the leg up
     xy_err_max: float = 2.0  # m, PX4 MPC_XY_ERR_MAX: the trajectory waits for a vehicle this far behind it
     disarm_preflight_s: float = 10.0  # s, PX4 COM_DISARM_PRFLT: armed on the ground without taking off
@@ -114,26 +118,36 @@ def stretch_time(t_start, p_ref, v_ref, pos, armed, mode, dt, err_max):
 
 
 @numba.njit(cache=True)
-def average_wind(wind_sum, weight, wind_estimate, armed, height, min_height, a, limit2, min_weight, strong):
-    """Advance every vehicle's mean wind (an exponentially weighted mean with its weight, by a, from
-    min_height up; reset while disarmed) and set strong where the mean's square passes limit2 once
-    min_weight of history exists; returns how many are strong."""
+def average_wind(wind_sum, wind_var, weight, wind_estimate, armed, height, min_height, a, limit2, min_weight, strong,
+                 matured):
+    """Advance every vehicle's mean wind and gust variance (exponentially weighted, with their weight, by
+    a, from min_height up; reset while disarmed); set strong where the mean's square passes limit2 once
+    min_weight of history exists, and matured where the weight passed min_weight just now. Returns how
+    many are strong and how many matured."""
     count = 0
+    fresh = 0
     for v in range(wind_sum.shape[0]):
         strong[v] = False
+        matured[v] = False
         if not armed[v]:
-            wind_sum[v, 0] = wind_sum[v, 1] = weight[v] = 0.0
+            wind_sum[v, 0] = wind_sum[v, 1] = wind_var[v] = weight[v] = 0.0
             continue
         if height[v] >= min_height:
             wind_sum[v, 0] += a * (wind_estimate[v, 0] - wind_sum[v, 0])
             wind_sum[v, 1] += a * (wind_estimate[v, 1] - wind_sum[v, 1])
+            if weight[v] <= min_weight < weight[v] + a * (1.0 - weight[v]):
+                matured[v] = True
+                fresh += 1
             weight[v] += a * (1.0 - weight[v])
+            dx = wind_estimate[v, 0] - wind_sum[v, 0] / weight[v]
+            dy = wind_estimate[v, 1] - wind_sum[v, 1] / weight[v]
+            wind_var[v] += a * (dx * dx + dy * dy - wind_var[v])
         if weight[v] > min_weight:
             mx, my = wind_sum[v, 0] / weight[v], wind_sum[v, 1] / weight[v]
             if mx * mx + my * my > limit2:
                 strong[v] = True
                 count += 1
-    return count
+    return count, fresh
 
 
 class Autopilot:
@@ -187,7 +201,9 @@ class Autopilot:
         # it is the plain mean of what was seen until mean_wind_tau_s has passed)
         self._wind_sum = np.zeros((n, 2))
         self._wind_weight = np.zeros(n)
+        self._wind_var = np.zeros(n)  # weighted mean square of the gusts about the mean (horizontal)
         self._strong = np.zeros(n, dtype=bool)
+        self._matured = np.zeros(n, dtype=bool)
         self._pending: list[int] = []
 
     # -- configuration and commands ----------------------------------------------------------
@@ -409,9 +425,10 @@ class Autopilot:
     def _ground_speed(self, idx: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Cruise ground speed per leg, slowed where the wind leaves less airspeed than cruise needs.
 
-        The airspeed the vehicle can hold at the planning tilt is g tan(tilt) m / KDV; against a head
-        wind h with cross wind c the ground speed is sqrt(A^2 - c^2) - h (the wind estimate comes from
-        the controller's integral, as PX4's velocity integral absorbs the wind's drag).
+        A is the planning airspeed (:attr:`planning_airspeed`: what the tilt limit leaves after a margin
+        for the gusts measured); against a head wind h with cross wind c the ground speed is
+        sqrt(A^2 - c^2) - h, h and c from the mean wind estimate (the controller's disturbance estimate,
+        averaged over mean_wind_tau_s).
         """
         p = self.params
         w = self.mean_wind[idx]
@@ -419,9 +436,21 @@ class Autopilot:
         u = d[:, 0:2] / np.maximum(dist, 1e-9)[:, None]
         along = np.einsum("ni,ni->n", w, u)
         cross = np.linalg.norm(w - along[:, None] * u, axis=1)
-        air = self.max_airspeed
+        air = self.planning_airspeed[idx]
         speed = np.sqrt(np.maximum(air * air - cross * cross, 0.0)) + along
         return np.clip(speed, p.min_ground_speed, p.cruise_speed)
+
+    @property
+    def planning_airspeed(self) -> np.ndarray:
+        """(N,) airspeed a leg is planned for: in steady air planning_air_fraction of the hold airspeed, less
+        gust_margin_sigmas of the gusts measured about the mean wind; planning_tilt_deg's until the mean
+        wind has history, and never less."""
+        p = self.params
+        sigma = np.sqrt(self._wind_var / np.maximum(self._wind_weight, 1e-9))
+        adaptive = p.planning_air_fraction * self.hold_airspeed - p.gust_margin_sigmas * sigma
+        known = self._wind_weight > 0.5
+        return np.where(known, np.clip(adaptive, self.max_airspeed, p.planning_air_fraction * self.hold_airspeed),
+                        self.max_airspeed)
 
     @property
     def mean_wind(self) -> np.ndarray:
@@ -460,10 +489,15 @@ class Autopilot:
         row (or a leg overdue by leg_timeout_s) the vehicle gives up and lands where it is.
         """
         p = self.params
-        if average_wind(self._wind_sum, self._wind_weight, self.wind_estimate, self.armed, est_pos[:, 2],
-                        p.mean_wind_min_height, min(dt / p.mean_wind_tau_s, 1.0),
-                        (p.mean_wind_margin * self.hold_airspeed) ** 2, 0.5, self._strong):
+        strong, matured = average_wind(self._wind_sum, self._wind_var, self._wind_weight, self.wind_estimate,
+                                       self.armed, est_pos[:, 2], p.mean_wind_min_height,
+                                       min(dt / p.mean_wind_tau_s, 1.0), (p.mean_wind_margin * self.hold_airspeed) ** 2,
+                                       0.5, self._strong, self._matured)
+        if strong:
             self._too_windy(t, est_pos)
+        if matured:  # the wind is known now: a leg planned on planning_tilt_deg alone is planned again
+            self._pending.extend(int(i) for i in np.flatnonzero(self._matured & self.leg_active
+                                                                 & ((self.mode == MISSION) | (self.mode == RTL))))
         if saturated is not None and (saturated.any() or self.saturated_for.any()):
             # held back *and* making no headway toward the target (flying upwind at the tilt limit is fine)
             to_target = self.target[:, 0:2] - est_pos[:, 0:2]
