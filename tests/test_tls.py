@@ -81,7 +81,7 @@ def test_an_observer_sees_the_world_but_its_commands_are_dropped(procs, mtls, tm
     subprocess.run([sys.executable, "-c", put, mtls["observer"], f"zuav/{world}/uav/1/cmd", takeoff], check=True)
     subprocess.run([sys.executable, "-c", put, mtls["agents"], f"zuav/{world}/uav/2/cmd", takeoff], check=True)
     echo = procs.start("echo", "echo", f"zuav/{world}/uav/*/setpoint", "--config", mtls["observer"])
-    time.sleep(2.0)
+    assert echo.wait_for_line("zuav echo: subscribed to", 30), echo.output
     clock = procs.start("clock", "clock", "--scenario", str(scn), "--config", mtls["agents"])
     assert clock.wait(60) == 0, clock.output
     deadline = time.monotonic() + 5.0  # wait for the last setpoints to be printed, not a guess

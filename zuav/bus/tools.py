@@ -58,6 +58,7 @@ def echo(session: zenoh.Session, expr: str, count: int | None, stop: threading.E
                 stop.set()
 
     sub = session.declare_subscriber(expr, on_sample)
+    print(f"zuav echo: subscribed to {expr}", file=sys.stderr, flush=True)  # for scripts: samples from here on
     stop.wait()
     sub.undeclare()
 
