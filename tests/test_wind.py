@@ -140,12 +140,11 @@ def test_in_7_m_s_wind_with_turbulence_every_mission_completes_and_lands_and_big
 
 
 def test_in_10_m_s_wind_every_vehicle_says_it_cannot_hold_keeps_its_estimate_and_lands_nearby(tmp_path):
-    """10 m/s mean wind is past the ~9.8 m/s the default vehicle holds at 45 deg (SIH's 1 N/(m/s) drag at
+    """scenarios/wind-strong.toml: 10 m/s mean wind is past the ~9.8 m/s the default vehicle holds at 45 deg (SIH's 1 N/(m/s) drag at
     1 kg): each vehicle reports `saturated`, lands where it is (no flyaway: within 100 m of its start),
     and its estimate stays within 5 m, over 2 seeds."""
-    text = (ROOT / "scenarios" / "wind.toml").read_text().replace("wind = [7.0, 0.0, 0.0]", "wind = [10.0, 0.0, 0.0]")
-    path = tmp_path / "wind10.toml"
-    path.write_text(text)
+    path = ROOT / "scenarios" / "wind-strong.toml"
+    assert load_scenario(path).wind == [10.0, 0.0, 0.0]
     for summary, out in _runs(path, (1, 2), tmp_path):
         saturated = {e["vehicle"] for e in _events(out) if e["kind"] == "saturated"}
         assert saturated == {v["id"] for v in summary["vehicles"]}, out
