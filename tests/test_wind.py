@@ -99,10 +99,16 @@ def _runs(scenario: Path, seeds, tmp: Path, *extra: str) -> list[tuple[dict, Pat
                                        str(s), "--out", str(tmp / str(s)), "--no-progress", *extra], cwd=ROOT,
                                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                       env=os.environ | {"PYTHONUNBUFFERED": "1"})) for s in batch]
-        for s, p in procs:
-            out, _ = p.communicate(timeout=300)
-            assert p.returncode in (0, 1), out
-            done.append((json.loads((tmp / str(s) / "summary.json").read_text()), tmp / str(s)))
+        try:
+            for s, p in procs:
+                out, _ = p.communicate(timeout=300)
+                assert p.returncode in (0, 1), out
+                done.append((json.loads((tmp / str(s) / "summary.json").read_text()), tmp / str(s)))
+        finally:  # a failure or a timeout leaves nothing running: end what this started, by its pid
+            for _, p in procs:
+                if p.poll() is None:
+                    p.kill()
+                    p.wait()
     return done
 
 
