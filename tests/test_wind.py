@@ -146,9 +146,9 @@ def test_in_7_m_s_wind_with_turbulence_every_mission_completes_and_lands_and_big
 
 
 def test_in_10_m_s_wind_every_vehicle_says_it_cannot_hold_keeps_its_estimate_and_lands_nearby(tmp_path):
-    """scenarios/wind-strong.toml: 10 m/s mean wind is past the ~9.8 m/s the default vehicle holds at 45 deg (SIH's 1 N/(m/s) drag at
-    1 kg): each vehicle reports `saturated`, lands where it is (no flyaway: within 100 m of its start),
-    and its estimate stays within 5 m, over 2 seeds."""
+    """scenarios/wind-strong.toml: 10 m/s mean wind is past the ~9.8 m/s the default vehicle holds at
+    45 deg (SIH's 1 N/(m/s) drag at 1 kg): each vehicle reports `saturated`, lands where it is (no
+    flyaway: within 100 m of its start), and its estimate stays within 5 m, over 2 seeds."""
     path = ROOT / "scenarios" / "wind-strong.toml"
     assert load_scenario(path).wind == [10.0, 0.0, 0.0]
     for summary, out in _runs(path, (1, 2), tmp_path):
@@ -196,7 +196,8 @@ def test_legs_are_planned_for_the_airspeed_the_gusts_leave():
         ap.wind_estimate[0] = (5.0, 0.0, 0.0)
         ap.wind_estimate[1] = (5.0 + 2.0 * rng.standard_normal(), 2.0 * rng.standard_normal(), 0.0)
         average_wind(ap._wind_sum, ap._wind_var, ap._wind_weight, ap.wind_estimate, ap.armed, np.full(2, 10.0),
-                     p.mean_wind_min_height, dt / p.mean_wind_tau_s, 1e9, 0.5, ap._strong, ap._matured)
+                     p.mean_wind_min_height, dt / p.mean_wind_tau_s, 1e9, p.mean_wind_min_weight, ap._strong,
+                     ap._matured)
         if k == 10:
             assert ap.planning_airspeed == pytest.approx([ap.max_airspeed] * 2)  # too little history yet
     assert ap.mean_wind[0] == pytest.approx([5.0, 0.0])

@@ -57,6 +57,8 @@ class AutopilotParams:
     mean_wind_tau_s: float = 30.0  # s [D] averaging time of the mean wind estimate (3x the Dryden u gust's L_u / V)
     mean_wind_min_height: float = 6.0  # m [D] averaged from about 20 ft up (MIL-F-8785C's shear reference height)
     mean_wind_margin: float = 0.97  # [D] mean wind beyond this fraction of the hold airspeed: cannot hold; land
+    mean_wind_min_weight: float = 0.5  # [D] the mean wind counts once its weight 1 - exp(-t/tau) passes this
+    #   (about 21 s of history at mean_wind_tau_s = 30 s)
     planning_air_fraction: float = 0.85  # [D] airspeed a leg may plan for in steady wind, as a fraction of the hold
     #   airspeed (40 deg of 45: the rest for the primitive's accelerations and corrections)
     gust_margin_sigmas: float = 2.0  # [D] ... less this many standard deviations of the measured gusts, but never
@@ -194,7 +196,7 @@ class Autopilot:
         self.takeoff_then_mission = np.ones(n, dtype=bool)  # a take-off command ends in hold (PX4), the scenario's in its mission
         self.events: list[Event] = []
         self.saturated_for = np.zeros(n)
-        self.wind_estimate = np.zeros((n, 3))  # ENU m/s, set by the runtime from the controller's integral
+        self.wind_estimate = np.zeros((n, 3))  # ENU m/s, set by the runtime: the controller's disturbance estimate
         self.max_airspeed = np.inf  # set by the runtime: g tan(planning tilt) m / KDV
         self.hold_airspeed = np.inf  # set by the runtime: g tan(MPC_TILTMAX_AIR) m / KDV, the strongest wind held
         # mean wind: an exponentially weighted mean of wind_estimate with its weight (bias-corrected, so that
@@ -448,7 +450,7 @@ class Autopilot:
         p = self.params
         sigma = np.sqrt(self._wind_var / np.maximum(self._wind_weight, 1e-9))
         adaptive = p.planning_air_fraction * self.hold_airspeed - p.gust_margin_sigmas * sigma
-        known = self._wind_weight > 0.5
+        known = self._wind_weight > p.mean_wind_min_weight
         return np.where(known, np.clip(adaptive, self.max_airspeed, p.planning_air_fraction * self.hold_airspeed),
                         self.max_airspeed)
 
@@ -492,7 +494,7 @@ class Autopilot:
         strong, matured = average_wind(self._wind_sum, self._wind_var, self._wind_weight, self.wind_estimate,
                                        self.armed, est_pos[:, 2], p.mean_wind_min_height,
                                        min(dt / p.mean_wind_tau_s, 1.0), (p.mean_wind_margin * self.hold_airspeed) ** 2,
-                                       0.5, self._strong, self._matured)
+                                       p.mean_wind_min_weight, self._strong, self._matured)
         if strong:
             self._too_windy(t, est_pos)
         if matured:  # the wind is known now: a leg planned on planning_tilt_deg alone is planned again
