@@ -131,9 +131,9 @@ class VehicleStack:
         self.state[:, 5] = np.radians([v.yaw_deg for v in vehicles])
         self.motors[:] = 0.0
         self.mean_wind = np.tile(np.asarray(scenario.wind, float), (n, 1))
-        self.turbulence = DrydenTurbulence(DrydenParams(turbulence_w20(scenario)),
-                                           nz.NoiseBank(scenario.seed, ids, nz.STREAM_WIND, 3), self.mean_wind)
-        self.wind_field = WindField(self.mean_wind, self.turbulence, scenario.wind_profile)
+        turbulence = DrydenTurbulence(DrydenParams(turbulence_w20(scenario)),
+                                      nz.NoiseBank(scenario.seed, ids, nz.STREAM_WIND, 3), self.mean_wind)
+        self.wind_field = WindField(self.mean_wind, turbulence, scenario.wind_profile)
         self.wind = self.mean_wind.copy()  # mean plus turbulence near the ground's profile: what drag acts on
         self.landed = self.state[:, 2] <= 0.0
         self.state[self.landed, 2] = -self.params.static_sag_m  # parked: resting on its feet
@@ -161,10 +161,10 @@ class VehicleStack:
         # estimator, autopilot
         self.ekf = Ekf(ekf_params or EkfParams(), n, math.radians(scenario.sensors.mag_declination_deg))
         self.autopilot = Autopilot(AutopilotParams(), start, self.state[:, 5].copy(), self.params.hover_thrust)
-        self.autopilot.max_airspeed = (self.params.gravity * math.tan(math.radians(self.autopilot.params.planning_tilt_deg))
-                                       * self.params.mass / self.params.drag_linear)
-        self.autopilot.hold_airspeed = (self.params.gravity * math.tan(TrackingLimits().tilt_max_rad)
-                                        * self.params.mass / self.params.drag_linear)
+        # the steady airspeed a tilt holds against SIH's linear drag: g tan(tilt) m / KDV
+        per_tan = self.params.gravity * self.params.mass / self.params.drag_linear
+        self.autopilot.max_airspeed = per_tan * math.tan(math.radians(self.autopilot.params.planning_tilt_deg))
+        self.autopilot.hold_airspeed = per_tan * math.tan(TrackingLimits().tilt_max_rad)
         for i, v in enumerate(vehicles):
             wps = np.array(v.mission, float).reshape(-1, 3)
             alt = v.takeoff_alt_m if v.takeoff_alt_m is not None else (wps[0, 2] if len(wps) else 10.0)
