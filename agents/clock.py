@@ -9,9 +9,9 @@ import sys
 import threading
 from pathlib import Path
 
-from zuav.runtime.agentproc import (EXIT_ABORTED, EXIT_INTERRUPTED, EXIT_OK, agent_main, load, session_of,
-                                    stop_event, world_of)
-from zuav.runtime.clock import Clock, ClockError, result_line
+from zuav.runtime.agentproc import (EXIT_ABORTED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, agent_main, load,
+                                    session_of, stop_event, world_of)
+from zuav.runtime.clock import Clock, ClockError, ClockStartError, result_line
 from zuav.scenario import ScenarioError
 
 
@@ -43,7 +43,12 @@ def run(args) -> int:
                   start_timeout_s=args.start_timeout)
     try:
         if args.realtime:
-            clock.wait_for_agents()
+            try:
+                clock.wait_for_agents()
+            except ClockStartError as e:
+                print(f"zuav clock: {e}", file=sys.stderr, flush=True)
+                _write_result(args.result, {"clock": "not started", "reason": str(e)})
+                return EXIT_FAILED
             clock.run_realtime(None if args.forever else duration, args.speed, stop)
             _write_result(args.result, {"clock": "stopped", "realtime": True})
             return EXIT_OK
@@ -63,6 +68,10 @@ def run(args) -> int:
         threading.Thread(target=work, daemon=True).start()
         stop.wait()
         if worker_error:
+            if isinstance(worker_error[0], ClockStartError):
+                print(f"zuav clock: {worker_error[0]}", file=sys.stderr, flush=True)
+                _write_result(args.result, {"clock": "not started", "reason": str(worker_error[0])})
+                return EXIT_FAILED
             if isinstance(worker_error[0], ClockError):
                 print(f"zuav clock: {worker_error[0]}", file=sys.stderr, flush=True)
                 _write_result(args.result, {"clock": "aborted", "reason": str(worker_error[0])})

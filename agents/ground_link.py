@@ -24,6 +24,7 @@ import numpy as np
 from zuav.bus import keys
 from zuav.bus.agent import BusAgent
 from zuav.mavlink.link import Direction, LinkParams, sinr_db
+from zuav.mavlink.wire import StreamFramer
 from zuav.runtime.world import emission_from_message, emissions_before
 from zuav.scenario import BAND_HZ, Scenario
 
@@ -187,7 +188,8 @@ class GroundLinkAgent(BusAgent):
                         conn.setblocking(False)
                         with port.lock:
                             port.tcp_clients.append(conn)
-                        self._sel.register(conn, selectors.EVENT_READ, (port, "tcp"))
+                        # TCP is a stream: each connection has its framer (zuav.mavlink.wire.StreamFramer)
+                        self._sel.register(conn, selectors.EVENT_READ, (port, StreamFramer()))
                     elif what == "udp":
                         data, _addr = key.fileobj.recvfrom(MAX_DATAGRAM)
                         self._up_in.append((port.vid, data))
@@ -195,9 +197,11 @@ class GroundLinkAgent(BusAgent):
                         data = key.fileobj.recv(MAX_DATAGRAM)
                         if not data:
                             raise OSError("closed")
-                        self._up_in.append((port.vid, data))
+                        frames = what.feed(data)
+                        if frames:
+                            self._up_in.append((port.vid, b"".join(frames)))
                 except OSError:
-                    if what == "tcp":
+                    if isinstance(what, StreamFramer):
                         self._sel.unregister(key.fileobj)
                         with port.lock:
                             if key.fileobj in port.tcp_clients:

@@ -68,8 +68,19 @@ MAVLINK_ENCODING = "application/mavlink2"  # raw MAVLink 2 frames, one per sampl
 
 HIL_WAIT_ARMED_S = 0.5  # [D] per physics step; ten of them stay inside the clock's 10 s step time-out
 
-# emissions older than this are off the air (an emitter that stopped publishing)
+# emissions older than this are off the air (an emitter that stopped publishing); its key is forgotten
 EMISSION_TTL_S = 1.0
+# [D] at most this many emitters per medium are considered by a vehicle, the strongest at its position
+# first: anyone may publish on air/* (DESIGN.md §2), so 5,000 distinct keys must cost no more than 32
+MAX_EMITTERS_PER_MEDIUM = 32
+# [D] commands a step reads (each checked, which is cheap; more in one step are dropped, counted) and of
+# those that pass, how many it hands to the autopilot, the newest: a flood of valid commands costs a couple
+# of plannings a step; the older ones are superseded (counted, and reported once as input_rejected)
+COMMANDS_READ_PER_STEP = 64
+COMMANDS_PER_STEP = 2
+# [D] MAVLink frames handed to the endpoint per step (10 ms at 25 Hz is ~100 bytes at 57.6 kbit/s: a
+# real radio delivers a few frames per step); the rest of a flood is dropped and counted
+MAVLINK_FRAMES_PER_STEP = 64
 # real time: at most this much simulated time is computed for one tick when catching up [D]
 MAX_CATCH_UP_S = 1.0
 
@@ -92,8 +103,12 @@ class UavAgent(BusAgent):
         external = mine[0].autopilot != "zuav"  # an external autopilot: no nominal twin of zuav's to compare with
         self.twin = NominalTwin(self.stack) if attacked and not external else None
         self.scenario = scenario
-        self._commands: collections.deque = collections.deque()
-        self.geofence = Geofence()
+        self._commands: collections.deque = collections.deque(maxlen=COMMANDS_READ_PER_STEP)
+        self._cmd_lock = threading.Lock()
+        self.commands_superseded = 0
+        # the scenario's [geofence], centred on this vehicle's start (a new home does not move it)
+        self.geofence = Geofence(**msgspec.structs.asdict(scenario.geofence))
+        self.fence_centre = np.asarray(mine[0].start, float)
         self._rejected_reasons: set[str] = set()
         # the last few emissions per emitter key, (t, emission): an emitter may already publish its next
         # step's emission while this agent still reads the previous one
@@ -144,7 +159,7 @@ class UavAgent(BusAgent):
             base = Path(scenario.source).parent if scenario.source else Path(".")
             key = load_key(base / mv.key_file)
         ap = self.stack.autopilot
-        self.mav_view = StackVehicle(self.stack, self.apply_command, self.twin)
+        self.mav_view = StackVehicle(self.stack, self.apply_command, self.twin, check=self.check, fence=self.geofence)
         self.mav = VehicleEndpoint(self.vid, self.mav_view, signing=Signing(v.signing or mv.signing, key),
                                    takeoff_alt=float(ap.takeoff_alt[0]), rtl_alt=ap.params.rtl_altitude,
                                    cruise=ap.params.cruise_speed, acc_rad=ap.params.acceptance_radius)
@@ -201,7 +216,20 @@ class UavAgent(BusAgent):
             items = list(self._mav_in)
             self._mav_in.clear()
             self._mav_in.extend(f for f in items if f[3] >= t - 1e-9)
-        for _key, _seq, payload, _t in sorted((f for f in items if f[3] < t - 1e-9), key=lambda f: (f[0], f[1])):
+        due = sorted((f for f in items if f[3] < t - 1e-9), key=lambda f: (f[0], f[1]))
+        up = keys.mavlink(self.world, self.vid, "up")
+        ground = [f for f in due if f[0] == up]  # the ground station's link and the other radios: a budget each
+        other = [f for f in due if f[0] != up]
+        for name, frames in (("the ground link", ground), ("other transmitters", other)):
+            if len(frames) > MAVLINK_FRAMES_PER_STEP:
+                self.rejections.reject(frames[0][0] if name != "other transmitters" else
+                                       keys.mavlink_radio_all(self.world, self.vid),
+                                       f"{len(frames)} MAVLink frames from {name} in one step: only "
+                                       f"{MAVLINK_FRAMES_PER_STEP} are read per step")
+                self.mav.counters.bad_frames += len(frames) - MAVLINK_FRAMES_PER_STEP
+                del frames[MAVLINK_FRAMES_PER_STEP:]
+        kept = {(f[0], f[1]) for f in ground + other}
+        for _key, _seq, payload, _t in (f for f in due if (f[0], f[1]) in kept):  # in key and sequence order
             self.mav.receive(payload)
 
     def _mavlink_out(self, latest: dict) -> None:
@@ -228,16 +256,54 @@ class UavAgent(BusAgent):
         ap.events.append(Event(t, 0, "joined", f"joined the running world at t={t:.3f} s; parked until commanded"))
 
     def _on_cmd(self, rx) -> None:
-        self._commands.append(rx.msg)
+        with self._cmd_lock:
+            if len(self._commands) == self._commands.maxlen:  # the oldest of this step is superseded
+                self.commands_superseded += 1
+                self.rejections.reject(rx.key, f"more than {COMMANDS_READ_PER_STEP} commands in one step: the "
+                                       "oldest are dropped")
+            self._commands.append(rx.msg)
+
+    def _strength(self, e: Emission) -> float:
+        """How strongly an emission reaches this vehicle now, in dB of its own kind (which emitters a
+        flooded vehicle keeps: only the order matters, within one medium)."""
+        d = float(np.linalg.norm(self.stack.state[0, 0:3] - np.asarray(e.pos_enu, float)))
+        spread = 20.0 * math.log10(max(d, 1.0))
+        if not e.active:
+            return -math.inf
+        if e.medium == "rf":
+            return e.eirp_dbm - spread
+        if e.medium == "acoustic":
+            return e.spl_1m_db - spread
+        return 10.0 * math.log10(max(e.power_w, 1e-30)) - spread
 
     def _on_air(self, rx) -> None:
         e = emission_from_message(rx.msg)
+        medium = rx.key.split("/")[3]
         with self._air_lock:
-            self._air.setdefault(rx.key, collections.deque(maxlen=4)).append((rx.msg.t, e))
+            history = self._air.get(rx.key)
+            if history is None:
+                mine = [k for k in self._air if k.split("/")[3] == medium]
+                if len(mine) >= MAX_EMITTERS_PER_MEDIUM:  # full: the newcomer replaces the weakest, if stronger
+                    weakest = min(mine, key=lambda k: self._strength(self._air[k][-1][1]))
+                    if self._strength(self._air[weakest][-1][1]) >= self._strength(e):
+                        self.rejections.reject(f"{keys.world(self.world)}/air/{medium}/*", (
+                            f"more than {MAX_EMITTERS_PER_MEDIUM} {medium} emitters on the air: the weakest "
+                            "at this vehicle are not considered"))
+                        return
+                    del self._air[weakest]
+                history = self._air[rx.key] = collections.deque(maxlen=4)
+            history.append((rx.msg.t, e))
+
+    def _forget_silent_emitters(self, t: float) -> None:
+        """Emitters not heard for EMISSION_TTL_S are off the air: their keys are forgotten."""
+        with self._air_lock:
+            for k in [k for k, h in self._air.items() if h[-1][0] < t - EMISSION_TTL_S]:
+                del self._air[k]
 
     def _effects(self, t: float, dt: float):
         """This step's effects: the emissions of the step before (lockstep), or the latest ones
         within EMISSION_TTL_S (real time), at this vehicle's true position now."""
+        self._forget_silent_emitters(t)
         with self._air_lock:
             emissions = emissions_before(self._air, t, EMISSION_TTL_S)
         st = self.stack
@@ -248,8 +314,25 @@ class UavAgent(BusAgent):
         rejected one becomes a command_rejected event (once per reason) and is counted."""
         ap, t = self.stack.autopilot, self.stack.t
         key = keys.cmd(self.world, self.vid)
-        while self._commands:
-            c = self._commands.popleft()
+        with self._cmd_lock:
+            todo = list(self._commands)
+            self._commands.clear()
+        passed = []
+        for c in todo:
+            reason = self.check(c)
+            if reason is None:
+                passed.append(c)
+                continue
+            self.rejections.reject(key, f"command {c.kind}: {reason}")
+            if reason not in self._rejected_reasons:
+                self._rejected_reasons.add(reason)
+                ap.events.append(Event(t, 0, "command_rejected", f"{c.kind}: {reason}"))
+        if len(passed) > COMMANDS_PER_STEP:  # the newest win
+            self.commands_superseded += len(passed) - COMMANDS_PER_STEP
+            self.rejections.reject(key, f"{len(passed)} valid commands in one step: the newest "
+                                   f"{COMMANDS_PER_STEP} are flown, the others superseded")
+            passed = passed[-COMMANDS_PER_STEP:]
+        for c in passed:
             reason = self.apply_command(c)
             if reason is None:
                 continue
@@ -258,12 +341,23 @@ class UavAgent(BusAgent):
                 self._rejected_reasons.add(reason)
                 ap.events.append(Event(t, 0, "command_rejected", f"{c.kind}: {reason}"))
 
+    def check(self, c: m.Command) -> str | None:
+        """Why a command may not be flown (zuav.models.commands), or None. Terminate, and a disarm in the
+        air, drop the vehicle: they need ``force`` (MAVLink sets it only for PX4's own forms of them,
+        DO_FLIGHTTERMINATION and the 21196 force-disarm; on a deployment's bus only the operator may
+        publish commands)."""
+        if c.kind == "terminate" and not c.force:
+            return "terminate drops the vehicle: it needs force = true"
+        if c.kind == "disarm" and not c.force and not bool(self.stack.landed[0]):
+            return "disarm in the air drops the vehicle: it needs force = true"
+        return check_command(c.kind, c.target_enu, c.altitude, c.waypoints, self.fence_centre,
+                             self.geofence, speed=c.speed_m_s)
+
     def apply_command(self, c: m.Command) -> str | None:
         """Check one command and hand it to the autopilot (and the nominal twin); the reason it was
         refused, or None. The bus's cmd key and the MAVLink endpoint both come through here."""
         ap, t = self.stack.autopilot, self.stack.t
-        reason = check_command(c.kind, c.target_enu, c.altitude, c.waypoints, ap.home[0], self.geofence,
-                               speed=c.speed_m_s)
+        reason = self.check(c)
         if reason is not None:
             return reason
         kw = dict(target=c.target_enu, altitude=c.altitude, waypoints=c.waypoints, speed=c.speed_m_s,

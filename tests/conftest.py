@@ -5,6 +5,14 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def pytest_sessionstart(session):
+    """Compile (or load from numba's cache) every kernel once, before any test starts agent processes
+    that would otherwise all compile at once on a fresh checkout and miss their start-up time-outs."""
+    from zuav.runtime.warmup import warm_up
+
+    warm_up()
+
+
 @pytest.fixture
 def demo_path() -> Path:
     return ROOT / "scenarios" / "demo.toml"

@@ -16,7 +16,7 @@ def test_an_agent_spec_becomes_the_arguments_its_entry_point_parses():
     assert argv == ["--id", "3", "--world", "w", "--scenario", "s.toml", "--ideal", "--connect", "tcp/127.0.0.1:1234"]
     args = parser_for("uav").parse_args(argv)
     assert (args.id, args.world, args.scenario, args.ideal, args.seed) == (3, "w", "s.toml", True, None)
-    assert spec.command()[1:3] == ["-m", "zuav.agents.uav"] and spec.name == "uav/3"
+    assert spec.command()[1:4] == ["-P", "-m", "zuav.agents.uav"] and spec.name == "uav/3"
     clock = AgentSpec("clock", "0", "w", (), {"expect": ["recorder/0", "emitter/j"], "step_timeout": 2.5})
     args = parser_for("clock").parse_args(clock.argv())
     assert args.expect == ["recorder/0", "emitter/j"] and args.step_timeout == 2.5

@@ -10,6 +10,7 @@ has received every message up to those watermarks on the keys it listens to, the
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -20,6 +21,7 @@ import zenoh
 
 from zuav.bus import codec, keys
 from zuav.bus.messages import AgentState, Event, StepReply, StepRequest
+from zuav.bus.session import BusError
 
 
 
@@ -36,6 +38,17 @@ class Received:
 
 
 Handler = Callable[[Received], None]
+
+
+class AgentConflict(BusError):
+    """An agent of this kind and id already lives in the world."""
+
+
+DUPLICATE_CHECK_S = 2.0  # [D] how long a starting agent asks the bus whether its name is taken
+
+CLOCK_SILENT_S = 2.0  # [D] a clock unheard this long may be followed by another that continues its steps
+MAX_TICK_GAP_S = 1.0  # [D] real time: missed ticks up to this much sim time are caught up in one go
+MAX_SIM_TIME_S = 1e9  # [D] no run is longer (about 32 years); a step beyond is refused
 
 
 class BusAgent:
@@ -58,6 +71,10 @@ class BusAgent:
         self._match: dict[str, bool] = {}
         self._step_lock = threading.Lock()
         self._last_k = -1
+        self._clock: str | None = None  # the clock this agent follows (its session id), from its first step
+        self._clock_heard = 0.0  # monotonic time of that clock's last request stepped here
+        self._ahead: tuple[str, int] | None = None  # the last tick refused for jumping too far ahead
+        self._notices: list[tuple[str, str]] = []  # (kind, detail) events about the clock, published in a step
         self._decls: list = []
         self._token = None
         # the world's lockstep step; a request with another dt is refused (nobody may jump an agent)
@@ -107,6 +124,11 @@ class BusAgent:
         def deliver(sample: zenoh.Sample, key: str, stamp) -> None:
             if sample.kind != zenoh.SampleKind.PUT:
                 return
+            if not keys.is_concrete(key):
+                # a put on a key expression (zuav/w/uav/1/**) reaches every subscriber it intersects, with
+                # that expression as its key: it names no one key, so no type can be checked against it
+                self.rejections.reject(key, "a put on a key expression with wildcards names no key; dropped")
+                return
             payload = sample.payload.to_bytes()
             enc = str(sample.encoding)
             msg = None
@@ -146,7 +168,8 @@ class BusAgent:
     # -- lockstep and real time ------------------------------------------------------------------
     def start(self) -> None:
         """Declare the step queryable, the real-time tick subscription and the liveliness token
-        (call after subscribing)."""
+        (call after subscribing). An agent of the same name already in the world is refused."""
+        self._refuse_duplicate()
         self._decls.append(self.session.declare_queryable(keys.step(self.world, self.kind, self.ident),
                                                           self._on_query))
         self._decls.append(self.session.declare_subscriber(keys.clock_tick(self.world), self._on_tick))
@@ -155,6 +178,17 @@ class BusAgent:
         # last: whoever sees this agent alive may step it at once
         self._token = self.session.liveliness().declare_token(keys.alive(self.world, self.kind, self.ident))
 
+    def _refuse_duplicate(self) -> None:
+        token = keys.alive(self.world, self.kind, self.ident)
+        try:
+            replies = list(self.session.liveliness().get(token, timeout=DUPLICATE_CHECK_S))
+        except zenoh.ZError:
+            return
+        if any(r.ok is not None for r in replies):
+            raise AgentConflict(f"{self.name} is already in world {self.world!r} (its liveliness token {token} is on "
+                                "the bus): two agents may not share a name; give this one another --id, or stop "
+                                "the other first")
+
     @property
     def sim_time(self) -> float:
         """This agent's simulation time (agents with a clock of their own override it)."""
@@ -162,8 +196,12 @@ class BusAgent:
 
     def _on_state_query(self, query: zenoh.Query) -> None:
         with query:
-            msg = AgentState(agent=self.name, state=self.state, t=self.sim_time, steps=self.steps,
-                             detail=self.state_detail, rejected_messages=self.rejections.total)
+            state, detail = self.state, self.state_detail
+            quiet = time.monotonic() - self._clock_heard
+            if self.realtime and state in ("stepping", "lagging") and quiet > CLOCK_SILENT_S:
+                state, detail = "waiting", f"no tick stepped for {quiet:.1f} s ({self.rejections.total} inputs refused)"
+            msg = AgentState(agent=self.name, state=state, t=self.sim_time, steps=self.steps,
+                             detail=detail, rejected_messages=self.rejections.total, next_k=self._last_k + 1)
             query.reply(keys.state(self.world, self.kind, self.ident), codec.encode(msg),
                         encoding=zenoh.Encoding(codec.encoding_of(AgentState)))
 
@@ -176,6 +214,9 @@ class BusAgent:
         (never from a subscriber's thread, so a step's messages stay in order)."""
         with self._cond:
             pending, self._rejection_events = self._rejection_events, []
+            notices, self._notices = self._notices, []
+        for kind, detail in notices:
+            self.publish(keys.event(self.world, self.name), Event(t=t, source=self.name, kind=kind, detail=detail[:500]), t)
         for key, reason in pending:
             self.publish(keys.event(self.world, self.name),
                          Event(t=t, source=self.name, kind="input_rejected", detail=f"{key}: {reason}"[:500]), t)
@@ -193,12 +234,19 @@ class BusAgent:
 
     def _on_query(self, query: zenoh.Query) -> None:
         with query:
+            key = str(query.key_expr)
             try:
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 req = codec.decode(payload, StepRequest)
             except codec.DecodeError as e:
-                self.rejections.reject(str(query.key_expr), f"step request: {e}")
+                self.rejections.reject(key, f"step request: {e}")
                 self._reply(query, StepReply(agent=self.name, k=-1, error=f"malformed step request: {e}"))
+                return
+            with self._step_lock:  # a request that is not this agent's clock's next step is refused first
+                bad = self._invalid_step(req) or self._foreign_clock(req)
+            if bad:
+                self.rejections.reject(key, bad)
+                self._reply(query, StepReply(agent=self.name, k=req.k, error=bad))
                 return
             short = self.wait_for(req.watermarks, self.wait_timeout_s)
             if short:
@@ -207,17 +255,19 @@ class BusAgent:
                 return
             error = ""
             with self._step_lock:
-                bad = self._invalid_step(req)
+                bad = self._invalid_step(req) or self._foreign_clock(req)
                 if bad:
-                    self.rejections.reject(str(query.key_expr), bad)
+                    self.rejections.reject(key, bad)
                     error = bad
                 elif req.phase == "step" and req.k == self._last_k:
                     pass  # the same request again: already done, answer as before
                 elif req.phase == "step" and self._last_k >= 0 and req.k != self._last_k + 1:
                     error = (f"out of step: asked for step {req.k} but the last step here was {self._last_k} "
                              "(is another clock running on this world?)")
+                    self.rejections.reject(key, error)
                 else:
                     self.realtime = False
+                    self._follow(req)
                     try:
                         self.on_step(req)
                     except Exception as e:
@@ -229,34 +279,105 @@ class BusAgent:
             self._reply(query, StepReply(agent=self.name, k=req.k, published=dict(self._seq), error=error))
 
     def _invalid_step(self, req: StepRequest) -> str:
-        """Why a step request does not fit this world's step ("" if it does)."""
-        if req.phase == "step" and self.step_dt is not None and abs(req.dt - self.step_dt) > 1e-9:
+        """Why a step request does not fit this world's time grid ("" if it does): its dt must be the
+        world's and its t must be k·dt, so nobody can move an agent to another time than its step's."""
+        if req.t > MAX_SIM_TIME_S:
+            return f"refused step {req.k}: t = {req.t:.6g} s is beyond any run ({MAX_SIM_TIME_S:.0e} s)"
+        if self.step_dt is None:
+            return ""
+        if req.phase == "step" and abs(req.dt - self.step_dt) > 1e-9:
             return f"refused step {req.k}: dt = {req.dt} s, but this world steps by {self.step_dt} s"
+        if abs(req.t - req.k * self.step_dt) > 1e-9 * max(1.0, req.t):
+            return (f"refused step {req.k}: t = {req.t:.6f} s, but step {req.k} of this world starts at "
+                    f"{req.k * self.step_dt:.6f} s")
         return ""
+
+    def _foreign_clock(self, req: StepRequest, tick: bool = False) -> str:
+        """Why a request does not come from the clock this agent follows ("" if it does, or if it comes
+        from a new clock that takes the world up where it is, the old one silent for CLOCK_SILENT_S: a
+        step request must then be the next step, a tick at most the ticks of the silence later)."""
+        if self._clock is None or req.clock == self._clock:
+            return ""
+        silent = time.monotonic() - self._clock_heard
+        if silent < CLOCK_SILENT_S:
+            return (f"refused step {req.k} from clock {req.clock[:12] or '(none)'}: this agent follows clock "
+                    f"{self._clock[:12]}, heard {silent:.1f} s ago")
+        if req.phase != "step" or self._last_k < 0:
+            return ""
+        nxt = self._last_k + 1
+        if tick:
+            limit = int(round((silent + MAX_TICK_GAP_S) / (self.step_dt or req.dt)))
+            ok = nxt <= req.k <= self._last_k + max(1, limit)
+        else:
+            ok = req.k == nxt
+        if ok:
+            return ""
+        return (f"refused step {req.k} from a new clock {req.clock[:12] or '(none)'}: this world's next step is "
+                f"{nxt} (t = {nxt * (self.step_dt or 0.0):.3f} s); a restarted `zuav clock` takes the world up "
+                "there by itself")
+
+    def _follow(self, req: StepRequest) -> None:
+        """This request is being stepped: its clock is the one this agent follows (a new one says so)."""
+        if self._clock is not None and req.clock != self._clock:
+            detail = (f"now following clock {req.clock[:12] or '(none)'} from step {req.k} (t = {req.t:.3f} s); "
+                      f"clock {self._clock[:12]} was silent")
+            self._notices.append(("clock_changed", detail))
+            print(f"zuav {self.name}: {detail}", file=sys.stderr, flush=True)
+        self._clock = req.clock
+        self._clock_heard = time.monotonic()
 
     def _on_tick(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
+        if not keys.is_concrete(key):
+            self.rejections.reject(key, "a put on a key expression with wildcards names no key; dropped")
+            return
         try:
             req = codec.decode(sample.payload.to_bytes(), StepRequest)
         except codec.DecodeError as e:
             self.rejections.reject(key, str(e))
             return
-        bad = self._invalid_step(req)
-        if bad:
-            self.rejections.reject(key, bad)
-            return
         with self._step_lock:
-            if req.phase == "step" and req.k > self._last_k:
-                self.realtime = True
-                error = ""
-                try:
-                    self.on_step(req)
-                except Exception as e:  # a tick that fails is reported; the next one is stepped
-                    error = f"step {req.k} failed: {type(e).__name__}: {e}"
-                    self.rejections.reject(key, error)
-                self._last_k = req.k
-                self._stepped(error)
-                self._publish_rejection_events(req.t + req.dt)
+            bad = self._invalid_step(req) or self._foreign_clock(req, tick=True)
+            if not bad and (self._clock is None or req.clock == self._clock):
+                bad = self._tick_out_of_sequence(req)
+            if bad:
+                self.rejections.reject(key, bad)
+                return
+            if req.phase != "step":
+                return
+            self.realtime = True
+            self._follow(req)
+            self._ahead = None
+            error = ""
+            try:
+                self.on_step(req)
+            except Exception as e:  # a tick that fails is reported; the next one is stepped
+                error = f"step {req.k} failed: {type(e).__name__}: {e}"
+                self.rejections.reject(key, error)
+            self._last_k = req.k
+            self._stepped(error)
+            self._publish_rejection_events(req.t + req.dt)
+
+    def _tick_out_of_sequence(self, req: StepRequest) -> str:
+        """Real time: only the next tick (or one a few missed ticks later, up to MAX_TICK_GAP_S) is
+        stepped. A tick that jumps further ahead is refused; if the clock this agent follows really went on
+        from there (its next tick continues the jump and nothing was stepped for CLOCK_SILENT_S), the
+        agent takes it up and catches up in bounded pieces."""
+        if self._last_k < 0:
+            return ""  # joining: the world's time is where the clock is
+        if req.k <= self._last_k:
+            return f"refused tick {req.k}: this agent has already stepped {self._last_k}"
+        gap = req.k - self._last_k
+        limit = max(1, int(round(MAX_TICK_GAP_S / (self.step_dt or req.dt))))
+        if gap <= limit:
+            return ""
+        prev, self._ahead = self._ahead, (req.clock, req.k)
+        if (prev is not None and prev == (req.clock, req.k - 1) and req.clock == self._clock
+                and time.monotonic() - self._clock_heard >= CLOCK_SILENT_S):
+            self._notices.append(("clock_resynced", f"the clock jumped from step {self._last_k} to {req.k}"))
+            return ""
+        return (f"refused tick {req.k}: {gap} steps after the last one stepped here ({self._last_k}); "
+                f"at most {limit} may be caught up")
 
     def on_step(self, req: StepRequest) -> None:  # pragma: no cover - every agent overrides it
         raise NotImplementedError

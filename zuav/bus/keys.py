@@ -21,6 +21,12 @@ def _chunk(value: object, what: str) -> str:
     return s
 
 
+def is_concrete(key: str) -> bool:
+    """A key that names one resource: no ``*``, ``**`` or ``$*`` chunk (a put may be made on a wildcard
+    expression, and then reaches every subscriber it intersects with that expression as its key)."""
+    return "*" not in key and "$" not in key
+
+
 def world(w: str) -> str:
     return f"{ROOT}/{_chunk(w, 'world name')}"
 

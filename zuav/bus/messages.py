@@ -161,6 +161,7 @@ class Command(Message):
     waypoints: list[Vec3] | None = None
     speed_m_s: float | None = None  # speed: the new cruise speed
     mission_end: Literal["land", "rtl", "hold"] | None = None  # mission: what follows its last waypoint
+    force: bool = False  # terminate, and disarm in the air: they drop the vehicle and need this set
 
 
 class RidBroadcast(Message):
@@ -337,17 +338,20 @@ class StepRequest(Message):
     dt: Annotated[float, msgspec.Meta(gt=0.0)]
     phase: Literal["step", "finish", "flush"] = "step"
     watermarks: dict[str, int] = {}
+    # the clock that sent it (its Zenoh session id): an agent follows the one clock it first stepped with
+    clock: Annotated[str, msgspec.Meta(max_length=64)] = ""
 
 
 class AgentState(Message):
     """What an agent says of itself on its ``state`` queryable (``zuav status``)."""
 
     agent: str
-    state: Literal["joining", "stepping", "lagging", "failed", "stopping"]
+    state: Literal["joining", "stepping", "lagging", "waiting", "failed", "stopping"]
     t: float  # its simulation time
     steps: int  # steps it has computed
     detail: str = ""
     rejected_messages: int = 0
+    next_k: int = 0  # the step it expects next (a restarted clock resumes the world there)
 
 
 class StepReply(Message):

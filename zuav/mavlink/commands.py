@@ -64,7 +64,7 @@ def arm_disarm(ep, a: Args):
     if s.flying and a.p[1] != FORCE_DISARM:
         return M.MAV_RESULT_DENIED, "disarming denied: not landed"
     kind = "terminate" if s.flying else "disarm"
-    return ep.act(m.Command(kind=kind), "disarmed" + (" in the air (forced)" if s.flying else ""))
+    return ep.act(m.Command(kind=kind, force=s.flying), "disarmed" + (" in the air (forced)" if s.flying else ""))
 
 
 def takeoff(ep, a: Args):
@@ -77,6 +77,9 @@ def takeoff(ep, a: Args):
         return M.MAV_RESULT_DENIED, f"takeoff: altitude {alt:.1f} m above home is too low"
     if s.flying:
         return M.MAV_RESULT_DENIED, "takeoff: already in the air"
+    reason = ep.control.check(m.Command(kind="takeoff", altitude=alt))
+    if reason is not None:  # never ACK what will not be flown
+        return M.MAV_RESULT_DENIED, f"takeoff: {reason}"
     if not s.armed:  # QGroundControl: take-off while disarmed, then arm
         ep.modes.pending_takeoff_alt = alt
         return M.MAV_RESULT_ACCEPTED, ""
@@ -137,6 +140,17 @@ def set_home(ep, a: Args):
     return ep.tune_home(a.x, a.y, a.alt_amsl(s))
 
 
+def land_start(ep, a: Args):
+    """DO_LAND_START (MAVProxy's `land`): PX4 continues the mission from its landing sequence (the
+    DO_LAND_START marker); without one it lands where it is."""
+    if not ep.state.flying:
+        return M.MAV_RESULT_DENIED, "land start: not in the air"
+    plan = getattr(ep, "plan", None)
+    if plan is not None and plan.land_start is not None and plan.land_start < len(plan.waypoints):
+        return ep.start_mission(plan.seqs[plan.land_start])
+    return ep.act(m.Command(kind="land"), "landing (no landing sequence in the mission)")
+
+
 def mission_start(ep, a: Args):
     return ep.start_mission(None if _nan(a.p[0]) else int(a.p[0]))
 
@@ -168,7 +182,7 @@ def orbit(ep, a: Args):
 def terminate(ep, a: Args):
     if _nan(a.p[0]) or a.p[0] < 0.5:
         return M.MAV_RESULT_ACCEPTED, ""
-    return ep.act(m.Command(kind="terminate"), "flight termination")
+    return ep.act(m.Command(kind="terminate", force=True), "flight termination")
 
 
 def set_message_interval(ep, a: Args):
@@ -226,7 +240,7 @@ TABLE = {
     M.MAV_CMD_NAV_RETURN_TO_LAUNCH: rtl, M.MAV_CMD_DO_SET_MODE: set_mode, M.MAV_CMD_DO_REPOSITION: reposition,
     M.MAV_CMD_DO_CHANGE_SPEED: change_speed, M.MAV_CMD_DO_SET_HOME: set_home, M.MAV_CMD_MISSION_START: mission_start,
     M.MAV_CMD_DO_SET_MISSION_CURRENT: set_mission_current, M.MAV_CMD_DO_PAUSE_CONTINUE: pause_continue,
-    M.MAV_CMD_DO_ORBIT: orbit, M.MAV_CMD_DO_FLIGHTTERMINATION: terminate,
+    M.MAV_CMD_DO_ORBIT: orbit, M.MAV_CMD_DO_FLIGHTTERMINATION: terminate, M.MAV_CMD_DO_LAND_START: land_start,
     M.MAV_CMD_SET_MESSAGE_INTERVAL: set_message_interval, M.MAV_CMD_GET_MESSAGE_INTERVAL: get_message_interval,
     M.MAV_CMD_REQUEST_MESSAGE: request_message, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: autopilot_capabilities,
     M.MAV_CMD_REQUEST_PROTOCOL_VERSION: protocol_version, M.MAV_CMD_GET_HOME_POSITION: get_home,

@@ -70,13 +70,27 @@ class VehicleEndpoint:
         self.gcs_seen_t: float | None = None
         self.link_lost = False
         self.log: list[tuple[float, str, str]] = []  # (t, what, detail): accepted actions and refusals
+        self._text_id = 0  # STATUSTEXT id of the last chunked text
+        self.missions.validate = self._check_upload
 
     # -- sending -----------------------------------------------------------------------------------
     def send(self, msg) -> None:
         self._out.append(msg)
 
     def statustext(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
-        self.send(M.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50], 0, 0))
+        """STATUSTEXT in full: a text longer than 50 bytes goes in 50-byte chunks with one id and
+        chunk_seq 0, 1, ..., the last one shorter (an empty one if the text fills its chunks), as PX4's
+        mavlink_log and the MAVLink spec do; QGroundControl joins them."""
+        raw = text.encode("ascii", "replace")
+        if len(raw) <= 50:
+            self.send(M.MAVLink_statustext_message(severity, raw, 0, 0))
+            return
+        self._text_id = self._text_id % 65535 + 1
+        chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
+        if len(chunks[-1]) == 50:
+            chunks.append(b"")
+        for seq, chunk in enumerate(chunks[:256]):
+            self.send(M.MAVLink_statustext_message(severity, chunk, self._text_id, seq))
 
     def take(self) -> list[bytes]:
         """The frames to send now, encoded (and signed when the link signs)."""
@@ -200,9 +214,34 @@ class VehicleEndpoint:
         self.missions.commit(mission_type, items)
         self.log.append((self.state.t, "mission", f"type {mission_type}: {len(items)} items"))
 
-    def _install_mission(self, items: list) -> None:
+    def _plan_of(self, items: list):
         s = self.state
-        plan = flight_plan(items, self.control.to_enu, s.home_alt_amsl_m, 0.0)
+        home = (s.home_ned[1], s.home_ned[0], -s.home_ned[2])  # NED to ENU
+        return flight_plan(items, self.control.to_enu, s.home_alt_amsl_m, home)
+
+    def _check_upload(self, mission_type: int, items: list) -> tuple[int, str] | None:
+        """A mission is checked as a whole when its last item arrives, as the vehicle would fly it: every
+        waypoint and the take-off altitude against the geofence. The MISSION_ACK names what is wrong (and a
+        STATUSTEXT the item); nothing that would be refused at start is accepted."""
+        if mission_type != M.MAV_MISSION_TYPE_MISSION or not items:
+            return None
+        plan = self._plan_of(items)
+        if plan.takeoff_alt is not None:
+            reason = self.control.check(m.Command(kind="takeoff", altitude=plan.takeoff_alt))
+            if reason is not None:
+                seq = next((it.seq for it in items if it.command == M.MAV_CMD_NAV_TAKEOFF), 0)
+                return M.MAV_MISSION_INVALID_PARAM7, f"mission item {seq} (take-off): {reason}"
+        for seq, wp in zip(plan.seqs, plan.waypoints):
+            reason = self.control.check(m.Command(kind="goto", target_enu=wp))
+            if reason is not None:
+                result = M.MAV_MISSION_INVALID_PARAM7 if "altitude" in reason else M.MAV_MISSION_INVALID_PARAM5_X
+                return result, f"mission item {seq}: {reason}"
+        if len(plan.waypoints) == 0 and plan.end != "rtl":
+            return M.MAV_MISSION_INVALID, "mission: no waypoint to fly"
+        return None
+
+    def _install_mission(self, items: list) -> None:
+        plan = self._plan_of(items)
         self.plan = plan
         tel = self.telemetry
         tel.mission_total = len(items)
@@ -333,6 +372,9 @@ class VehicleEndpoint:
     def tune_home(self, lat: float, lon: float, alt: float) -> tuple[int, str]:
         if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt) and abs(lat) <= 90 and abs(lon) <= 180):
             return M.MAV_RESULT_DENIED, "set home: position out of range"
+        reason = self.control.check_home(self.control.to_enu(lat, lon, alt))
+        if reason is not None:
+            return M.MAV_RESULT_DENIED, f"set home: {reason}"
         reason = self.control.tune("home", (lat, lon, alt))
         if reason is not None:
             return M.MAV_RESULT_DENIED, f"set home: {reason}"

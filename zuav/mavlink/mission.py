@@ -26,7 +26,8 @@ RELATIVE_FRAMES = {M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_
 POSITION_CMDS = {M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_UNLIM, M.MAV_CMD_NAV_LOITER_TIME,
                  M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND}
 SUPPORTED_CMDS = POSITION_CMDS | {M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_NAV_DELAY,
-                                  M.MAV_CMD_CONDITION_YAW, M.MAV_CMD_DO_SET_HOME, M.MAV_CMD_DO_JUMP}
+                                  M.MAV_CMD_CONDITION_YAW, M.MAV_CMD_DO_SET_HOME, M.MAV_CMD_DO_JUMP,
+                                  M.MAV_CMD_DO_LAND_START}  # the marker of a landing sequence
 FENCE_CMDS = {M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
               M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, M.MAV_CMD_NAV_FENCE_RETURN_POINT}
 RALLY_CMDS = {M.MAV_CMD_NAV_RALLY_POINT}
@@ -53,10 +54,19 @@ class Item:
                                                   self.z, mission_type)
 
 
+_OUT_OF_RANGE = 2**31 - 1  # what a non-finite float coordinate becomes: refused by check_item with its PARAM
+
+
+def _scaled(v: float, scale: float) -> int:
+    if not math.isfinite(v) or abs(v * scale) >= _OUT_OF_RANGE:
+        return _OUT_OF_RANGE
+    return int(round(v * scale))
+
+
 def item_from_msg(msg) -> Item:
     if msg.get_type() == "MISSION_ITEM":  # the float variant: degrees in x, y
-        x, y = (int(round(msg.x * 1e7)), int(round(msg.y * 1e7))) if msg.frame in GLOBAL_FRAMES else (
-            int(round(msg.x * 1e4)), int(round(msg.y * 1e4)))
+        scale = 1e7 if msg.frame in GLOBAL_FRAMES else 1e4
+        x, y = _scaled(msg.x, scale), _scaled(msg.y, scale)
     else:
         x, y = msg.x, msg.y
     return Item(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue,
@@ -101,6 +111,8 @@ class MissionServer:
         self.upload: Upload | None = None
         self.current = 0
         self.rejections: list[str] = []  # what a client was told, for STATUSTEXT
+        # (mission_type, items) -> None, or (MAV_MISSION_RESULT, why): the vehicle's check of a whole upload
+        self.validate = lambda mission_type, items: None
 
     def _ack(self, peer, result: int, mission_type: int):
         return M.MAVLink_mission_ack_message(peer[0], peer[1], result, mission_type)
@@ -145,6 +157,10 @@ class MissionServer:
         if len(up.items) < up.count:
             return [self._request(up, t)], None
         self.upload = None
+        bad = self.validate(mt, up.items)
+        if bad is not None:  # the vehicle would not fly it: refused now, not at start; the old plan stays
+            self.rejections.append(bad[1])
+            return [self._ack(peer, bad[0], mt)], None
         return [self._ack(peer, M.MAV_MISSION_ACCEPTED, mt)], (mt, up.items)
 
     def commit(self, mission_type: int, items: list[Item]) -> None:
@@ -204,12 +220,27 @@ class FlightPlan:
     end: str  # land | rtl | hold
     takeoff_alt: float | None  # m above home, from a NAV_TAKEOFF item
     speed: float | None  # m/s, from the first DO_CHANGE_SPEED
+    land_start: int | None = None  # index into waypoints where a DO_LAND_START marker begins the landing
 
 
-def flight_plan(items: list[Item], to_enu, home_alt_amsl: float, home_z: float) -> FlightPlan:
-    """Turn mission items into waypoints; ``to_enu(lat, lon, alt_amsl)`` gives the world frame."""
-    wps, seqs, end, takeoff_alt, speed = [], [], "hold", None, None
-    for it in items:
+HOME_ITEM_TOLERANCE_M = 1.0  # [D] a first waypoint this close to home, at ground level, is the home item
+
+
+def flight_plan(items: list[Item], to_enu, home_alt_amsl: float, home_enu=(0.0, 0.0, 0.0)) -> FlightPlan:
+    """Turn mission items into waypoints; ``to_enu(lat, lon, alt_amsl)`` gives the world frame. A first
+    NAV_WAYPOINT at home on the ground is the home item some planners put first (ArduPilot's item 0, as
+    QGroundControl writes a plan): it is not flown."""
+    wps, seqs, end, takeoff_alt, speed, land_start = [], [], "hold", None, None, None
+    for n, it in enumerate(items):
+        if n == 0 and it.command == M.MAV_CMD_NAV_WAYPOINT:
+            rel = it.frame in RELATIVE_FRAMES
+            p = to_enu(it.x * 1e-7, it.y * 1e-7, home_alt_amsl + float(it.z) if rel else float(it.z))
+            if (math.hypot(p[0] - home_enu[0], p[1] - home_enu[1]) <= HOME_ITEM_TOLERANCE_M
+                    and p[2] - home_enu[2] <= HOME_ITEM_TOLERANCE_M):
+                continue
+        if it.command == M.MAV_CMD_DO_LAND_START:
+            land_start = len(wps)
+            continue
         if it.command in POSITION_CMDS:
             rel = it.frame in RELATIVE_FRAMES
             if it.command == M.MAV_CMD_NAV_TAKEOFF:
@@ -236,4 +267,4 @@ def flight_plan(items: list[Item], to_enu, home_alt_amsl: float, home_z: float) 
         elif it.command == M.MAV_CMD_DO_CHANGE_SPEED and speed is None and math.isfinite(it.params[1]) \
                 and it.params[1] > 0:
             speed = float(it.params[1])
-    return FlightPlan(wps, seqs, end, takeoff_alt, speed)
+    return FlightPlan(wps, seqs, end, takeoff_alt, speed, land_start)

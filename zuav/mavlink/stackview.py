@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from zuav.bus import messages as m
+from zuav.models.commands import Geofence, check_command
 from zuav.models.autopilot import Event
 from zuav.models.modes import LAND, MODE_NAMES, TAKEOFF
 from zuav.mavlink.vehicle import IN_AIR, LANDING, ON_GROUND
@@ -33,9 +34,13 @@ def flu_euler_to_frd(rpy) -> tuple:
 
 
 class StackVehicle:
-    def __init__(self, stack, apply_command, twin=None, row: int = 0) -> None:
+    def __init__(self, stack, apply_command, twin=None, row: int = 0, check=None, fence=None) -> None:
         self.stack = stack
         self.apply_command = apply_command  # (m.Command) -> reason or None (checks, twin)
+        self.fence = fence or Geofence()
+        # the geofence is centred on the vehicle's start: a new home does not move it
+        self.fence_centre = np.asarray(stack.state[row, 0:3], float).copy()
+        self._check = check  # (m.Command) -> reason or None, without acting; default: the geofence
         self.twin = twin
         self.row = row
         self.gnss: m.GnssSample | None = None
@@ -51,6 +56,26 @@ class StackVehicle:
     # -- control ---------------------------------------------------------------------------------
     def command(self, cmd: m.Command) -> str | None:
         return self.apply_command(cmd)
+
+    def check(self, cmd: m.Command) -> str | None:
+        """Why the vehicle would refuse cmd (nothing is done)."""
+        if self._check is not None:
+            return self._check(cmd)
+        return check_command(cmd.kind, cmd.target_enu, cmd.altitude, cmd.waypoints, self.fence_centre, self.fence,
+                             speed=cmd.speed_m_s)
+
+    def check_home(self, p) -> str | None:
+        """Why a home position would be refused: home must lie inside the geofence."""
+        p = np.asarray(p, float)
+        c, f = self.fence_centre, self.fence
+        if not np.all(np.isfinite(p)):
+            return "position is not finite"
+        d = math.hypot(p[0] - c[0], p[1] - c[1])
+        if d > f.max_horizontal_m:
+            return f"{d:.0f} m from the start, beyond the geofence ({f.max_horizontal_m:.0f} m)"
+        if abs(p[2] - c[2]) > f.max_altitude_m:
+            return f"{p[2] - c[2]:.0f} m above the start, outside the geofence ({f.max_altitude_m:.0f} m)"
+        return None
 
     def tune(self, name: str, value) -> str | None:
         aps = [self.stack.autopilot] + ([self.twin.stack.autopilot] if self.twin is not None else [])

@@ -47,6 +47,12 @@ class VehicleControl(Protocol):
     def command(self, cmd) -> str | None:
         """Apply a zuav.bus.messages.Command; the reason it was refused, or None."""
 
+    def check(self, cmd) -> str | None:
+        """Why the vehicle would refuse cmd, without acting on it (a mission is checked at upload)."""
+
+    def check_home(self, enu) -> str | None:
+        """Why a home position (world frame) would be refused."""
+
     def tune(self, name: str, value: float) -> str | None:
         """Change a tuning parameter of the vehicle (zuav.mavlink.params ``apply`` names)."""
 

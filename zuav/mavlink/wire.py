@@ -67,3 +67,45 @@ class Wire:
             self.last_error = "truncated frame"
         self._reset_parser()
         return out
+
+
+class StreamFramer:
+    """Cuts a byte stream (a TCP connection) into whole MAVLink frames. A stream has no datagram
+    boundaries: a frame may arrive split over several reads, or byte by byte as QGroundControl's TCP link
+    can send it. Bytes before a start marker are skipped (counted); a partial frame waits for the rest."""
+
+    MAX_BUFFER = 65536  # [D] bytes held for one connection; past that the oldest are skipped
+
+    def __init__(self) -> None:
+        self.buf = bytearray()
+        self.skipped = 0
+
+    @staticmethod
+    def _length(buf) -> int | None:
+        """The whole frame's length at buf[0], or None while its header is incomplete."""
+        if buf[0] == 0xFE:  # MAVLink 1: STX, len, seq, sys, comp, msgid, payload, crc(2)
+            return buf[1] + 8 if len(buf) >= 2 else None
+        if len(buf) < 3:
+            return None
+        # MAVLink 2: STX, len, incompat, compat, seq, sys, comp, msgid(3), payload, crc(2), signature(13)
+        return buf[1] + 12 + (13 if buf[2] & 0x01 else 0)
+
+    def feed(self, data: bytes) -> list[bytes]:
+        self.buf += data
+        if len(self.buf) > self.MAX_BUFFER:
+            cut = len(self.buf) - self.MAX_BUFFER
+            del self.buf[:cut]
+            self.skipped += cut
+        out = []
+        while self.buf:
+            if self.buf[0] not in (0xFD, 0xFE):
+                nxt = min((i for i in (self.buf.find(b"\xfd"), self.buf.find(b"\xfe")) if i >= 0), default=len(self.buf))
+                self.skipped += nxt
+                del self.buf[:nxt]
+                continue
+            n = self._length(self.buf)
+            if n is None or len(self.buf) < n:
+                break
+            out.append(bytes(self.buf[:n]))
+            del self.buf[:n]
+        return out

@@ -301,4 +301,6 @@ class AgentSpec:
         return out
 
     def command(self) -> list[str]:
-        return [sys.executable, "-m", AGENT_KINDS[self.kind].module, *self.argv()]
+        # -P: the working directory is not put on sys.path, so a zuav/ folder where the user stands (the
+        # repository root, with a regular install) cannot take over the installed package's imports
+        return [sys.executable, "-P", "-m", AGENT_KINDS[self.kind].module, *self.argv()]

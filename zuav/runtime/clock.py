@@ -24,6 +24,10 @@ class ClockError(RuntimeError):
     """The run cannot go on; the message names the agent and the time."""
 
 
+class ClockStartError(ClockError):
+    """The run could not start: an expected agent never joined."""
+
+
 REALTIME_OVERRUN_S = 0.5  # [D] real-time ticks this far behind the wall clock are reported
 
 
@@ -59,8 +63,11 @@ class Clock:
         self._event_seq = -1
         self._querier = session.declare_querier(keys.step_all(world), target=zenoh.QueryTarget.ALL,
                                                 consolidation=zenoh.ConsolidationMode.NONE, timeout=step_timeout_s)
+        # ticks are never dropped under congestion: an agent steps only the next one in sequence
         self._tick_pub = session.declare_publisher(keys.clock_tick(world),
-                                                   encoding=zenoh.Encoding(codec.encoding_of(m.StepRequest)))
+                                                   encoding=zenoh.Encoding(codec.encoding_of(m.StepRequest)),
+                                                   congestion_control=zenoh.CongestionControl.BLOCK)
+        self.clock_id = str(session.info.zid())  # agents follow this clock, not whoever sends a step
         self._token = session.liveliness().declare_token(keys.alive(world, "clock", "0"))
         self.t = 0.0
         self.k = 0
@@ -89,8 +96,34 @@ class Clock:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     missing = sorted(set(self.expected) - self.alive)
-                    raise ClockError(f"agents not on the bus after {self.start_timeout_s:.0f} s: {', '.join(missing)}")
+                    raise ClockStartError(f"agents not on the bus after {self.start_timeout_s:.0f} s: {', '.join(missing)}")
                 self._cond.wait(min(left, 0.5))
+
+    def resume_step(self, timeout_s: float = 1.0) -> int:
+        """The step at which this world is: 0 for a new world, else the step its agents expect next (a
+        clock started on a world whose clock stopped takes it up there; the agents follow it once the
+        old clock has been silent for a moment, zuav.bus.agent.CLOCK_SILENT_S)."""
+        nxt = []
+        try:
+            for r in self.session.get(keys.state_all(self.world), timeout=timeout_s):
+                if r.ok is None:
+                    continue
+                try:
+                    st = codec.decode(r.ok.payload.to_bytes(), m.AgentState)
+                except codec.DecodeError:
+                    continue
+                if st.steps > 0 and st.next_k > 0 and st.agent != "clock/0":
+                    nxt.append(st.next_k)
+        except zenoh.ZError:
+            return 0
+        if not nxt:
+            return 0
+        k = max(nxt)
+        self.log(f"clock: this world's agents are at step {k} (t = {k * self.dt:.3f} s); resuming there")
+        from zuav.bus.agent import CLOCK_SILENT_S
+
+        time.sleep(CLOCK_SILENT_S + 0.1)  # they follow a new clock once the old one has been silent that long
+        return k
 
     def event(self, kind: str, detail: str) -> None:
         self._event_seq += 1
@@ -121,29 +154,36 @@ class Clock:
                 replies[agent] = rep
         return replies
 
-    def _lose(self, agent: str, why: str) -> None:
-        detail = f"{agent} {why} at t={self.t:.3f} s (step {self.k})"
+    def _lose(self, lost: list[tuple[str, str]]) -> None:
+        """Agents lost in this step, each with why: abort names every one of them; drop goes on without."""
+        details = [f"{agent} {why}" for agent, why in lost]
+        where = f"at t={self.t:.3f} s (step {self.k})"
         if self.policy == "abort":
+            detail = "; ".join(details) + f" {where}"
             self.event("run_aborted", detail)
             raise ClockError(detail)
-        self.expected.remove(agent)
-        self.dropped_at[agent] = self.t
-        self.event("agent_dropped", detail)
-        self.log(f"clock: dropped {detail}")
+        for (agent, _), d in zip(lost, details):
+            self.expected.remove(agent)
+            self.dropped_at[agent] = self.t
+            self.event("agent_dropped", f"{d} {where}")
+            self.log(f"clock: dropped {d} {where}")
 
     def step_once(self, phase: str, watermarks: dict[str, int]) -> None:
-        req = m.StepRequest(k=self.k, t=self.t, dt=self.dt, phase=phase, watermarks=watermarks)
+        req = m.StepRequest(k=self.k, t=self.t, dt=self.dt, phase=phase, watermarks=watermarks, clock=self.clock_id)
         replies = self._query(req)
+        lost = []
         for agent in list(self.expected):
             rep = replies.get(agent)
             if rep is None:
                 with self._cond:
                     gone = agent in self.gone or agent not in self.alive
-                self._lose(agent, "left the bus" if gone else f"did not answer within {self.step_timeout_s:.1f} s")
+                lost.append((agent, "left the bus" if gone else f"did not answer within {self.step_timeout_s:.1f} s"))
             elif rep.error:
-                self._lose(agent, f"failed: {rep.error}")
+                lost.append((agent, f"failed: {rep.error}"))
             else:
                 watermarks.update(rep.published)
+        if lost:
+            self._lose(lost)
         # an agent that joined the running world answered: admit it at this step boundary, and say so
         # (the recording then tells where it entered, so the run can be reproduced from it)
         for agent, rep in sorted(replies.items()):
@@ -157,15 +197,17 @@ class Clock:
         """Step every expected agent to duration_s, then the finish and flush phases."""
         self.wait_for_agents()
         steps = int(round(duration_s / self.dt))
+        k0 = self.resume_step()
         watermarks: dict[str, int] = {}
         dropped_before = set(self.expected)
-        self.event("run_started", f"{len(self.expected)} agents, {steps} steps of {self.dt} s")
+        self.event("run_started" if k0 == 0 else "run_resumed",
+                   f"{len(self.expected)} agents, {steps} steps of {self.dt} s" + (f" from step {k0}" if k0 else ""))
         t0 = time.perf_counter()
-        for k in range(steps):
+        for k in range(k0, steps):
             self.k, self.t = k, k * self.dt
             self.step_once("step", watermarks)
             wall = time.perf_counter() - t0
-            self._rtf = (k + 1) * self.dt / wall if wall > 0 else 0.0
+            self._rtf = (k + 1 - k0) * self.dt / wall if wall > 0 else 0.0
             self._status("running", duration_s)
         step_wall = time.perf_counter() - t0
         self.k, self.t = steps, steps * self.dt
@@ -179,14 +221,15 @@ class Clock:
     def run_realtime(self, duration_s: float | None, speed: float = 1.0, stop: threading.Event | None = None) -> None:
         """Publish ticks at wall-clock rate (scaled by speed) until duration_s or stop."""
         stop = stop or threading.Event()
-        t0 = time.monotonic()
-        k = 0
+        k0 = self.resume_step()
+        k = k0
+        t0 = time.monotonic() - k0 * self.dt / speed
         seq = -1
         behind = False
         while not stop.is_set() and (duration_s is None or k * self.dt < duration_s):
             self.k, self.t = k, k * self.dt
             seq += 1
-            self._tick_pub.put(codec.encode(m.StepRequest(k=k, t=self.t, dt=self.dt)),
+            self._tick_pub.put(codec.encode(m.StepRequest(k=k, t=self.t, dt=self.dt, clock=self.clock_id)),
                                attachment=codec.pack_stamp(seq, self.t, "clock"))
             self._rtf = speed
             self._status("overrun" if behind else "realtime", duration_s or 0.0)

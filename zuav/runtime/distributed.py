@@ -21,8 +21,8 @@ from zuav.bus import codec, keys
 from zuav.bus import messages as m
 from zuav.bus.session import free_tcp_port, open_session, wait_for_tcp
 from zuav.recording.repair import readable, repair
-from zuav.runtime.agentproc import (EXIT_FAILED, EXIT_INCOMPLETE, EXIT_INTERRUPTED, EXIT_OK,  # noqa: F401
-                                    AgentSpec)
+from zuav.runtime.agentproc import (EXIT_ABORTED, EXIT_FAILED, EXIT_INCOMPLETE, EXIT_INTERRUPTED,  # noqa: F401
+                                    EXIT_OK, AgentSpec)
 from zuav.runtime.metrics import format_table
 from zuav.runtime.supervisor import Supervisor, describe_exit
 from zuav.scenario import Scenario
@@ -125,6 +125,7 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
         ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     host, port = ep.split("/", 1)[1].rsplit(":", 1)
     failure = ""
+    aborted = False  # the clock ended the run because an agent was lost (policy abort)
     interrupted = False
     specs = world_agents(scn, scn_path, ep, ideal=ideal, seed=seed, policy=policy, step_timeout_s=step_timeout_s,
                          record=record, realtime=realtime, mcap_path=mcap_path, result_path=result_path,
@@ -154,6 +155,7 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
                 if done["clock"] != 0:
                     time.sleep(0.5)  # let a crashed agent's exit and the clock's last words arrive
                     crashed = [f"{n} {describe_exit(c)}" for n, c in sup.exited().items() if n != "clock"]
+                    aborted = done["clock"] == EXIT_ABORTED and not crashed  # lost, not crashed: exit 4
                     reason = read_clock_result().get("reason") or f"clock {describe_exit(done['clock'])}"
                     failure = "; ".join([*crashed, reason])
                 break
@@ -222,7 +224,7 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
         return EXIT_INTERRUPTED, summary
     if failure:
         sup.say(f"[zuav] run failed: {failure}")
-        return EXIT_FAILED, summary
+        return (EXIT_ABORTED if aborted else EXIT_FAILED), summary
     bad = [n for n, c in codes.items() if c not in (0, None) and n not in lost]
     if bad:
         summary["failure"] = "; ".join(f"{n} {describe_exit(codes[n])}" for n in bad)
@@ -234,5 +236,8 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
     sup.say(f"[zuav] sim {sim:.1f} s, stepping {step_wall:.2f} s ({summary['realtime_factor']:.1f}x real time), "
             f"{summary['wall_time_s']:.1f} s in all")
     complete = all(v["mission_complete"] for v in summary["vehicles"] if v["waypoints"])
-    expected = len(scn.vehicles) - sum(a.startswith("uav/") for a in summary.get("dropped", {}))
-    return (EXIT_OK if complete and len(summary["vehicles"]) == expected else EXIT_INCOMPLETE), summary
+    # every vehicle of the scenario that was not dropped reported (one admitted late may come on top)
+    dropped = {a for a in summary.get("dropped", {}) if a.startswith("uav/")}
+    reported = {v["id"] for v in summary["vehicles"]}
+    missing = [v.id for v in scn.vehicles if f"uav/{v.id}" not in dropped and v.id not in reported]
+    return (EXIT_OK if complete and not missing else EXIT_INCOMPLETE), summary
