@@ -64,6 +64,7 @@ class AttackerAgent(BusAgent):
         self._events_sent = 0
         for vid in self.attacker.targets:
             self.subscribe(keys.truth(world, vid), self._on_truth)
+        self.user_switch = bool(spec.activation.user)
         self.subscribe(keys.attack_control(world, attacker_id), self._on_control)
         self.start()
 
@@ -158,6 +159,9 @@ class AttackerAgent(BusAgent):
                 (msg.t, np.array(msg.pos_enu, float), np.array(msg.vel_enu, float)))
 
     def _on_control(self, rx) -> None:
+        if not self.user_switch:
+            self.rejections.reject(rx.key, "this attacker's activation is not user-switchable (activation.user = false)")
+            return
         self._switches.append(bool(rx.msg.enabled))
 
     def on_step(self, req: StepRequest) -> None:

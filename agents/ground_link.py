@@ -24,7 +24,7 @@ import numpy as np
 from zuav.bus import keys
 from zuav.bus.agent import BusAgent
 from zuav.mavlink.link import Direction, LinkParams, sinr_db
-from zuav.mavlink.wire import StreamFramer
+from zuav.mavlink.wire import StreamFramer, frame_is_valid
 from zuav.runtime.world import emission_from_message, emissions_before
 from zuav.scenario import BAND_HZ, Scenario
 
@@ -189,7 +189,7 @@ class GroundLinkAgent(BusAgent):
                         with port.lock:
                             port.tcp_clients.append(conn)
                         # TCP is a stream: each connection has its framer (zuav.mavlink.wire.StreamFramer)
-                        self._sel.register(conn, selectors.EVENT_READ, (port, StreamFramer()))
+                        self._sel.register(conn, selectors.EVENT_READ, (port, StreamFramer(frame_is_valid)))
                     elif what == "udp":
                         data, _addr = key.fileobj.recvfrom(MAX_DATAGRAM)
                         self._up_in.append((port.vid, data))

@@ -11,9 +11,12 @@ observer recorder uav-1 ... emitter-j1 ...``):
 * ``uav-<id>``  publishes only its own keys (``uav/<id>/**``, its events) and the open air (``air/**``);
                 serves its own step and state queryables; hears its commands, the air and the ticks.
 * ``emitter-<id>`` publishes ``air/**`` and its events; serves its own step and state queryables.
-* ``attacker-<id>`` (an ``attacker`` or ``jammer`` agent) publishes ``air/**`` and its events; hears the
-                vehicles' truth (its tracker) and its own ``attack/<id>/control``; its own queryables.
-* ``recorder``  watches everything and takes part in lockstep (its own step queryable).
+* ``attacker-<id>`` (an ``attacker`` or ``jammer`` agent) publishes ``air/**``, its events and its radio on
+                the vehicles' links (``uav/*/mavlink/radio/<id>``); hears the vehicles' truth (its tracker),
+                their MAVLink links and its own ``attack/<id>/control``; its own queryables.
+* ``recorder``  watches everything, takes part in lockstep (its own step queryable) and publishes its events.
+* ``ground-link`` the MAVLink radio link's ground end: puts ``uav/*/mavlink/up`` and ``.../air``, hears the
+                vehicles' downlinks, truth, other transmitters and the RF air; its own queryables.
 * ``operator``  watches everything, may command any vehicle (``uav/*/cmd``) and switch attackers.
 * ``observer``  watches everything and may ask agents their state; nothing else (no step query, no put).
 
@@ -32,6 +35,17 @@ ALL = ["put", "delete", "liveliness_token"]  # what an agent may receive (egress
 WATCH = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
 
 
+GROUND_LINK_HEARS = ["zuav/*/uav/*/mavlink/down", "zuav/*/uav/*/truth", "zuav/*/uav/*/mavlink/radio/*",
+                     "zuav/*/air/rf/*"]
+
+
+def uav_hears(vid: str) -> list[str]:
+    """A vehicle's inputs: its commands, the air, and its MAVLink link (the ground link's uplink, other
+    transmitters on its band)."""
+    return [f"zuav/*/uav/{vid}/cmd", "zuav/*/air/**", f"zuav/*/uav/{vid}/mavlink/up",
+            f"zuav/*/uav/{vid}/mavlink/radio/*"]
+
+
 def rule(rid, messages, flows, keys, permission="allow"):
     return {"id": rid, "permission": permission, "flows": flows, "messages": messages, "key_exprs": keys}
 
@@ -43,6 +57,9 @@ def lockstep_agent(prefix: str, kind: str, ident: str) -> list[dict]:
         rule(f"{prefix}-qbl", ["declare_queryable", "reply"], ["ingress"], own),
         rule(f"{prefix}-qin", ["query"], ["egress"], ["zuav/*/step/**", "zuav/*/state/**"]),
         rule(f"{prefix}-alive", ["liveliness_token"], ["ingress"], [f"zuav/*/alive/{kind}/{ident}"]),
+        # at start it asks whether its name is taken (zuav.bus.agent: a second uav/N is refused)
+        rule(f"{prefix}-namecheck", ["liveliness_query"], ["ingress"], [f"zuav/*/alive/{kind}/{ident}"]),
+        rule(f"{prefix}-namerx", ["liveliness_token"], ["egress"], [f"zuav/*/alive/{kind}/{ident}"]),
         rule(f"{prefix}-ticks", ["declare_subscriber"], ["ingress"], ["zuav/*/clock/tick"]),
         rule(f"{prefix}-tickrx", ["put"], ["egress"], ["zuav/*/clock/tick"]),
         # learn who subscribes (publishers route by it), without the right to receive what they hear
@@ -67,8 +84,20 @@ def acl(uavs: list[str], emitters: list[str], attackers: list[tuple[str, str]] =
             rule("clock-alive", ["liveliness_token"], ["ingress"], ["zuav/*/alive/clock/0"]),
             rule("clock-live", ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"], ["zuav/*/alive/**"]),
             rule("clock-liverx", ["liveliness_token"], ["egress"], ["zuav/*/alive/**"]),
+            # a clock started on a running world asks the agents where it is, and resumes there
+            rule("clock-askstate", ["query"], ["ingress"], ["zuav/*/state/**"]),
+            rule("clock-staterx", ["reply"], ["egress"], ["zuav/*/state/**"]),
         ],
-        "recorder": watcher("recorder") + lockstep_agent("recorder", "recorder", "0"),
+        "recorder": watcher("recorder") + lockstep_agent("recorder", "recorder", "0") + [
+            rule("recorder-pub", ["put"], ["ingress"], ["zuav/*/event/recorder/0"]),  # its own events
+        ],
+        # the ground end of every vehicle's MAVLink radio link (agents/ground_link.py)
+        "ground-link": lockstep_agent("ground-link", "ground-link", "0") + [
+            rule("ground-link-pub", ["put"], ["ingress"], ["zuav/*/uav/*/mavlink/up", "zuav/*/uav/*/mavlink/air",
+                                                            "zuav/*/event/ground-link/0"]),
+            rule("ground-link-sub", ["declare_subscriber"], ["ingress"], GROUND_LINK_HEARS),
+            rule("ground-link-rx", ["put"], ["egress"], GROUND_LINK_HEARS),
+        ],
         "operator": watcher("operator") + [rule("operator-cmd", ["put"], ["ingress"],
                                                 ["zuav/*/uav/*/cmd", "zuav/*/attack/*/control"])],
         "observer": watcher("observer"),
@@ -79,8 +108,10 @@ def acl(uavs: list[str], emitters: list[str], attackers: list[tuple[str, str]] =
             rule(f"{p}-pub", ["put", "delete"], ["ingress"], [f"zuav/*/uav/{vid}/**", "zuav/*/air/**",
                                                             f"zuav/*/event/uav/{vid}"]),
             rule(f"{p}-nocmd", ["put"], ["ingress"], [f"zuav/*/uav/{vid}/cmd"], "deny"),  # may not command itself
-            rule(f"{p}-sub", ["declare_subscriber"], ["ingress"], [f"zuav/*/uav/{vid}/cmd", "zuav/*/air/**"]),
-            rule(f"{p}-rx", ["put"], ["egress"], [f"zuav/*/uav/{vid}/cmd", "zuav/*/air/**"]),
+            rule(f"{p}-nouplink", ["put"], ["ingress"], [f"zuav/*/uav/{vid}/mavlink/up",
+                                                          f"zuav/*/uav/{vid}/mavlink/radio/*"], "deny"),
+            rule(f"{p}-sub", ["declare_subscriber"], ["ingress"], uav_hears(vid)),
+            rule(f"{p}-rx", ["put"], ["egress"], uav_hears(vid)),
         ]
     for eid in emitters:
         p = f"emitter-{eid}"
@@ -89,9 +120,12 @@ def acl(uavs: list[str], emitters: list[str], attackers: list[tuple[str, str]] =
         ]
     for aid, kind in attackers:
         p = f"attacker-{aid}"
-        heard = ["zuav/*/uav/*/truth", f"zuav/*/attack/{aid}/control"]
+        # its tracker (the vehicles' truth), its switch, and the MAVLink links it may hear (eavesdropping)
+        heard = ["zuav/*/uav/*/truth", f"zuav/*/attack/{aid}/control", "zuav/*/uav/*/mavlink/down",
+                 "zuav/*/uav/*/mavlink/up", "zuav/*/uav/*/mavlink/air"]
         roles[p] = lockstep_agent(p, kind, aid) + [
-            rule(f"{p}-pub", ["put"], ["ingress"], ["zuav/*/air/**", f"zuav/*/event/{kind}/{aid}"]),
+            rule(f"{p}-pub", ["put"], ["ingress"], ["zuav/*/air/**", f"zuav/*/event/{kind}/{aid}",
+                                                    f"zuav/*/uav/*/mavlink/radio/{aid}"]),
             rule(f"{p}-sub", ["declare_subscriber"], ["ingress"], heard),
             rule(f"{p}-rx", ["put"], ["egress"], heard),
         ]

@@ -14,7 +14,7 @@ from procs import unique_world
 from zuav.bus.session import free_tcp_port, wait_for_tcp
 
 DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
-ROLES = ["clock", "operator", "observer", "recorder", "uav-1", "uav-2", "attacker-j1", "attacker-j2"]
+ROLES = ["clock", "operator", "observer", "recorder", "uav-1", "uav-2", "attacker-j1", "attacker-j2", "ground-link"]
 
 # one process per identity performs a list of bus operations, then reports what it got back
 ACT = r"""
@@ -131,3 +131,32 @@ def test_every_role_may_do_what_it_needs_and_nothing_else(procs, roles, tmp_path
     with open(tmp_path / "r.mcap", "rb") as f:
         topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
     assert {f"{k}/uav/1/truth", f"{k}/uav/2/truth"} <= topics  # the recorder took part and recorded
+
+
+def test_the_ground_link_reaches_its_vehicle_and_the_recorder_publishes_its_events(procs, roles):
+    """Issue #16: the generated ACL had no ground-link role, so no drone received its MAVLink uplink under
+    mTLS, and the recorder could not publish its own events. A UAV may still not forge its own uplink."""
+    world = unique_world("gl")
+    k = f"zuav/{world}"
+    up = procs.start("echo-up", "echo", f"{k}/uav/1/mavlink/up", "--config", roles["uav-1"])
+    ev = procs.start("echo-ev", "echo", f"{k}/event/**", "--config", roles["observer"])
+    for e in (up, ev):
+        assert e.wait_for_line("subscribed to", 30), e.output
+    event = json.dumps({"t": 0.0, "source": "recorder/0", "kind": "recording_started", "detail": "x"})
+
+    def until_seen(echo, text: str, op) -> bool:  # put until the watcher has it (routes take a moment)
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            act(*op)
+            if any(text in x for x in echo.lines):
+                return True
+        return False
+
+    ground = [roles["ground-link"], [["put", f"{k}/uav/1/mavlink/up", "ground", "application/mavlink2"]]]
+    assert until_seen(up, "67726f756e64", ground), up.output  # "ground" in hex
+    act(roles["uav-1"], [["put", f"{k}/uav/1/mavlink/up", "forged", "application/mavlink2"]])
+    ground2 = [roles["ground-link"], [["put", f"{k}/uav/1/mavlink/up", "again", "application/mavlink2"]]]
+    assert until_seen(up, "616761696e", ground2), up.output  # "again"
+    assert not any("666f72676564" in x for x in up.lines), up.output  # "forged": a UAV may not forge its uplink
+    rec = [roles["recorder"], [["put", f"{k}/event/recorder/0", event, "application/json;zuav.Event"]]]
+    assert until_seen(ev, "recording_started", rec), ev.output

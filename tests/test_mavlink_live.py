@@ -127,6 +127,35 @@ def test_the_tcp_port_speaks_mavlink_too_and_garbage_does_not_break_the_link(wor
         c.close()
 
 
+def test_a_command_sent_byte_by_byte_over_tcp_is_answered(world):
+    """TCP is a stream: each read used to be parsed as one datagram, so a frame split over several sends
+    (as QGroundControl's TCP link can send it) got no answer."""
+    import socket
+
+    from zuav.mavlink.wire import StreamFramer, Wire
+
+    gcs = Wire(255, 190)
+    frame = gcs.encode(mavutil.mavlink.MAVLink_command_long_message(
+        1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 242, 0, 0, 0, 0, 0, 0))
+    with socket.create_connection(("127.0.0.1", world["tcp"]), timeout=5) as sock:
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        for b in frame:  # one byte per send, a little apart: several reads on the other side
+            sock.sendall(bytes([b]))
+            time.sleep(0.002)
+        framer, deadline = StreamFramer(), time.monotonic() + 10
+        got = []
+        while time.monotonic() < deadline and not any(m.get_type() == "HOME_POSITION" for m in got):
+            try:
+                data = sock.recv(4096)
+            except socket.timeout:
+                continue
+            for f in framer.feed(data):
+                got += [m for m in gcs.parse(f) if m.get_srcSystem() == 1]
+    acks = [m for m in got if m.get_type() == "COMMAND_ACK" and m.command == mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE]
+    assert acks and acks[0].result == 0, [m.get_type() for m in got][:40]
+    assert any(m.get_type() == "HOME_POSITION" for m in got)
+
+
 def test_a_man_in_the_middle_moves_a_mission_a_ground_station_uploads_over_the_real_link(world):
     """Drone 2's relay captures its receiver and passes the ground station's frames on with every
     mission item 30 m east: the upload succeeds, and the mission read back from the drone is the

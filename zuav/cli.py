@@ -131,7 +131,7 @@ def cmd_attack(args: argparse.Namespace) -> int:
 
     from zuav.bus import codec, keys
     from zuav.bus.messages import AttackControl
-    from zuav.bus.tools import status
+    from zuav.bus.tools import agent_states, status
 
     session = session_of(args)
     try:
@@ -141,6 +141,12 @@ def cmd_attack(args: argparse.Namespace) -> int:
             if time.monotonic() > deadline:
                 print(f"zuav: error: no attacker {args.id!r} in world {args.world}", file=sys.stderr)
                 return EXIT_NOTHING_THERE
+        states = agent_states(session, args.world, min(2.0, args.timeout))
+        mine = [st for name, st in states.items() if name in names]
+        if mine and not mine[0].user_switch:
+            print(f"zuav: error: attacker {args.id!r} in world {args.world} is not user-switchable (its scenario "
+                  "entry has activation.user = false): it would ignore the switch", file=sys.stderr)
+            return EXIT_USAGE
         key = keys.attack_control(args.world, args.id)
         pub = session.declare_publisher(key, encoding=zenoh.Encoding(codec.encoding_of(AttackControl)),
                                         congestion_control=zenoh.CongestionControl.BLOCK)

@@ -278,6 +278,9 @@ BYTES_PER_VEHICLE = 40_000  # the stack's state per vehicle (noise buffers, faul
 BYTES_PER_SAMPLE = 820  # one vehicle's row of every time-series field
 MAX_COORDINATE_M = 100_000.0  # ENU positions (the local tangent plane is good to ~100 km)
 MAX_WIND_M_S = 50.0
+MAX_SEED = 2**63 - 1  # numpy's SeedSequence takes non-negative integers
+MAX_FAULT_VALUE = 1e6  # [D] a fault's offset or noise, in its sensor's unit (Pa, m/s^2, rad/s, gauss, m): far
+                       # beyond any sensor's range, and far below what would overflow the models (1e300 did)
 
 
 def _non_finite(obj, path: str = ""):
@@ -303,6 +306,11 @@ def memory_estimate_bytes(scn: "Scenario") -> int:
     return len(scn.vehicles) * (BYTES_PER_VEHICLE + samples * BYTES_PER_SAMPLE)
 
 
+def check_seed(seed: int, fail) -> None:
+    if not 0 <= seed <= MAX_SEED:
+        fail("seed", f"{seed} must be an integer in 0..2**63-1")
+
+
 def _check(scn: Scenario, where: str) -> None:
     def fail(field: str, msg: str):
         raise ScenarioError(f"{where}: {field}: {msg}")
@@ -312,6 +320,7 @@ def _check(scn: Scenario, where: str) -> None:
         fail(bad, "must be a finite number (not nan or inf)")
     if not _NAME.match(scn.name):
         fail("name", f"{scn.name!r} must use only letters, digits, '_' and '-' (it becomes a bus key)")
+    check_seed(scn.seed, fail)
     if not 0 < scn.duration_s <= MAX_DURATION_S:
         fail("duration_s", f"must be in (0, {MAX_DURATION_S:.0f}] s, got {scn.duration_s}")
     o = scn.origin
@@ -423,8 +432,23 @@ def _check_mavlink(scn: Scenario, fail) -> None:
     for fld, base in (("api_port", mv.api_port), ("gcs_port", mv.gcs_port), ("tcp_port", mv.tcp_port)):
         if not (fld == "tcp_port" and base == 0) and not 1024 <= base <= 65535 - n:
             fail(f"mavlink.{fld}", f"{base}: must be in 1024..{65535 - n} (0 turns tcp_port off)")
-    if not (mv.host.startswith("127.") or mv.host == "localhost" or mv.host == "0.0.0.0" or mv.host.count(".") == 3):
-        fail("mavlink.host", f"{mv.host!r}: an IPv4 address (127.0.0.1 keeps the vehicles on this machine)")
+    import ipaddress
+
+    try:
+        if mv.host != "localhost":
+            ipaddress.IPv4Address(mv.host)
+    except ValueError:
+        fail("mavlink.host", f"{mv.host!r} is not an IPv4 address (127.0.0.1 keeps the vehicles on this machine)")
+    if mv.key_file:
+        from zuav.mavlink.signing import load_key
+
+        base = Path(scn.source).parent if scn.source and not scn.source.startswith("<") else Path(".")
+        try:
+            load_key(base / mv.key_file)
+        except OSError as e:
+            fail("mavlink.key_file", f"{base / mv.key_file}: cannot be read ({e.strerror})")
+        except ValueError as e:
+            fail("mavlink.key_file", str(e))
     if len(mv.ground_pos) != 3 or max(abs(x) for x in mv.ground_pos) > MAX_COORDINATE_M:
         fail("mavlink.ground_pos", f"expected [x, y, z] in metres ENU inside the world, got {mv.ground_pos}")
     if mv.dll_action not in (0, 1, 2, 3):
@@ -506,6 +530,8 @@ def _check_attacks(scn: Scenario, fail) -> None:
             fail(f"{here}.delay_samples", f"must be in 0..64, got {f.delay_samples}")
         if not 1 <= f.every_samples <= 10_000:
             fail(f"{here}.every_samples", f"must be in 1..10000, got {f.every_samples}")
+        if max((abs(x) for x in f.value), default=0.0) > MAX_FAULT_VALUE:
+            fail(f"{here}.value", f"{f.value}: a fault's value must be within +-{MAX_FAULT_VALUE:g} (its sensor's unit)")
         if not f.stop_s > f.start_s:
             fail(f"{here}.stop_s", f"must be after start_s = {f.start_s}")
 
@@ -587,10 +613,17 @@ def _check_attacker(a: Attacker, here: str, names: set[str], ids: set[int], dura
         rh = f"{here}.activation.region"
         if bool(r.polygon) == bool(r.center):
             fail(rh, "give either center and radius_m (a circle) or polygon (corners [[x, y], ...])")
-        if r.center and (len(r.center) != 2 or r.radius_m <= 0):
-            fail(rh, "a circle needs center = [x, y] and radius_m > 0")
+        if r.center and (len(r.center) != 2 or not 0 < r.radius_m <= 10 * MAX_COORDINATE_M):
+            fail(rh, f"a circle needs center = [x, y] and 0 < radius_m <= {10 * MAX_COORDINATE_M:g}")
+        if r.center and max(abs(x) for x in r.center) > MAX_COORDINATE_M:
+            fail(f"{rh}.center", f"{r.center} is outside the world ({MAX_COORDINATE_M:.0f} m)")
         if r.polygon and (len(r.polygon) < 3 or any(len(c) != 2 for c in r.polygon)):
             fail(f"{rh}.polygon", "needs at least 3 corners, each [x, y]")
+        for j, c in enumerate(r.polygon):
+            if max(abs(x) for x in c) > MAX_COORDINATE_M:
+                fail(f"{rh}.polygon[{j}]", f"{c} is outside the world ({MAX_COORDINATE_M:.0f} m)")
+        if max(abs(r.min_alt_m), abs(r.max_alt_m)) > 1e5:
+            fail(rh, "altitudes beyond 100 km")
         if not r.min_alt_m < r.max_alt_m:
             fail(rh, "needs min_alt_m < max_alt_m")
 
@@ -609,8 +642,8 @@ def parse_scenario(text: str, where: str = "<string>") -> Scenario:
         field = m.group(1) if m else "(top level)"
         msg = msg[: m.start()] if m else msg
         raise ScenarioError(f"{where}: {field or '(top level)'}: {msg}") from None
+    scn.source = where  # before the checks: a key_file is found beside the scenario
     _check(scn, where)
-    scn.source = where
     return scn
 
 

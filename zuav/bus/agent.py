@@ -63,6 +63,7 @@ class BusAgent:
         self.rejections = codec.Rejections(self.name, on_first=self._note_rejection)
         self._rejection_events: list[tuple[str, str]] = []  # published at the end of the next step
         self.stopped = threading.Event()
+        self.world_ended = threading.Event()  # its clock finished the lockstep run (the flush phase)
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._seq: dict[str, int] = {}
         self._received: dict[str, int] = {}
@@ -83,6 +84,7 @@ class BusAgent:
         self.state_detail = ""
         self.steps = 0
         self.realtime = False  # the step being computed came from a real-time tick (may catch up)
+        self.user_switch = False  # an attacker that `zuav attack ID on|off` may switch
 
     # -- publishing ----------------------------------------------------------------------------
     def _publisher(self, key: str, encoding: str) -> zenoh.Publisher:
@@ -201,7 +203,8 @@ class BusAgent:
             if self.realtime and state in ("stepping", "lagging") and quiet > CLOCK_SILENT_S:
                 state, detail = "waiting", f"no tick stepped for {quiet:.1f} s ({self.rejections.total} inputs refused)"
             msg = AgentState(agent=self.name, state=state, t=self.sim_time, steps=self.steps,
-                             detail=detail, rejected_messages=self.rejections.total, next_k=self._last_k + 1)
+                             detail=detail, rejected_messages=self.rejections.total, next_k=self._last_k + 1,
+                             user_switch=self.user_switch)
             query.reply(keys.state(self.world, self.kind, self.ident), codec.encode(msg),
                         encoding=zenoh.Encoding(codec.encoding_of(AgentState)))
 
@@ -277,6 +280,8 @@ class BusAgent:
                         self._stepped(error)
                         self._publish_rejection_events(req.t + req.dt)
             self._reply(query, StepReply(agent=self.name, k=req.k, published=dict(self._seq), error=error))
+            if req.phase == "flush" and not error:
+                self.world_ended.set()  # the lockstep run is over: an agent started by hand leaves now
 
     def _invalid_step(self, req: StepRequest) -> str:
         """Why a step request does not fit this world's time grid ("" if it does): its dt must be the

@@ -21,6 +21,11 @@ def _chunk(value: object, what: str) -> str:
     return s
 
 
+def valid_chunk(chunk: str) -> bool:
+    """A chunk of a zuav key: letters, digits, '_' and '-' (never empty)."""
+    return bool(_CHUNK.match(chunk))
+
+
 def is_concrete(key: str) -> bool:
     """A key that names one resource: no ``*``, ``**`` or ``$*`` chunk (a put may be made on a wildcard
     expression, and then reaches every subscriber it intersects with that expression as its key)."""

@@ -352,6 +352,7 @@ class AgentState(Message):
     detail: str = ""
     rejected_messages: int = 0
     next_k: int = 0  # the step it expects next (a restarted clock resumes the world there)
+    user_switch: bool = False  # an attacker the user may switch on and off (attack/<id>/control)
 
 
 class StepReply(Message):

@@ -4,6 +4,8 @@ counted and dropped; it never raises and never leaves parser state behind for th
 
 from __future__ import annotations
 
+import threading
+
 import os
 
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink's mavutil reads it at import; zuav speaks only MAVLink 2
@@ -76,9 +78,13 @@ class StreamFramer:
 
     MAX_BUFFER = 65536  # [D] bytes held for one connection; past that the oldest are skipped
 
-    def __init__(self) -> None:
+    def __init__(self, check=None) -> None:
         self.buf = bytearray()
         self.skipped = 0
+        # check(frame) -> bool: is this a whole, valid frame (CRC)? A start marker inside junk or a truncated
+        # frame makes a candidate that fails; the framer then looks for the next marker one byte on, so the
+        # frame that follows a broken one is not lost with it
+        self.check = check
 
     @staticmethod
     def _length(buf) -> int | None:
@@ -106,6 +112,25 @@ class StreamFramer:
             n = self._length(self.buf)
             if n is None or len(self.buf) < n:
                 break
-            out.append(bytes(self.buf[:n]))
+            frame = bytes(self.buf[:n])
+            if self.check is not None and not self.check(frame):
+                del self.buf[:1]
+                self.skipped += 1
+                continue
+            out.append(frame)
             del self.buf[:n]
         return out
+
+
+_checker: "Wire | None" = None
+_checker_lock = threading.Lock()
+
+
+def frame_is_valid(frame: bytes) -> bool:
+    """One whole MAVLink frame whose CRC checks (common dialect), for StreamFramer."""
+    global _checker
+    with _checker_lock:
+        if _checker is None:
+            _checker = Wire(0, 0)
+        before = _checker.bad_frames
+        return len(_checker.parse(frame)) == 1 and _checker.bad_frames == before

@@ -215,9 +215,14 @@ def _header(kind: int) -> int:
 
 
 # -- encoders -----------------------------------------------------------------------------------------
+BINARY_ID_TYPES = (3, 4)  # UTM-assigned UUID, Specific Session ID: binary UAS IDs (F3411-22a), as hex in JSON
+
+
 def _enc_basic_id(m: dict) -> bytes:
-    b1 = (_int(m, "IDType", 0, ID_TYPES - 1) << 4) | _int(m, "UAType", 0, 15)
-    return bytes([_header(BASIC_ID), b1]) + _text(m, "UASID", 20) + bytes(3)
+    id_type = _int(m, "IDType", 0, ID_TYPES - 1)
+    b1 = (id_type << 4) | _int(m, "UAType", 0, 15)
+    uasid = _data(m, "UASID", 20) if id_type in BINARY_ID_TYPES else _text(m, "UASID", 20)
+    return bytes([_header(BASIC_ID), b1]) + uasid + bytes(3)
 
 
 def _enc_location(m: dict) -> bytes:
@@ -322,6 +327,8 @@ def _dec_text(raw: bytes, field: str) -> str:
 def _dec_basic_id(b: bytes) -> dict:
     id_type, ua_type = b[1] >> 4, b[1] & 0x0F
     _check(id_type < ID_TYPES, "IDType", f"{id_type} is not defined (0..{ID_TYPES - 1})")
+    if id_type in BINARY_ID_TYPES:  # binary: hex, without the zero padding (encode restores it)
+        return {"IDType": id_type, "UAType": ua_type, "UASID": b[2:22].rstrip(b"\0").hex()}
     return {"IDType": id_type, "UAType": ua_type, "UASID": _dec_text(b[2:22], "UASID")}
 
 
@@ -351,6 +358,7 @@ def _dec_auth(b: bytes) -> dict:
     out = {"AuthType": b[1] >> 4, "DataPage": b[1] & 0x0F}
     if out["DataPage"] == 0:
         last, length, ts = struct.unpack("<BBI", b[2:8])
+        _check(last <= 15, "LastPageIndex", f"{last}: an authentication has at most 16 pages (0..15)")
         out.update(LastPageIndex=last, Length=length, Timestamp=ts, AuthData=b[8:25].hex())
     else:
         out["AuthData"] = b[2:25].hex()

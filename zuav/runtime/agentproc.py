@@ -46,6 +46,12 @@ def load(path: str, args: argparse.Namespace):
     if getattr(args, "ideal", False):
         scn.sensors.ideal = True
     if getattr(args, "seed", None) is not None:
+        from zuav.scenario import check_seed
+
+        def fail(field, msg):
+            raise ScenarioError(f"--seed: {msg}")
+
+        check_seed(args.seed, fail)
         scn.seed = args.seed
     return scn
 
@@ -117,13 +123,29 @@ def serve(args: argparse.Namespace, make_agent, on_close=None) -> int:
     except BaseException:
         session.close()
         raise
+    leaving = False
     try:
-        stop.wait()
+        ended = getattr(agent, "world_ended", None)
+        while not stop.wait(0.2):
+            if ended is not None and ended.is_set():  # its world's lockstep run is over
+                # a stop request racing with this exit must not turn a clean one into death by signal
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+                signal.signal(signal.SIGTERM, signal.SIG_IGN)
+                print(f"{agent.name}: the world's run has ended; leaving", flush=True)
+                leaving = True
+                break
     finally:
         agent.close()
         session.close()
         if on_close is not None:
             on_close(agent)
+    if leaving:  # Python's finalisation would restore SIGTERM's default action: leave without it
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except OSError:
+                pass
+        os._exit(EXIT_OK)
     return EXIT_OK
 
 

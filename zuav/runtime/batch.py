@@ -11,7 +11,7 @@ import numpy as np
 
 from zuav.models.autopilot import MODE_NAMES
 from zuav.models.estimator import ERROR_STATE_NAMES, INNOVATION_NAMES
-from zuav.runtime.metrics import format_table, run_summaries
+from zuav.runtime.metrics import format_table, summary_text, run_summaries
 from zuav.runtime.stack import VehicleStack
 from zuav.runtime.twin import NominalTwin
 from zuav.runtime.world import BatchWorld
@@ -176,7 +176,7 @@ def run_batch(scenario: Scenario, out_dir: str | Path | None = None, *, progress
             for row in sorted(rows, key=lambda r: r["t"]):
                 f.write(json.dumps(row) + "\n")
         summary["wall_time_s"] = round(time.perf_counter() - t_wall0, 3)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        (out / "summary.json").write_text(summary_text(summary))
     if not quiet:
         if scenario.mavlink.enabled or any(a.kind == "mavlink" for a in scenario.attackers):
             print("note: MAVLink endpoints, the ground link and MAVLink attackers run in the distributed "

@@ -23,7 +23,7 @@ from zuav.bus.session import free_tcp_port, open_session, wait_for_tcp
 from zuav.recording.repair import readable, repair
 from zuav.runtime.agentproc import (EXIT_ABORTED, EXIT_FAILED, EXIT_INCOMPLETE, EXIT_INTERRUPTED,  # noqa: F401
                                     EXIT_OK, AgentSpec)
-from zuav.runtime.metrics import format_table
+from zuav.runtime.metrics import format_table, summary_text
 from zuav.runtime.supervisor import Supervisor, describe_exit
 from zuav.scenario import Scenario
 
@@ -159,7 +159,9 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
                     reason = read_clock_result().get("reason") or f"clock {describe_exit(done['clock'])}"
                     failure = "; ".join([*crashed, reason])
                 break
-            crashed = [n for n in done if n != "clock"]
+            # an agent that left by itself with 0 did so when the run ended (its flush phase); one that left
+            # early is the clock's to notice (it aborts or drops it)
+            crashed = [n for n, c in done.items() if n != "clock" and c != 0]
             if policy == "drop":  # a vehicle or emitter that dies is the clock's to drop; the run goes on
                 for n in crashed:
                     if n not in lost and n.startswith(("uav/", "emitter/", "attacker/", "jammer/")):
@@ -216,7 +218,7 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
         summary["failure"] = failure
     if interrupted:
         summary["failure"] = "interrupted"
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out_dir / "summary.json").write_text(summary_text(summary))
     if summary["vehicles"]:
         sup.say(format_table(summary["vehicles"]))
     if interrupted:
@@ -228,7 +230,7 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
     bad = [n for n, c in codes.items() if c not in (0, None) and n not in lost]
     if bad:
         summary["failure"] = "; ".join(f"{n} {describe_exit(codes[n])}" for n in bad)
-        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        (out_dir / "summary.json").write_text(summary_text(summary))
         sup.say(f"[zuav] run failed: {summary['failure']}")
         return EXIT_FAILED, summary
     for agent, t in summary.get("dropped", {}).items():

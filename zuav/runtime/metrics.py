@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import math
 
 import numba
@@ -149,3 +151,19 @@ def format_table(vehicles: list[dict]) -> str:
                     f"{v['max_estimation_error_m']:>10.3f} {v['path_length_m']:>8.1f} "
                     f"{v.get('tilt_limited_s', 0.0):>14.1f}")
     return "\n".join(rows)
+
+
+def json_safe(v):
+    """A summary as strict JSON: NaN and infinities (a vehicle whose state blew up) become null, so every
+    JSON reader takes summary.json (Python's json writes NaN literals, which JSON has not)."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: json_safe(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [json_safe(x) for x in v]
+    return v
+
+
+def summary_text(summary: dict) -> str:
+    return json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n"
