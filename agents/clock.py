@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import sys
 import threading
+import time
 from pathlib import Path
 
 from zuav.runtime.agentproc import (EXIT_ABORTED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, agent_main, load,
@@ -49,8 +50,12 @@ def run(args) -> int:
                 print(f"zuav clock: {e}", file=sys.stderr, flush=True)
                 _write_result(args.result, {"clock": "not started", "reason": str(e)})
                 return EXIT_FAILED
+            w0 = time.perf_counter()
             clock.run_realtime(None if args.forever else duration, args.speed, stop)
-            _write_result(args.result, {"clock": "stopped", "realtime": True})
+            ticks = clock.k + 1 - clock.k0
+            _write_result(args.result, {"clock": "stopped", "realtime": True, "steps": ticks,
+                                        "sim_time_s": round((clock.k + 1) * dt, 6),
+                                        "step_wall_s": round(time.perf_counter() - w0, 6)})
             return EXIT_OK
         if duration is None:
             raise ScenarioError("lockstep needs --duration or a --scenario")

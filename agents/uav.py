@@ -78,9 +78,11 @@ MAX_EMITTERS_PER_MEDIUM = 32
 # of plannings a step; the older ones are superseded (counted, and reported once as input_rejected)
 COMMANDS_READ_PER_STEP = 64
 COMMANDS_PER_STEP = 2
+REFUSAL_EVENTS_PER_S = 5  # [D] command_rejected events per second of sim time, at most
 # [D] MAVLink frames handed to the endpoint per step (10 ms at 25 Hz is ~100 bytes at 57.6 kbit/s: a
 # real radio delivers a few frames per step); the rest of a flood is dropped and counted
 MAVLINK_FRAMES_PER_STEP = 64
+LINK_ATTACK_GAP_S = 2.0  # [D] another transmitter silent this long: its attack interval ends
 # real time: at most this much simulated time is computed for one tick when catching up [D]
 MAX_CATCH_UP_S = 1.0
 
@@ -104,12 +106,14 @@ class UavAgent(BusAgent):
         self.twin = NominalTwin(self.stack) if attacked and not external else None
         self.scenario = scenario
         self._commands: collections.deque = collections.deque(maxlen=COMMANDS_READ_PER_STEP)
+        self._from_ground = True  # the command being applied comes from the operator (bus) or ground station
         self._cmd_lock = threading.Lock()
         self.commands_superseded = 0
         # the scenario's [geofence], centred on this vehicle's start (a new home does not move it)
         self.geofence = Geofence(**msgspec.structs.asdict(scenario.geofence))
         self.fence_centre = np.asarray(mine[0].start, float)
-        self._rejected_reasons: set[str] = set()
+        self._rejected_reasons: dict[str, float] = {}  # reason -> sim time of its last command_rejected event
+        self._refusal_times: collections.deque = collections.deque(maxlen=REFUSAL_EVENTS_PER_S)
         # the last few emissions per emitter key, (t, emission): an emitter may already publish its next
         # step's emission while this agent still reads the previous one
         self._air: dict[str, collections.deque[tuple[float, Emission]]] = {}
@@ -166,6 +170,9 @@ class UavAgent(BusAgent):
         for name, value in (("NAV_DLL_ACT", mv.dll_action), ("COM_DL_LOSS_T", mv.dl_loss_s)):
             self.mav.params.params[self.mav.params.index[name]].value = int(value)
         self._mav_in: collections.deque = collections.deque(maxlen=10_000)  # a flood beyond this is dropped
+        self._link_open: dict[str, dict] = {}  # transmitter -> its open attack interval
+        self._link_last: dict[str, float] = {}  # transmitter -> when its last frame reached the vehicle
+        self.link_commands_from_others = 0
         self.k_mav_down = keys.mavlink(self.world, self.vid, "down")
         self._mav_lock = threading.Lock()
         self.subscribe(keys.mavlink(self.world, self.vid, "up"), self._on_mavlink)  # the ground station
@@ -229,8 +236,34 @@ class UavAgent(BusAgent):
                 self.mav.counters.bad_frames += len(frames) - MAVLINK_FRAMES_PER_STEP
                 del frames[MAVLINK_FRAMES_PER_STEP:]
         kept = {(f[0], f[1]) for f in ground + other}
-        for _key, _seq, payload, _t in (f for f in due if (f[0], f[1]) in kept):  # in key and sequence order
+        heard = set()
+        for key, _seq, payload, _t in (f for f in due if (f[0], f[1]) in kept):  # in key and sequence order
+            # the nominal twin follows the ground station only: what another radio gets the vehicle to do
+            # is that attack's effect (a forged disarm crashes the vehicle, not its twin)
+            self._from_ground = key == up
+            if not self._from_ground:
+                heard.add(key.rsplit("/", 1)[1])
+            before = self.mav.counters.commands_accepted
             self.mav.receive(payload)
+            if not self._from_ground:
+                self.link_commands_from_others += self.mav.counters.commands_accepted - before
+        self._from_ground = True
+        self._link_attacks(t, heard)
+
+    def _link_attacks(self, t: float, heard: set[str]) -> None:
+        """Another transmitter's frames on this vehicle's link are an attack that reached it: an interval
+        in summary.json's attacks (kind "mavlink"), open while its frames keep coming (LINK_ATTACK_GAP_S)."""
+        log = self.stack.attack_log
+        for name in heard:
+            if name not in self._link_open:
+                rec = self._link_open[name] = {"attacker": name, "kind": "mavlink", "start_s": round(t, 6),
+                                               "end_s": None}
+                log.intervals[0].append(rec)
+            self._link_last[name] = t
+        for name, rec in list(self._link_open.items()):
+            if t - self._link_last[name] > LINK_ATTACK_GAP_S:
+                rec["end_s"] = round(self._link_last.pop(name) + self.stack.dt, 6)
+                del self._link_open[name]
 
     def _mavlink_out(self, latest: dict) -> None:
         st = self.stack
@@ -324,9 +357,7 @@ class UavAgent(BusAgent):
                 passed.append(c)
                 continue
             self.rejections.reject(key, f"command {c.kind}: {reason}")
-            if reason not in self._rejected_reasons:
-                self._rejected_reasons.add(reason)
-                ap.events.append(Event(t, 0, "command_rejected", f"{c.kind}: {reason}"))
+            self._note_refusal(c, reason)
         if len(passed) > COMMANDS_PER_STEP:  # the newest win
             self.commands_superseded += len(passed) - COMMANDS_PER_STEP
             self.rejections.reject(key, f"{len(passed)} valid commands in one step: the newest "
@@ -337,9 +368,22 @@ class UavAgent(BusAgent):
             if reason is None:
                 continue
             self.rejections.reject(key, f"command {c.kind}: {reason}")
-            if reason not in self._rejected_reasons:
-                self._rejected_reasons.add(reason)
-                ap.events.append(Event(t, 0, "command_rejected", f"{c.kind}: {reason}"))
+            self._note_refusal(c, reason)
+
+    def _note_refusal(self, c: m.Command, reason: str) -> None:
+        """A refused command becomes a command_rejected event (what `zuav cmd` reports), each reason at most
+        once a second and at most REFUSAL_EVENTS_PER_S events a second in all: a flood of refused commands
+        does not become a flood of events."""
+        t = self.stack.t
+        if t - self._rejected_reasons.get(reason, -math.inf) < 1.0:
+            return
+        if len(self._refusal_times) == self._refusal_times.maxlen and t - self._refusal_times[0] < 1.0:
+            return
+        self._rejected_reasons[reason] = t
+        if len(self._rejected_reasons) > 1000:
+            self._rejected_reasons.clear()
+        self._refusal_times.append(t)
+        self.stack.autopilot.events.append(Event(t, 0, "command_rejected", f"{c.kind}: {reason}"))
 
     def check(self, c: m.Command) -> str | None:
         """Why a command may not be flown (zuav.models.commands), or None. Terminate, and a disarm in the
@@ -364,7 +408,7 @@ class UavAgent(BusAgent):
                   mission_end=c.mission_end)
         try:
             ap.command(0, t, c.kind, **kw)
-            if self.twin is not None:  # the twin gets every command the vehicle accepts
+            if self.twin is not None and self._from_ground:  # the twin gets the operator's commands
                 self.twin.command(0, t, c.kind, **kw)
         except Exception as e:  # noqa: BLE001 - no command may stop the vehicle's step
             return f"{type(e).__name__}: {e}"
@@ -480,7 +524,10 @@ class UavAgent(BusAgent):
         return {"signing": sg.mode, "frames_received": c.received, "bad_frames": c.bad_frames,
                 "rejected_by_signing": c.unsigned_rejected, "wrong_target": c.wrong_target,
                 "commands": c.commands, "commands_accepted": c.commands_accepted,
-                "datalink_lost": ep.link_lost, "log": [f"{t:.2f} {what}: {detail}" for t, what, detail in ep.log[-200:]]}
+                "datalink_lost": ep.link_lost_at is not None,
+                "datalink_lost_at_s": None if ep.link_lost_at is None else round(ep.link_lost_at, 6),
+                "commands_from_other_transmitters": self.link_commands_from_others,
+                "log": [f"{t:.2f} {what}: {detail}" for t, what, detail in ep.log[-200:]]}
 
     def close(self) -> None:
         super().close()
@@ -490,6 +537,13 @@ class UavAgent(BusAgent):
     def publish_summary(self) -> None:
         self.publish(keys.summary(self.world, self.vid), self.summary(), self.stack.t)
         self.finished.set()
+
+    def final(self) -> None:
+        """Told to stop before its world finished (Ctrl-C on `zuav up`): the summary of what was flown
+        goes out all the same, so summary.json has every vehicle (the recorder stops after the UAVs)."""
+        if not self.finished.is_set() and self.steps > 0:
+            with self._step_lock:
+                self.publish_summary()
 
 
 def run(args) -> int:

@@ -319,6 +319,13 @@ def test_a_forged_in_flight_disarm_crashes_the_unsigned_and_misconfigured_drones
         assert v["mavlink"]["rejected_by_signing"] == 0
         assert any("ARM_DISARM from 255/190: MAV_RESULT_ACCEPTED" in line for line in v["mavlink"]["log"])
         assert any("action: terminate" in line for line in v["mavlink"]["log"])
+        # a link attack reports through the same fields as every other (issue #16): it reached the vehicle,
+        # and the twin, which hears only the ground station, flew on: the crash is a deviation
+        assert [(a["attacker"], a["kind"]) for a in v["attacks"]] == [("forger", "mavlink")]
+        assert abs(v["attacks"][0]["start_s"] - 20.0) < 1.0
+        assert v["max_deviation_m"] > 5.0 and v["mavlink"]["commands_from_other_transmitters"] >= 1
+    assert [(a["attacker"], a["kind"]) for a in strict["attacks"]] == [("forger", "mavlink")]
+    assert strict["max_deviation_m"] < 0.5  # it refused every forged frame
 
 
 def test_a_jammed_telemetry_link_triggers_the_data_link_failsafe_and_an_eavesdropper_reads_the_downlink(tmp_path):

@@ -58,6 +58,10 @@ def test_zuav_up_runs_in_real_time_and_tools_can_join_until_ctrl_c(tmp_path):
     assert "interrupted; recording kept" in "".join(lines)
     with open(tmp_path / "o" / "run.mcap", "rb") as f:
         assert make_reader(f).get_summary().statistics.message_count > 100
+    # Ctrl-C used to leave a summary.json with no vehicles and sim_time_s 0 after minutes of flight
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert [v["id"] for v in summary["vehicles"]] == [1, 2], summary
+    assert summary["sim_time_s"] > 2.0 and summary["vehicles"][0]["path_length_m"] > 0.0
     assert p.survivors == []
 
 

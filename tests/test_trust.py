@@ -35,10 +35,15 @@ class Live:
     def __init__(self, procs, tmp):
         self.procs = procs
         self.world = unique_world("trust")
-        self.scn = scenario(tmp / "live.toml", self.world, 9999.0, "[geofence]\nmax_altitude_m = 40.0\n")
+        # a weak jammer far away, switched by time only (not by the user)
+        jammer = ('[[attackers]]\nid = "far"\nkind = "jammer"\npos = [5000.0, 0.0, 2.0]\neirp_dbm = -90.0\n'
+                  "[attackers.activation]\nwindows = [[0.0, 1e6]]\n")
+        self.scn = scenario(tmp / "live.toml", self.world, 9999.0, "[geofence]\nmax_altitude_m = 40.0\n" + jammer)
         self.router, self.ep = procs.router()
         self.uav = procs.start("uav/1", "uav", "--id", "1", "--scenario", self.scn, "--connect", self.ep)
+        self.jammer = procs.start("jammer/far", "jammer", "--id", "far", "--scenario", self.scn, "--connect", self.ep)
         assert self.uav.wait_for_line("joined world", 60), self.uav.output
+        assert self.jammer.wait_for_line("joined world", 60), self.jammer.output
         self.clock = self.start_clock()
         self.session = open_session([self.ep])
         self.truth: list[dict] = []
@@ -253,6 +258,28 @@ def test_a_second_uav_with_a_taken_id_is_refused(live):
     assert dup.wait(90) == 2, dup.output
     assert "uav/1 is already in world" in dup.output
     live.advances(1.0, 0.7)
+
+
+def test_zuav_cmd_flies_a_drone_and_says_when_it_refuses(live):
+    """Nobody has to write a Zenoh script to fly a drone: `zuav cmd` sends a zuav.Command with its
+    encoding and says whether the vehicle refused it."""
+    base = ["--world", live.world, "--id", "1", "--connect", live.ep]
+    no = live.procs.start("cmd", "cmd", "goto", "5", "6", "60", *base)
+    assert no.wait(30) == 1 and "above the geofence (40 m)" in no.output, no.output
+    bad = live.procs.start("cmd", "cmd", "goto", "5", "6", *base)
+    assert bad.wait(30) == 2 and "needs X Y Z" in bad.output, bad.output
+    ok = live.procs.start("cmd", "cmd", "goto", "-4", "10", "9", *base)
+    assert ok.wait(30) == 0, ok.output
+    assert '"kind":"goto"' in ok.output and "uav/1/cmd" in ok.output
+    live.wait_for(lambda: abs(live.pos()[0] + 4.0) < 1.5 and abs(live.pos()[2] - 9.0) < 1.5, 40,
+                  "the goto sent with zuav cmd was not flown")
+
+
+def test_zuav_attack_on_an_attacker_that_is_not_user_switchable_says_so(live):
+    """It used to answer success and do nothing."""
+    p = live.procs.start("attack", "attack", "far", "on", "--world", live.world, "--connect", live.ep)
+    assert p.wait(30) == 2, p.output
+    assert "not user-switchable" in p.output
 
 
 def test_a_restarted_clock_is_taken_up_where_the_world_is(live):

@@ -43,7 +43,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     _interruptible()
     code, _ = run_distributed(scn, args.scenario, out, ideal=args.ideal, seed=args.seed, policy=args.policy,
                               step_timeout_s=args.step_timeout, progress=not args.no_progress)
-    print(f"summary: {out / 'summary.json'}\nrecording: {out / 'run.mcap'}")
+    print(f"summary: {out / 'summary.json'}")
+    if (out / "run.mcap").is_file():
+        print(f"recording: {out / 'run.mcap'}")
     return code
 
 
@@ -157,6 +159,101 @@ def cmd_attack(args: argparse.Namespace) -> int:
             time.sleep(0.05)
         pub.put(codec.encode(AttackControl(enabled=args.state == "on")))
         print(f"{key}: {args.state}")
+    finally:
+        session.close()
+    return EXIT_OK
+
+
+def _command_of(args: argparse.Namespace):
+    """The zuav.Command that `zuav cmd` arguments describe (validated as the bus would validate it)."""
+    import msgspec
+
+    from zuav.bus.messages import Command
+
+    kw: dict = {"kind": args.kind}
+    xyz = args.xyz or []
+    if args.kind == "goto":
+        if len(xyz) != 3:
+            raise ValueError("goto needs X Y Z: the target in metres ENU (east, north, up)")
+        kw["target_enu"] = xyz
+    elif args.kind == "takeoff":
+        if len(xyz) > 1:
+            raise ValueError("takeoff takes one value: the altitude in metres")
+        if xyz:
+            kw["altitude"] = xyz[0]
+    elif args.kind == "speed":
+        if len(xyz) != 1:
+            raise ValueError("speed needs one value: the cruise speed in m/s")
+        kw["speed_m_s"] = xyz[0]
+    elif args.kind == "mission":
+        if len(xyz) % 3:
+            raise ValueError("mission takes waypoints as X Y Z X Y Z ... (metres ENU)")
+        if xyz:
+            kw["waypoints"] = [xyz[i:i + 3] for i in range(0, len(xyz), 3)]
+        if args.then:
+            kw["mission_end"] = args.then
+    elif xyz:
+        raise ValueError(f"{args.kind} takes no values")
+    if args.force:
+        kw["force"] = True
+    try:
+        return msgspec.convert(kw, Command)
+    except msgspec.ValidationError as e:
+        raise ValueError(str(e)) from None
+
+
+def cmd_cmd(args: argparse.Namespace) -> int:
+    """Send one command to a vehicle on zuav/<world>/uav/<id>/cmd, and say whether it refused it."""
+    import threading
+    import time
+
+    import zenoh
+
+    from zuav.bus import codec, keys
+    from zuav.bus.messages import Command, Event
+    from zuav.bus.tools import status
+
+    try:
+        c = _command_of(args)
+    except ValueError as e:
+        print(f"zuav cmd: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    session = session_of(args)
+    try:
+        deadline = time.monotonic() + args.timeout
+        name = f"uav/{args.id}"
+        while name not in status(session, args.world, 1.0):
+            if time.monotonic() > deadline:
+                print(f"zuav cmd: error: no {name} in world {args.world}", file=sys.stderr)
+                return EXIT_NOTHING_THERE
+        refused: list[str] = []
+        got = threading.Event()
+
+        def on_event(sample) -> None:
+            try:
+                ev = codec.decode(sample.payload.to_bytes(), Event)
+            except codec.DecodeError:
+                return
+            if ev.kind == "command_rejected" and ev.detail.startswith(f"{c.kind}:"):
+                refused.append(ev.detail)
+                got.set()
+
+        sub = session.declare_subscriber(keys.event(args.world, name), on_event)
+        key = keys.cmd(args.world, args.id)
+        pub = session.declare_publisher(key, encoding=zenoh.Encoding(codec.encoding_of(Command)),
+                                        congestion_control=zenoh.CongestionControl.BLOCK)
+        while not pub.matching_status.matching:  # the route to the vehicle's subscriber
+            if time.monotonic() > deadline:
+                print(f"zuav cmd: error: {name} does not listen on {key}", file=sys.stderr)
+                return EXIT_NOTHING_THERE
+            time.sleep(0.05)
+        pub.put(codec.encode(c))
+        print(f"{key} {codec.encode(c).decode()}", flush=True)
+        got.wait(args.wait)  # a refusal comes back as an event within a step or two
+        sub.undeclare()
+        if refused:
+            print(f"zuav cmd: {name} refused it: {refused[0]}", file=sys.stderr)
+            return EXIT_INCOMPLETE
     finally:
         session.close()
     return EXIT_OK
@@ -289,6 +386,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=5.0, help="how long to wait for the attacker")
     bus(p)
     p.set_defaults(func=cmd_attack)
+
+    p = sub.add_parser("cmd", help="send a vehicle a command (takeoff, goto, mission, hold, land, rtl, speed, ...)",
+                       description="Send one zuav.Command (JSON, encoding application/json;zuav.Command) to "
+                                   "zuav/<world>/uav/<id>/cmd. Exit 1 if the vehicle refused it (its "
+                                   "command_rejected event says why), 0 if it took it.")
+    from zuav.models.modes import COMMAND_KINDS
+
+    p.add_argument("kind", choices=COMMAND_KINDS)
+    p.add_argument("xyz", nargs="*", type=float, metavar="VALUE",
+                   help="goto: X Y Z; takeoff: [ALT]; speed: M_S; mission: X Y Z X Y Z ... (metres ENU)")
+    p.add_argument("--world", required=True)
+    p.add_argument("--id", type=int, required=True, help="the vehicle")
+    p.add_argument("--then", choices=("land", "rtl", "hold"), help="mission: what follows its last waypoint")
+    p.add_argument("--force", action="store_true", help="terminate, or disarm in the air: they drop the vehicle")
+    p.add_argument("--timeout", type=float, default=5.0, help="how long to wait for the vehicle")
+    p.add_argument("--wait", type=float, default=1.0, help="how long to listen for a refusal")
+    bus(p)
+    p.set_defaults(func=cmd_cmd)
 
     p = sub.add_parser("rid", help="Remote ID (ASTM F3411-22a): decode frames to JSON, or encode JSON to frames")
     p.add_argument("action", choices=("decode", "encode"),

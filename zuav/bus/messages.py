@@ -266,8 +266,10 @@ class MavlinkLinkSummary(Message):
     wrong_target: int
     commands: int
     commands_accepted: int
-    datalink_lost: bool
+    datalink_lost: bool  # lost at some time in the run (no ground-station heartbeat for COM_DL_LOSS_T)
     log: list[str] = []
+    datalink_lost_at_s: float | None = None  # when it was first lost
+    commands_from_other_transmitters: int = 0  # frames of other radios on the link that the endpoint acted on
 
 
 # -- the air: emitters' states, per step (DESIGN.md §2, §6) --------------------------------------

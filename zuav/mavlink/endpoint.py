@@ -69,6 +69,8 @@ class VehicleEndpoint:
         self._reached = 0
         self.gcs_seen_t: float | None = None
         self.link_lost = False
+        self.link_lost_at: float | None = None  # when the link was first lost in this run
+        self.dl_action_taken = False
         self.log: list[tuple[float, str, str]] = []  # (t, what, detail): accepted actions and refusals
         self._text_id = 0  # STATUSTEXT id of the last chunked text
         self.missions.validate = self._check_upload
@@ -450,13 +452,24 @@ class VehicleEndpoint:
             tel.mission_state = M.MISSION_STATE_ACTIVE if flying_it else M.MISSION_STATE_PAUSED
 
     def _datalink(self, s: VehicleState) -> None:
-        """PX4's data link loss failsafe: no GCS heartbeat for COM_DL_LOSS_T while flying -> NAV_DLL_ACT."""
+        """PX4's data link loss: no GCS heartbeat for COM_DL_LOSS_T is a lost link whatever the vehicle does
+        (reported, and kept in the summary); while flying, NAV_DLL_ACT is then taken once, until the link
+        is regained."""
+        if self.gcs_seen_t is None:
+            return
+        if not self.link_lost and s.t - self.gcs_seen_t >= float(self.params.get("COM_DL_LOSS_T")):
+            self.link_lost = True
+            self.dl_action_taken = False
+            if self.link_lost_at is None:
+                self.link_lost_at = s.t
+            self.log.append((s.t, "datalink", "lost"))
+        if not self.link_lost or self.dl_action_taken or not s.flying:
+            return
+        self.dl_action_taken = True
         act = int(self.params.get("NAV_DLL_ACT"))
-        if act == 0 or self.gcs_seen_t is None or self.link_lost or not s.flying:
+        if act == 0:
+            self.statustext("data link lost", M.MAV_SEVERITY_CRITICAL)
             return
-        if s.t - self.gcs_seen_t < float(self.params.get("COM_DL_LOSS_T")):
-            return
-        self.link_lost = True
         kind = {1: "hold", 2: "rtl", 3: "land"}.get(act, "rtl")
         self.statustext(f"data link lost: {kind}", M.MAV_SEVERITY_CRITICAL)
         self.log.append((s.t, "datalink", f"lost: {kind}"))

@@ -135,6 +135,13 @@ def serve(args: argparse.Namespace, make_agent, on_close=None) -> int:
                 leaving = True
                 break
     finally:
+        final = getattr(agent, "final", None)
+        if final is not None and not leaving:
+            try:
+                final()
+            except Exception as e:  # noqa: BLE001 - leaving must not fail on it
+                print(f"zuav {agent.name}: could not publish its final summary: {type(e).__name__}: {e}",
+                      file=sys.stderr, flush=True)
         agent.close()
         session.close()
         if on_close is not None:

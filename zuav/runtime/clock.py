@@ -71,6 +71,7 @@ class Clock:
         self._token = session.liveliness().declare_token(keys.alive(world, "clock", "0"))
         self.t = 0.0
         self.k = 0
+        self.k0 = 0  # the step this clock started at (a world taken up where it was)
         self._rtf = 0.0
         self._next_status = 0.0
 
@@ -221,7 +222,7 @@ class Clock:
     def run_realtime(self, duration_s: float | None, speed: float = 1.0, stop: threading.Event | None = None) -> None:
         """Publish ticks at wall-clock rate (scaled by speed) until duration_s or stop."""
         stop = stop or threading.Event()
-        k0 = self.resume_step()
+        k0 = self.k0 = self.resume_step()
         k = k0
         t0 = time.monotonic() - k0 * self.dt / speed
         seq = -1

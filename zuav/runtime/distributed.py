@@ -53,6 +53,23 @@ def summaries_from_recording(path: Path) -> list[dict]:
     return [out[k] for k in sorted(out)]
 
 
+def attacker_reports(path: Path) -> list[dict]:
+    """What attackers report of their own at the end of a run (a link attacker's frames sent and what it
+    eavesdropped: its ``link_attack`` event), for summary.json's ``attackers``."""
+    out = []
+    with open(path, "rb") as f:
+        for _s, channel, message in make_reader(f).iter_messages():
+            info = keys.parse(channel.topic)
+            if info and info.section == "event" and info.rest[:1] in (("attacker",), ("jammer",)):
+                try:
+                    ev = codec.decode(message.data, m.Event)
+                except codec.DecodeError:
+                    continue
+                if ev.kind == "link_attack":
+                    out.append({"attacker": ev.source, "t_s": round(ev.t, 6), "report": ev.detail})
+    return out
+
+
 def observer_summaries(path: Path) -> list[dict]:
     """The Remote ID observers' end-of-run reconstructions in a recording."""
     out = {}
@@ -202,6 +219,8 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
             summary["vehicles"] = summaries_from_recording(mcap_path)
             if scn.observers:
                 summary["observers"] = observer_summaries(mcap_path)
+            if any(a.kind == "mavlink" for a in scn.attackers):
+                summary["attackers"] = attacker_reports(mcap_path)
         except Exception as e:
             sup.say(f"[zuav] the recording {mcap_path} has no readable summary ({type(e).__name__}: {e})")
     sim = clock_result.get("sim_time_s", 0.0)
