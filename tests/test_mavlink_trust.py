@@ -169,3 +169,22 @@ def test_a_stream_framer_cuts_whole_frames_however_the_bytes_arrive(split):
     else:
         got = f.feed(stream)
     assert got == frames and f.skipped == 5 and not f.buf
+
+
+@pytest.mark.parametrize("policy, accepted", [("off", True), ("strict", False)])
+def test_mavlink_1_frames_are_read_as_px4_reads_them_and_strict_signing_refuses_them(policy, accepted):
+    """Docs and code agree: zuav sends MAVLink 2 and reads MAVLink 1 too, as PX4 does; a strict link
+    refuses it (MAVLink 1 cannot be signed)."""
+    from pymavlink.dialects.v10 import common as M1
+
+    from zuav.mavlink.signing import Signing
+
+    sim = Sim(signing=Signing(policy, b"k" * 32))
+    sim.ready()
+    v1 = M1.MAVLink(None, srcSystem=255, srcComponent=190)
+    frame = M1.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 242, 0, 0, 0, 0, 0, 0).pack(v1)
+    assert frame[0] == 0xFE
+    out = sim.tick(frame) + sim.tick()
+    acks = [x for x in out if x.get_type() == "COMMAND_ACK" and x.command == M.MAV_CMD_REQUEST_MESSAGE]
+    assert bool(acks) == accepted
+    assert (sim.ep.counters.unsigned_rejected > 0) == (not accepted)

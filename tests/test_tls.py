@@ -96,14 +96,17 @@ def test_an_observer_sees_the_world_but_its_commands_are_dropped(procs, mtls, tm
 
 
 def test_a_second_clock_on_a_running_world_is_refused(procs, tmp_path):
-    from procs import small_scenario
+    from procs import small_scenario, wait_for_sim_time
 
     world = unique_world("twoclocks")
-    scn = small_scenario(tmp_path / "s.toml", world, vehicles=1, duration=4.0)
+    scn = small_scenario(tmp_path / "s.toml", world, vehicles=1, duration=60.0)
     _, ep = procs.router()
     uav = procs.start("uav/1", "uav", "--id", "1", "--scenario", scn, "--connect", ep)
     assert uav.wait_for_line("joined world", 30)
-    assert procs.start("clock", "clock", "--scenario", scn, "--connect", ep).wait(60) == 0
+    first = procs.start("clock", "clock", "--scenario", scn, "--connect", ep)
+    wait_for_sim_time(ep, world, 2.0)
     again = procs.start("clock2", "clock", "--scenario", scn, "--connect", ep)
-    assert again.wait(60) == 4
-    assert "uav/1 failed: out of step: asked for step 0 but the last step here was 99" in again.output
+    assert again.wait(60) == 4, again.output
+    assert "uav/1 failed: refused step" in again.output and "follows clock" in again.output, again.output
+    assert first.wait(120) == 0, first.output  # the world's own clock goes on to the end
+    assert uav.wait(30) == 0  # and its agent, started by hand, leaves with the world

@@ -75,6 +75,7 @@ class BusAgent:
         self._clock: str | None = None  # the clock this agent follows (its session id), from its first step
         self._clock_heard = 0.0  # monotonic time of that clock's last request stepped here
         self._ahead: tuple[str, int] | None = None  # the last tick refused for jumping too far ahead
+        self._mode: str | None = None  # "lockstep" or "realtime": how the clock it follows steps it
         self._notices: list[tuple[str, str]] = []  # (kind, detail) events about the clock, published in a step
         self._decls: list = []
         self._token = None
@@ -246,7 +247,7 @@ class BusAgent:
                 self._reply(query, StepReply(agent=self.name, k=-1, error=f"malformed step request: {e}"))
                 return
             with self._step_lock:  # a request that is not this agent's clock's next step is refused first
-                bad = self._invalid_step(req) or self._foreign_clock(req)
+                bad = self._invalid_step(req) or self._foreign_clock(req) or self._other_mode(tick=False)
             if bad:
                 self.rejections.reject(key, bad)
                 self._reply(query, StepReply(agent=self.name, k=req.k, error=bad))
@@ -321,6 +322,17 @@ class BusAgent:
                 f"{nxt} (t = {nxt * (self.step_dt or 0.0):.3f} s); a restarted `zuav clock` takes the world up "
                 "there by itself")
 
+    def _other_mode(self, tick: bool) -> str:
+        """A world steps in lockstep (queries) or in real time (ticks), not both: while the clock this agent
+        follows is heard, a request of the other kind is refused (a forged tick in a lockstep world would
+        step it without its inputs)."""
+        if self._mode is None or self._mode == ("realtime" if tick else "lockstep"):
+            return ""
+        if time.monotonic() - self._clock_heard >= CLOCK_SILENT_S:
+            return ""
+        return (f"refused a {'tick' if tick else 'step query'}: this world steps "
+                f"{'in lockstep' if self._mode == 'lockstep' else 'in real time'}")
+
     def _follow(self, req: StepRequest) -> None:
         """This request is being stepped: its clock is the one this agent follows (a new one says so)."""
         if self._clock is not None and req.clock != self._clock:
@@ -330,6 +342,7 @@ class BusAgent:
             print(f"zuav {self.name}: {detail}", file=sys.stderr, flush=True)
         self._clock = req.clock
         self._clock_heard = time.monotonic()
+        self._mode = "realtime" if self.realtime else "lockstep"
 
     def _on_tick(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -342,7 +355,7 @@ class BusAgent:
             self.rejections.reject(key, str(e))
             return
         with self._step_lock:
-            bad = self._invalid_step(req) or self._foreign_clock(req, tick=True)
+            bad = self._invalid_step(req) or self._foreign_clock(req, tick=True) or self._other_mode(tick=True)
             if not bad and (self._clock is None or req.clock == self._clock):
                 bad = self._tick_out_of_sequence(req)
             if bad:

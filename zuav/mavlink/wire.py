@@ -8,7 +8,8 @@ import threading
 
 import os
 
-os.environ.setdefault("MAVLINK20", "1")  # pymavlink's mavutil reads it at import; zuav speaks only MAVLink 2
+os.environ.setdefault("MAVLINK20", "1")  # pymavlink's mavutil reads it at import; zuav sends MAVLink 2 and,
+# as PX4 does, also reads MAVLink 1 from a ground station that speaks it (strict signing refuses it: v1 has no signature)
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 

@@ -125,7 +125,9 @@ def serve(args: argparse.Namespace, make_agent, on_close=None) -> int:
         raise
     leaving = False
     try:
-        ended = getattr(agent, "world_ended", None)
+        # an agent started by hand leaves when its lockstep world ends; one an orchestrator started is
+        # stopped by it, in its order (clock, vehicles, recorder, router)
+        ended = None if os.environ.get(ORCHESTRATOR_ENV) else getattr(agent, "world_ended", None)
         while not stop.wait(0.2):
             if ended is not None and ended.is_set():  # its world's lockstep run is over
                 # a stop request racing with this exit must not turn a clean one into death by signal

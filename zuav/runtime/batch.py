@@ -122,6 +122,11 @@ def run_batch(scenario: Scenario, out_dir: str | Path | None = None, *, progress
         raise ScenarioError(f"{scenario.source or scenario.name}: vehicles[{i}].autopilot: "
                             f"{scenario.vehicles[i].autopilot!r} needs its SITL process and runs in the "
                             "distributed runtime only (zuav run without --batch, or zuav up)")
+    if not quiet:
+        from zuav.runtime.warmup import cache_is_cold, warm_up
+
+        if cache_is_cold():  # say what the first run spends its time on
+            warm_up(announce=lambda text: print(text, file=sys.stderr, flush=True))
     t_wall0 = time.perf_counter()
     st = VehicleStack(scenario)
     steps = int(round(scenario.duration_s * scenario.timing.physics_hz))

@@ -39,7 +39,7 @@ def warm_up_compiled_kernels(scn: Scenario | None = None) -> None:
     """Compile every kernel once here, before several processes would need them at once."""
     from zuav.runtime.warmup import warm_up
 
-    warm_up()
+    warm_up(announce=lambda text: print(text, flush=True))
 
 
 def summaries_from_recording(path: Path) -> list[dict]:
@@ -176,9 +176,7 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
                     reason = read_clock_result().get("reason") or f"clock {describe_exit(done['clock'])}"
                     failure = "; ".join([*crashed, reason])
                 break
-            # an agent that left by itself with 0 did so when the run ended (its flush phase); one that left
-            # early is the clock's to notice (it aborts or drops it)
-            crashed = [n for n, c in done.items() if n != "clock" and c != 0]
+            crashed = [n for n in done if n != "clock"]
             if policy == "drop":  # a vehicle or emitter that dies is the clock's to drop; the run goes on
                 for n in crashed:
                     if n not in lost and n.startswith(("uav/", "emitter/", "attacker/", "jammer/")):

@@ -8,10 +8,42 @@ mission leg, stop and landing touches every kernel; with a warm cache this costs
 
 from __future__ import annotations
 
+import sys
+import time
+from pathlib import Path
+
 from zuav.scenario import Scenario, Vehicle
 
+# [measured] the first run after an install compiles every kernel: ~40 s on the 2-core machine CI uses
+# (.ci/installed-check prints it); later runs load them from numba's cache in well under a second
+FIRST_COMPILE_S = 40
 
-def warm_up() -> None:
+
+def cache_is_cold() -> bool:
+    """No kernel has been compiled for this install yet (numba caches them beside the sources, or in
+    NUMBA_CACHE_DIR when that folder is read-only)."""
+    import os
+
+    models = Path(__file__).resolve().parent.parent / "models"
+    where = [models / "__pycache__"]
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        where.append(Path(os.environ["NUMBA_CACHE_DIR"]))
+    return not any(any(d.rglob("*.nbi")) for d in where if d.is_dir())
+
+
+def warm_up(announce=None) -> None:
+    """Compile or load every kernel. With announce (a print-like callable), a cold cache is said out loud
+    first, with what it costs, and how long it took after."""
+    cold = announce is not None and cache_is_cold()
+    if cold:
+        announce(f"zuav: compiling the numerical kernels (once per install, about {FIRST_COMPILE_S} s on two cores)")
+    t0 = time.perf_counter()
+    _fly()
+    if cold:
+        announce(f"zuav: kernels compiled in {time.perf_counter() - t0:.0f} s; later runs load them from the cache")
+
+
+def _fly() -> None:
     from zuav.runtime.stack import VehicleStack
 
     scn = Scenario(name="warmup", duration_s=30.0, vehicles=[
