@@ -94,6 +94,21 @@ class Sim:
                 return x
         return self.until(lambda x: x.get_type() == "COMMAND_ACK" and x.command == cmd, seconds, f"ACK of {cmd}")
 
+    def upload(self, items, mission_type=0):
+        """The ground station's side of a mission upload, answering each MISSION_REQUEST_INT; returns the
+        MISSION_ACK (None if none came)."""
+        out = self.tick(M.MAVLink_mission_count_message(1, 1, len(items), mission_type))
+        for _ in range(len(items) + 2):
+            for x in out:
+                if x.get_type() == "MISSION_ACK":
+                    return x
+                if x.get_type() == "MISSION_REQUEST_INT":
+                    out = self.tick(items[x.seq])
+                    break
+            else:
+                out = self.tick()
+        return next((x for x in out if x.get_type() == "MISSION_ACK"), None)
+
     def heartbeat(self):
         return self.until(lambda x: x.get_type() == "HEARTBEAT", 2.0, "heartbeat")
 

@@ -157,18 +157,8 @@ def test_parameters_are_byte_wise_echoed_and_change_the_vehicle():
 
 
 def _upload(sim, items, mission_type=0):
-    """The ground station's side of an upload, answering each MISSION_REQUEST_INT; returns the ACK."""
-    out = sim.tick(M.MAVLink_mission_count_message(1, 1, len(items), mission_type))
-    for _ in range(len(items) + 1):
-        for x in out:
-            if x.get_type() == "MISSION_ACK":
-                return x
-            if x.get_type() == "MISSION_REQUEST_INT":
-                out = sim.tick(items[x.seq])
-                break
-        else:
-            out = sim.tick()
-    return next(x for x in out if x.get_type() == "MISSION_ACK")
+    """The ground station's side of an upload (tests/mavsim.py); returns the ACK."""
+    return sim.upload(items, mission_type)
 
 
 def _waypoint(sim, seq, north, east, rel_alt, cmd=M.MAV_CMD_NAV_WAYPOINT, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):

@@ -17,17 +17,7 @@ NAN = float("nan")
 
 
 def _upload(sim, items, mission_type=0):
-    out = sim.tick(M.MAVLink_mission_count_message(1, 1, len(items), mission_type))
-    for _ in range(len(items) + 2):
-        for x in out:
-            if x.get_type() == "MISSION_ACK":
-                return x
-            if x.get_type() == "MISSION_REQUEST_INT":
-                out = sim.tick(items[x.seq])
-                break
-        else:
-            out = sim.tick()
-    return next((x for x in out if x.get_type() == "MISSION_ACK"), None)
+    return sim.upload(items, mission_type)
 
 
 def _item(sim, seq, north, east, rel_alt, cmd=M.MAV_CMD_NAV_WAYPOINT):

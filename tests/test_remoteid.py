@@ -139,10 +139,19 @@ def test_system_round_trip_within_one_lsb(lat, lon, radius, ceiling, ts, count):
 
 
 @given(text=st.text(st.characters(min_codepoint=0x20, max_codepoint=0x7E), max_size=20),
-       id_type=st.integers(0, 4), ua_type=st.integers(0, 15))
+       id_type=st.integers(0, 2), ua_type=st.integers(0, 15))
 def test_basic_id_round_trip(text, id_type, ua_type):
     d = decode(encode(dict(BASIC, UASID=text, IDType=id_type, UAType=ua_type)))
     assert (d["UASID"], d["IDType"], d["UAType"]) == (text, id_type, ua_type)
+
+
+@given(raw=st.binary(max_size=20), id_type=st.integers(3, 4), ua_type=st.integers(0, 15))
+def test_binary_basic_ids_round_trip_as_hex(raw, id_type, ua_type):
+    """IDType 3 (UTM UUID) and 4 (Specific Session ID) are binary: hex in JSON, zero padding dropped."""
+    frame = encode(dict(BASIC, UASID=raw.hex(), IDType=id_type, UAType=ua_type))
+    d = decode(frame)
+    assert (d["UASID"], d["IDType"], d["UAType"]) == (raw.rstrip(b"\0").hex(), id_type, ua_type)
+    assert encode(d) == frame
 
 
 # -- validation names the field ---------------------------------------------------------------------

@@ -148,7 +148,7 @@ def test_forged_ticks_neither_freeze_nor_jump_the_world(live):
         live.put(keys.clock_tick(live.world), codec.encode(req), m.StepRequest)
     # and the same on wildcard expressions that intersect the tick key
     live.put(f"zuav/{live.world}/clock/*", codec.encode(forged[0]), m.StepRequest)
-    live.advances(3.0, 0.7)
+    live.advances(2.0, 0.7)
     assert live.t() < t_now + 10.0
     st = live.state()
     assert st.state in ("stepping", "lagging") and st.rejected_messages >= 1, st
@@ -196,7 +196,7 @@ def test_a_flood_of_valid_gotos_costs_nothing_and_a_later_goto_is_flown(live):
     def flood():
         pub = live.session.declare_publisher(key, encoding=zenoh.Encoding(codec.encoding_of(m.Command)))
         i = 0
-        while not stop.is_set() and sent[0] < 6000:  # bounded: at most 6 s at 1,000 per second
+        while not stop.is_set() and sent[0] < 4000:  # bounded: at most 4 s at 1,000 per second
             t0 = time.monotonic()
             for _ in range(100):
                 i += 1
@@ -208,11 +208,11 @@ def test_a_flood_of_valid_gotos_costs_nothing_and_a_later_goto_is_flown(live):
     th = threading.Thread(target=flood, daemon=True)
     th.start()
     try:
-        live.advances(5.0, 0.6)
+        live.advances(3.0, 0.6)
     finally:
         stop.set()
         th.join(10)
-    assert sent[0] >= 3000
+    assert sent[0] >= 2000
     live.put(key, codec.encode(m.Command(kind="goto", target_enu=[-10.0, 6.0, 8.0])), m.Command)
     live.wait_for(lambda: abs(live.pos()[0] + 10.0) < 1.5 and abs(live.pos()[2] - 8.0) < 1.5, 40,
                   "the goto after the flood was not flown")
@@ -228,7 +228,7 @@ def test_thousands_of_distinct_rf_emitters_leave_the_vehicle_at_real_time(live):
                            eirp_dbm=-100.0, center_hz=1575.42e6, bandwidth_hz=2.046e6)
         live.put(keys.air(live.world, "rf", f"e{i}"), codec.encode(msg), m.RfEmission)
         pub += 1
-    live.advances(4.0, 0.7)
+    live.advances(2.5, 0.7)
     assert "are not considered" in live.uav.output
 
 

@@ -86,12 +86,9 @@ def test_an_abort_names_every_lost_agent_and_a_hand_started_agent_leaves_when_it
     uavs = [procs.start(f"uav/{i}", "uav", "--id", str(i), "--scenario", scn, "--connect", ep) for i in (1, 2, 3)]
     for u in uavs:
         assert u.wait_for_line("joined world", 60), u.output
-    clock = procs.start("clock", "clock", "--scenario", scn, "--step-timeout", "3", "--connect", ep)
-    from procs import wait_for_sim_time
-
-    wait_for_sim_time(ep, world, 1.0)
-    for u in uavs[:2]:  # two stop answering at once (stopped, not gone): both time out in the same step
+    for u in uavs[:2]:  # two stop answering before the first step (stopped, not gone): both time out in it
         os.kill(u.p.pid, signal.SIGSTOP)
+    clock = procs.start("clock", "clock", "--scenario", scn, "--step-timeout", "3", "--connect", ep)
     try:
         assert clock.wait(60) == 4, clock.output
         assert "uav/1" in clock.output and "uav/2" in clock.output, clock.output

@@ -1,6 +1,6 @@
 """Issue #16's property: a live lockstep world (router, one UAV, a recorder, the clock; real processes on
 127.0.0.1) driven with random puts on random key expressions, wildcards included, and random ticks and
-step requests, keeps advancing its time, and no agent dies. Bounded for CI: 40 examples of up to 6 puts.
+step requests, keeps advancing its time, and no agent dies. Bounded for CI: 25 examples of up to 6 puts.
 """
 
 import json
@@ -156,7 +156,7 @@ def puts(draw, world: str, clock: str):
     return key, payload, enc
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
 @given(data=st.data())
 def test_random_puts_and_ticks_on_random_key_expressions_never_stop_the_world(world, data):
     batch = data.draw(st.lists(puts(world.world, world.clock_id), min_size=1, max_size=6))

@@ -104,19 +104,13 @@ class Clock:
         """The step at which this world is: 0 for a new world, else the step its agents expect next (a
         clock started on a world whose clock stopped takes it up there; the agents follow it once the
         old clock has been silent for a moment, zuav.bus.agent.CLOCK_SILENT_S)."""
-        nxt = []
+        from zuav.bus.tools import agent_states
+
         try:
-            for r in self.session.get(keys.state_all(self.world), timeout=timeout_s):
-                if r.ok is None:
-                    continue
-                try:
-                    st = codec.decode(r.ok.payload.to_bytes(), m.AgentState)
-                except codec.DecodeError:
-                    continue
-                if st.steps > 0 and st.next_k > 0 and st.agent != "clock/0":
-                    nxt.append(st.next_k)
+            states = agent_states(self.session, self.world, timeout_s)
         except zenoh.ZError:
             return 0
+        nxt = [st.next_k for name, st in states.items() if st.steps > 0 and st.next_k > 0 and name != "clock/0"]
         if not nxt:
             return 0
         k = max(nxt)
