@@ -295,6 +295,37 @@ def cmd_rid(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_campaign(args: argparse.Namespace) -> int:
+    """zuav campaign CAMPAIGN.toml [--out DIR] | zuav campaign report DIR."""
+    if args.what == "report":
+        if not args.dir:
+            print("zuav campaign report: which directory? (zuav campaign report DIR)", file=sys.stderr)
+            return EXIT_USAGE
+        from zuav.campaign_report import report
+
+        try:
+            for path in report(args.dir):
+                print(f"wrote {path}")
+        except FileNotFoundError as e:
+            print(f"zuav campaign report: {e}", file=sys.stderr)
+            return EXIT_USAGE
+        return EXIT_OK
+    from zuav.campaign import CampaignError, run_campaign
+
+    _interruptible()
+    try:
+        res = run_campaign(args.what, args.out, scheduler=args.scheduler, workers=args.workers)
+    except CampaignError as e:
+        print(f"zuav campaign: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("zuav campaign: interrupted; finished variants are kept, a re-run goes on from there", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print(f"{res['variants']} variants ({res['ran']} run now, {res['failed']} failed); {res['rows']} rows in "
+          f"{res['results']}")
+    return EXIT_INCOMPLETE if res["failed"] else EXIT_OK
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from zuav.report import report
 
@@ -411,6 +442,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "encode: JSON objects on stdin, one per line, to hex")
     p.add_argument("hex", nargs="*", metavar="HEX")
     p.set_defaults(func=cmd_rid)
+
+    p = sub.add_parser("campaign", help="run a campaign of batch variants on Dask (or: campaign report DIR)",
+                       description="zuav campaign CAMPAIGN.toml [--out DIR]: every variant of a base scenario, "
+                                   "one Parquet row per vehicle per variant (re-running skips what is done). "
+                                   "zuav campaign report DIR: false alarms per flight-hour, detection, ROC.")
+    p.add_argument("what", metavar="CAMPAIGN.toml | report")
+    p.add_argument("dir", nargs="?", metavar="DIR", help="with report: the campaign's output directory")
+    p.add_argument("--out", metavar="DIR", help="output directory (default campaigns/<name>)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="a Dask scheduler (default: a local cluster)")
+    p.add_argument("--workers", type=int, metavar="N", help="local cluster: worker processes (default: the cores)")
+    p.set_defaults(func=cmd_campaign)
 
     p = sub.add_parser("report", help="plots (PNG) and the attack metrics table of a finished run's directory")
     p.add_argument("dir", metavar="DIR", help="what zuav run --out wrote (batch or distributed)")

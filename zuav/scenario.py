@@ -243,6 +243,41 @@ def turbulence_w20(scn: "Scenario") -> float:
     return TURBULENCE_W20_M_S[t] if isinstance(t, str) else float(t)
 
 
+class DetectorsSpec(msgspec.Struct, forbid_unknown_fields=True):
+    """``[detectors]``: each detector's threshold, window and persistence (zuav.models.detectors). A
+    field left out takes the named profile's value; ``profile = "default"`` is the values in
+    DetectorParams (set by assumption, not yet calibrated on nominal flights: docs/architecture.md)."""
+
+    profile: str = "default"
+    nis_window: int | None = None  # GNSS epochs summed
+    nis_alpha: float | None = None  # false-alarm probability per window
+    cusum_kappa: float | None = None
+    cusum_h: float | None = None
+    cn0_drop_db: float | None = None
+    cn0_rise_db: float | None = None
+    gnss_imu_z: float | None = None
+    gnss_flow_tau_s: float | None = None
+    gnss_flow_bound_m_s: float | None = None
+    time_jump_s: float | None = None
+    time_drift_s: float | None = None
+
+
+DETECTOR_PROFILES = ("default",)
+# [D] what a threshold may be: outside these, a detector never or always fires
+DETECTOR_BOUNDS = {"nis_window": (1, 1000), "nis_alpha": (1e-15, 0.5), "cusum_kappa": (0.0, 10.0),
+                   "cusum_h": (1e-3, 1e6), "cn0_drop_db": (0.1, 60.0), "cn0_rise_db": (0.1, 60.0),
+                   "gnss_imu_z": (0.1, 100.0), "gnss_flow_tau_s": (0.01, 100.0), "gnss_flow_bound_m_s": (1e-3, 100.0),
+                   "time_jump_s": (1e-9, 1e3), "time_drift_s": (1e-9, 1e6)}
+
+
+def detector_params(spec: DetectorsSpec):
+    """The DetectorParams a scenario's [detectors] asks for."""
+    from zuav.models.detectors import DetectorParams
+
+    kw = {k: getattr(spec, k) for k in DETECTOR_BOUNDS if getattr(spec, k) is not None}
+    return DetectorParams(**kw)
+
+
 class Scenario(msgspec.Struct, forbid_unknown_fields=True):
     name: str
     duration_s: float
@@ -265,6 +300,7 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True):
     obstacles: list[Obstacle] = []
     faults: list[Fault] = []
     mavlink: Mavlink = msgspec.field(default_factory=Mavlink)
+    detectors: DetectorsSpec = msgspec.field(default_factory=DetectorsSpec)
     source: str = ""  # where it was loaded from (not a TOML field users set)
 
 
@@ -406,6 +442,13 @@ def _check(scn: Scenario, where: str) -> None:
             fail(f"obstacles[{i}]", "radius_m and height_m must be in (0, 10000] m")
     _check_mavlink(scn, fail)
     _check_attacks(scn, fail)
+    d = scn.detectors
+    if d.profile not in DETECTOR_PROFILES:
+        fail("detectors.profile", f"{d.profile!r}; expected one of {', '.join(DETECTOR_PROFILES)}")
+    for k, (lo, hi) in DETECTOR_BOUNDS.items():
+        v = getattr(d, k)
+        if v is not None and not lo <= v <= hi:
+            fail(f"detectors.{k}", f"{v} must be in [{lo:g}, {hi:g}]")
 
 
 def enable_mavlink(scn: Scenario) -> None:
@@ -633,6 +676,12 @@ def parse_scenario(text: str, where: str = "<string>") -> Scenario:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{where}: not valid TOML: {e}") from None
+    return scenario_from_dict(raw, where)
+
+
+def scenario_from_dict(raw: dict, where: str = "<dict>") -> Scenario:
+    """A scenario from its TOML document as a dict (a campaign's variant), checked as a file is."""
+    raw = dict(raw)
     raw.pop("source", None)
     try:
         scn = msgspec.convert(raw, Scenario)

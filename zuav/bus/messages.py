@@ -253,6 +253,15 @@ class UavSummary(Message):
     crashed: bool = False
     failsafe: list[FailsafeAction] = []
     mavlink: "MavlinkLinkSummary | None" = None
+    # per detector statistic (zuav.models.detectors.STATISTICS): its largest value, before the first attack
+    # too, and after the attack began the envelope of its running maximum [[t_s, value], ...]
+    detector_stats: dict[str, "DetectorStatistic"] = {}
+
+
+class DetectorStatistic(Message):
+    max: float
+    max_before_attack: float | None = None
+    envelope: list[Vec2] = []
 
 
 class MavlinkLinkSummary(Message):

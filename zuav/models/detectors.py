@@ -53,6 +53,50 @@ class DetectorParams:
     time_drift_s: float = 0.1  # [D] ... and since the first fix
 
 
+# The statistics recorded for ROCs: each detector's test statistic, the larger the more suspicious, so a
+# threshold sweep over them gives the detector at every setting (nis_window: the windowed NIS; cusum: the
+# largest CUSUM; gnss_imu: the mean velocity innovation in standard errors; cn0_drop / cn0_rise: the mean
+# C/N0 below / above open sky, dB; gnss_flow: the flow-GNSS velocity difference, m/s)
+STATISTICS = ("nis_window", "cusum", "gnss_imu", "cn0_drop", "cn0_rise", "gnss_flow")
+ENVELOPE_STEP = 0.01  # [D] a running maximum is recorded when it grows by 1 % (a crossing of a threshold
+                      # between two recorded values is dated to the later one)
+
+
+class Statistics:
+    """Per vehicle and statistic: its largest value before the vehicle's first attack and over the run,
+    and after the attack began, the envelope of its running maximum as [[t, value], ...] (when it first
+    crossed any threshold)."""
+
+    def __init__(self, n: int) -> None:
+        self.max = {s: np.full(n, -np.inf) for s in STATISTICS}
+        self.max_before = {s: np.full(n, -np.inf) for s in STATISTICS}
+        self._env_max = {s: np.full(n, -np.inf) for s in STATISTICS}
+        self.envelope = {s: [[] for _ in range(n)] for s in STATISTICS}
+
+    def update(self, name: str, t: float, value: np.ndarray, live: np.ndarray, attack_start: np.ndarray) -> None:
+        v = np.where(live, value, -np.inf)
+        np.maximum(self.max[name], v, out=self.max[name])
+        before = t < attack_start
+        np.maximum(self.max_before[name], np.where(before, v, -np.inf), out=self.max_before[name])
+        top = self._env_max[name]
+        known = np.isfinite(top)
+        grew = ~before & live & np.isfinite(v) & (~known | (v > top + ENVELOPE_STEP * np.abs(np.where(known, top, 0.0))))
+        for i in np.flatnonzero(grew):
+            self.envelope[name][i].append([round(t, 6), float(v[i])])
+            top[i] = v[i]
+
+    def summary(self, i: int) -> dict:
+        out = {}
+        for s in STATISTICS:
+            m = float(self.max[s][i])
+            if not np.isfinite(m):
+                continue
+            b = float(self.max_before[s][i])
+            out[s] = {"max": m, "max_before_attack": b if np.isfinite(b) else None,
+                      "envelope": list(self.envelope[s][i])}
+        return out
+
+
 class Detectors:
     def __init__(self, n: int, params: DetectorParams = DetectorParams(), nominal_cn0_dbhz: float = 0.0) -> None:
         self.params = params
@@ -79,6 +123,7 @@ class Detectors:
         self._clock = np.full(n, np.nan)  # GNSS time minus local time: at the last fix and the first
         self._clock0 = np.full(n, np.nan)
         self.new_alarms: list[tuple[int, str, str]] = []  # (vehicle index, detector, detail) since last read
+        self.stats = Statistics(n)
 
     def alarm(self, mask: np.ndarray, name: str, t: float, detail) -> None:
         """Raise detector ``name`` for the vehicles in mask (once each; again after their first attack)."""
@@ -118,6 +163,8 @@ class Detectors:
             self._gnss_t = np.where(fresh, t, self._gnss_t)
             mean = fix.cn0_dbhz.mean(axis=1)  # over every channel in view
             drop = self.nominal_cn0 - mean
+            self.stats.update("cn0_drop", t, drop, fix.present, self.attack_start)
+            self.stats.update("cn0_rise", t, -drop, fix.present, self.attack_start)
             self._alarm(fix.present & (drop >= p.cn0_drop_db), "cn0", t,
                         lambda i: f"mean C/N0 {mean[i]:.1f} dB-Hz, {drop[i]:.1f} dB below open sky")
             self._alarm(fix.present & (-drop >= p.cn0_rise_db), "cn0", t,
@@ -147,11 +194,14 @@ class Detectors:
         self._nis_count[rows] += 1
         full = self._nis_count >= p.nis_window
         self.nis = np.where(full, self._nis.sum(axis=0), 0.0)
+        self.stats.update("nis_window", t, self.nis, live & full, self.attack_start)
         self._alarm(live & full & (self.nis > self.nis_threshold), "nis_window", t,
                     lambda i: f"windowed NIS {self.nis[i]:.0f} > {self.nis_threshold:.0f}")
         w = p.nis_window
         mean_v = self._vinn.mean(axis=0)
         bound = p.gnss_imu_z * np.sqrt(self._vvar.mean(axis=0) / w)
+        self.stats.update("gnss_imu", t, (np.abs(mean_v) / np.sqrt(self._vvar.mean(axis=0) / w)).max(axis=1),
+                          live & full, self.attack_start)
         self._alarm(live & full & (np.abs(mean_v) > bound).any(axis=1), "gnss_imu", t,
                     lambda i: f"mean GNSS velocity innovation {np.round(mean_v[i], 2).tolist()} m/s beyond "
                               f"{np.round(bound[i], 2).tolist()}")
@@ -161,6 +211,7 @@ class Detectors:
         self.cusum_pos = np.where(live[:, None], np.maximum(0.0, self.cusum_pos + z - k), self.cusum_pos)
         self.cusum_neg = np.where(live[:, None], np.maximum(0.0, self.cusum_neg - z - k), self.cusum_neg)
         self.cusum = np.maximum(self.cusum_pos, self.cusum_neg).max(axis=1)
+        self.stats.update("cusum", t, self.cusum, live, self.attack_start)
         self._alarm(live & (self.cusum > p.cusum_h), "cusum", t,
                     lambda i: f"CUSUM {self.cusum[i]:.0f} > {p.cusum_h:g}")
 
@@ -176,6 +227,7 @@ class Detectors:
         self.flow_residual = np.where(live[:, None], self.flow_residual + k * (v_flow - v_gnss - self.flow_residual),
                                       self.flow_residual)
         off = np.linalg.norm(self.flow_residual, axis=1)
+        self.stats.update("gnss_flow", t, off, live, self.attack_start)
         self._alarm(live & (off > p.gnss_flow_bound_m_s), "gnss_flow", t,
                     lambda i: f"flow and GNSS velocities differ by {off[i]:.2f} m/s")
 

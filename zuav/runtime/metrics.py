@@ -136,6 +136,7 @@ def run_summaries(stack, twin=None) -> list[dict]:
                          ("final_deviation_m", "final_deviation_m")):
             v[key] = round(float(getattr(twin, arr)[i]), 6) if twin is not None else 0.0
         v["crashed"] = bool(not np.isnan(stack.metrics.crash_t[i]))
+        v["detector_stats"] = det.stats.summary(i)
         v["failsafe"] = [{"t_s": round(e.t, 6), "kind": e.kind, "detail": e.detail} for e in stack.autopilot.events
                          if e.vehicle == i and e.kind in FAILSAFE_EVENTS]
     return out

@@ -36,7 +36,7 @@ from zuav.models.sensors.base import Truth
 from zuav.models.sensors.rangefinder import FlowParams, OpticalFlow, Rangefinder, RangefinderParams
 from zuav.runtime.metrics import AttackLog, FlightMetrics
 from zuav.models.wind import DrydenParams, DrydenTurbulence, WindField
-from zuav.scenario import Scenario, Vehicle, turbulence_w20
+from zuav.scenario import Scenario, Vehicle, detector_params, turbulence_w20
 
 
 def _divider(physics_hz: int, rate_hz: float | None) -> int:
@@ -180,7 +180,8 @@ class VehicleStack:
         self._zero_bias = np.zeros((n, 3))
         self.saturated = np.zeros(n, dtype=bool)  # the tilt limit holds the vehicle back
         self.metrics = FlightMetrics(n, self.state[:, 0:3])
-        self.detectors = Detectors(n, nominal_cn0_dbhz=float(np.mean(self.gnss.cn0_nominal)))
+        self.detectors = Detectors(n, detector_params(scenario.detectors),
+                                   nominal_cn0_dbhz=float(np.mean(self.gnss.cn0_nominal)))
         self.attack_log = AttackLog(n)
         self._logged_effects: Effects | None = None
         # the estimate the controller uses when the estimator is bypassed (dynamics + controller only)

@@ -1,0 +1,183 @@
+"""Campaigns (issue #17, first part): a campaign file expands into checked variants, runs on a Dask cluster
+(a LocalCluster, and a `dask scheduler` with two `dask worker` processes on 127.0.0.1), writes one row per
+vehicle per variant in Parquet, re-runs skip what is done and give the same file, and the report turns the
+rows into false-alarm rates, detection probabilities and a ROC."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("distributed")
+pq = pytest.importorskip("pyarrow.parquet")
+
+from zuav.campaign import CampaignError, load_campaign, run_campaign  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# a short covert drag-off: the spoofer starts at 6 s; 14 s of flight
+SCENARIO = """
+name = "camp"
+duration_s = 14.0
+seed = 1
+[[vehicles]]
+id = 1
+start = [0.0, 0.0, 0.0]
+takeoff_time_s = 0.5
+mission = [[0.0, 10.0, 8.0], [10.0, 10.0, 8.0]]
+mission_end = "hold"
+[[attackers]]
+id = "dragger"
+kind = "gnss-spoof"
+pos = [-40.0, 0.0, 2.0]
+eirp_dbm = -57.0
+strategy = "ramp"
+offset_enu = [40.0, 0.0, 0.0]
+accel_m_s2 = 0.5
+speed_m_s = 3.0
+multi = "per-victim"
+[attackers.activation]
+windows = [[6.0, 1e6]]
+"""
+
+
+def write(tmp: Path, campaign: str, scenario: str = SCENARIO) -> Path:
+    (tmp / "s.toml").write_text(scenario)
+    path = tmp / "c.toml"
+    path.write_text(campaign)
+    return path
+
+
+CAMPAIGN = """
+name = "t"
+scenario = "s.toml"
+seeds = { start = 1, count = 2 }
+paired = true
+[[vary]]
+path = "attackers[0].accel_m_s2"
+values = [0.05, 2.0]
+"""
+
+
+def test_a_campaign_expands_into_checked_variants_with_their_nominal_twins(tmp_path):
+    c = load_campaign(write(tmp_path, CAMPAIGN))
+    assert len(c.variants) == 2 * (2 + 1)
+    attacked = [v for v in c.variants if not v.nominal]
+    assert sorted({v.values["attackers[0].accel_m_s2"] for v in attacked}) == [0.05, 2.0]
+    assert all(v.scenario.attackers[0].accel_m_s2 == v.values["attackers[0].accel_m_s2"] for v in attacked)
+    assert all(not v.scenario.attackers for v in c.variants if v.nominal)
+    assert {v.seed for v in c.variants} == {1, 2} and len({v.id for v in c.variants}) == 6
+
+
+@pytest.mark.parametrize("change, field", [
+    ('path = "attackers[3].accel_m_s2"', "attackers[3]"),
+    ('path = "attackers[0].accel_m_s2"\nvalues = [-1.0]', "attackers[0].accel_m_s2"),
+    ('path = "wind"\nvalues = [[0.0, 0.0]]', "wind"),
+    ('path = "no such"', "no such"),
+])
+def test_a_campaign_file_with_a_mistake_gets_an_error_naming_the_field(tmp_path, change, field):
+    text = CAMPAIGN.replace('path = "attackers[0].accel_m_s2"\nvalues = [0.05, 2.0]', change)
+    if "values" not in change:
+        text = text.replace(change, change + "\nvalues = [1.0]")
+    with pytest.raises(CampaignError) as e:
+        load_campaign(write(tmp_path, text))
+    assert field in str(e.value), str(e.value)
+
+
+def test_latin_hypercube_samples_one_point_per_stratum(tmp_path):
+    text = ('name = "lhs"\nscenario = "s.toml"\nseeds = [3]\ndesign = "lhs"\nsamples = 8\n'
+            '[[vary]]\npath = "attackers[0].accel_m_s2"\nrange = [0.1, 0.9]\n')
+    c = load_campaign(write(tmp_path, text))
+    xs = sorted(v.values["attackers[0].accel_m_s2"] for v in c.variants)
+    assert [int((x - 0.1) / 0.1) for x in xs] == list(range(8))
+
+
+def test_a_campaign_on_a_local_cluster_writes_rows_and_a_rerun_skips_and_gives_the_same_file(tmp_path):
+    path = write(tmp_path, CAMPAIGN)
+    out = tmp_path / "out"
+    res = run_campaign(path, out, workers=2, progress=lambda s: None)
+    assert res["variants"] == 6 and res["ran"] == 6 and res["failed"] == 0
+    rows = pq.read_table(out / "results.parquet").to_pylist()
+    assert len(rows) == 6 and all(r["error"] == "" for r in rows)
+    nominal = [r for r in rows if r["nominal"]]
+    assert len(nominal) == 2 and all(r["attack_start_s"] is None for r in nominal)
+    strong = [r for r in rows if not r["nominal"] and r["vary.attackers[0].accel_m_s2"] == 2.0]
+    assert all(r["attack_start_s"] is not None and r["max_deviation_m"] > 1.0 for r in strong)
+    assert all(r["stat.cusum.max"] is not None for r in rows)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["seeds"] == [1, 2] and "numpy" in manifest["versions"]
+    first = (out / "results.parquet").read_bytes()
+    again = run_campaign(path, out, workers=1, progress=lambda s: None)
+    assert again["ran"] == 0 and (out / "results.parquet").read_bytes() == first
+    # the same campaign from scratch gives the same file, byte for byte
+    fresh = run_campaign(path, tmp_path / "fresh", workers=2, progress=lambda s: None)
+    assert fresh["ran"] == 6 and (tmp_path / "fresh" / "results.parquet").read_bytes() == first
+
+
+def test_the_report_gives_false_alarm_rates_detection_and_a_roc(tmp_path):
+    from zuav.campaign_report import clopper_pearson, poisson_interval, report
+
+    path = write(tmp_path, CAMPAIGN)
+    out = tmp_path / "out"
+    run_campaign(path, out, workers=2, progress=lambda s: None)
+    files = report(out)
+    names = {p.name for p in files}
+    assert {"report.md", "roc.csv", "delays.csv", "roc.png", "delay_cdf.png"} <= names
+    text = (out / "report.md").read_text()
+    assert "cusum" in text and "false alarms / h" in text
+    assert (out / "roc.png").stat().st_size > 5000
+    lo, hi = poisson_interval(0, 1.0)
+    assert lo == 0.0 and abs(hi - 3.689) < 1e-3  # the exact 95 % upper bound for no event in one hour
+    assert clopper_pearson(0, 10)[0] == 0.0 and abs(clopper_pearson(10, 10)[0] - 0.6915) < 1e-3
+
+
+def test_a_campaign_on_a_dask_scheduler_and_two_workers_loses_no_variant_when_a_worker_is_killed(tmp_path):
+    """`dask scheduler` and two `dask worker` processes on 127.0.0.1; one worker is killed while the
+    campaign runs: its variants are run again on the other, none is lost."""
+    dask = shutil.which("dask", path=str(Path(sys.executable).parent))
+    if dask is None:
+        pytest.skip("the dask command line is not installed")
+    from zuav.bus.session import free_tcp_port
+
+    port = free_tcp_port()
+    procs = []
+    try:
+        env = os.environ | {"PYTHONUNBUFFERED": "1"}
+        sched = subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True, env=env)
+        procs.append(sched)
+        workers = [subprocess.Popen([dask, "worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1", "--nworkers", "1",
+                                     "--no-dashboard", "--host", "127.0.0.1"], stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.DEVNULL, start_new_session=True, env=env) for _ in range(2)]
+        procs += workers
+        from distributed import Client
+
+        with Client(f"tcp://127.0.0.1:{port}", timeout="30s") as c:
+            c.wait_for_workers(2, timeout=60)
+        killed = []
+
+        def progress(line):
+            if "1/" in line and not killed:  # the first variant is done: kill one worker mid-campaign
+                os.killpg(workers[0].pid, signal.SIGKILL)
+                killed.append(True)
+
+        res = run_campaign(write(tmp_path, CAMPAIGN), tmp_path / "out", scheduler=f"tcp://127.0.0.1:{port}",
+                           progress=progress)
+        assert killed and res["ran"] == 6 and res["failed"] == 0 and res["rows"] == 6
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+        deadline = time.monotonic() + 20
+        for p in procs:
+            try:
+                p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()

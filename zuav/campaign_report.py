@@ -1,0 +1,184 @@
+"""`zuav campaign report DIR`: the numbers papers report, from a campaign's results.parquet.
+
+Per detector with a recorded statistic (``stat.<name>.*`` columns, zuav.models.detectors):
+
+* false alarms: a nominal flight (no attack reached it) whose statistic crossed threshold h is one false
+  alarm; the rate per flight-hour with its exact Poisson interval (Garwood: chi-square quantiles);
+* detection: an attacked flight whose statistic crossed h after its attack began; the probability with
+  its Clopper-Pearson interval, and the delay from the attack's start to the crossing;
+* the ROC: h swept over every value the statistics took, detection probability against false alarms
+  per flight-hour.
+
+Outputs beside the results: report.md, roc.csv (every detector, every threshold), delays.csv, and
+roc.png / delay_cdf.png (matplotlib).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import beta, chi2
+
+CONFIDENCE = 0.95
+
+
+def poisson_interval(k: int, exposure: float, conf: float = CONFIDENCE) -> tuple[float, float]:
+    """Exact (Garwood) interval of a Poisson rate with k events in exposure units."""
+    a = 1.0 - conf
+    lo = 0.0 if k == 0 else chi2.ppf(a / 2, 2 * k) / 2.0
+    hi = chi2.ppf(1 - a / 2, 2 * k + 2) / 2.0
+    return lo / exposure, hi / exposure
+
+
+def clopper_pearson(k: int, n: int, conf: float = CONFIDENCE) -> tuple[float, float]:
+    a = 1.0 - conf
+    lo = 0.0 if k == 0 else float(beta.ppf(a / 2, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(1 - a / 2, k + 1, n - k))
+    return lo, hi
+
+
+def _rows(path: Path) -> list[dict]:
+    import pyarrow.parquet as pq
+
+    return pq.read_table(path).to_pylist()
+
+
+def first_crossing(envelope: list, h: float) -> float | None:
+    """The first time a running-maximum envelope [[t, value], ...] reaches h."""
+    for t, v in envelope:
+        if v >= h:
+            return t
+    return None
+
+
+def analyse(rows: list[dict]) -> dict:
+    ok = [r for r in rows if not r.get("error")]
+    nominal = [r for r in ok if r.get("attack_start_s") is None]
+    attacked = [r for r in ok if r.get("attack_start_s") is not None]
+    hours = sum(float(r.get("duration_s") or 0.0) for r in nominal) / 3600.0
+    names = sorted({k.split(".")[1] for r in ok for k in r if k.startswith("stat.") and k.endswith(".max")})
+    out = {"flights": len(ok), "failed": len(rows) - len(ok), "nominal": len(nominal), "attacked": len(attacked),
+           "nominal_hours": hours, "detectors": {}}
+    for name in names:
+        nom_max = np.array([r.get(f"stat.{name}.max") for r in nominal if r.get(f"stat.{name}.max") is not None], float)
+        envs = [json.loads(r.get(f"stat.{name}.envelope") or "[]") for r in attacked]
+        att_max = np.array([max((v for _, v in e), default=-np.inf) for e in envs], float)
+        levels = np.unique(np.concatenate([nom_max, att_max[np.isfinite(att_max)], [np.inf]]))
+        roc = []
+        for h in levels:
+            fa = int((nom_max >= h).sum())
+            det = [first_crossing(e, h) for e in envs]
+            hits = [(t - r["attack_start_s"]) for t, r in zip(det, attacked) if t is not None]
+            roc.append({"threshold": float(h), "false_alarm_flights": fa,
+                        "false_alarms_per_hour": fa / hours if hours > 0 else float("nan"),
+                        "detected": len(hits), "p_detect": len(hits) / len(attacked) if attacked else float("nan"),
+                        "median_delay_s": float(np.median(hits)) if hits else float("nan")})
+        out["detectors"][name] = {"nominal_max": nom_max.tolist(), "roc": roc,
+                                  "max_nominal": float(nom_max.max()) if nom_max.size else float("nan")}
+    return out
+
+
+def at_threshold(a: dict, name: str, h: float, attacked: list[dict], hours: float) -> dict:
+    """False-alarm rate and detection at one threshold h, with their intervals."""
+    d = a["detectors"][name]
+    nom = np.asarray(d["nominal_max"], float)
+    fa = int((nom >= h).sum())
+    envs = [json.loads(r.get(f"stat.{name}.envelope") or "[]") for r in attacked]
+    hits = [first_crossing(e, h) - r["attack_start_s"] for e, r in zip(envs, attacked) if first_crossing(e, h) is not None]
+    lo, hi = poisson_interval(fa, hours) if hours > 0 else (float("nan"), float("nan"))
+    plo, phi = clopper_pearson(len(hits), len(attacked)) if attacked else (float("nan"), float("nan"))
+    return {"threshold": h, "false_alarms": fa, "per_hour": fa / hours if hours > 0 else float("nan"),
+            "per_hour_ci": (lo, hi), "detected": len(hits), "of": len(attacked),
+            "p_detect": len(hits) / len(attacked) if attacked else float("nan"), "p_detect_ci": (plo, phi),
+            "delays": sorted(hits)}
+
+
+def report(out_dir: str | Path) -> list[Path]:
+    """Write report.md, roc.csv, delays.csv and the plots into the campaign's directory."""
+    out = Path(out_dir)
+    res = out / "results.parquet"
+    if not res.is_file():
+        raise FileNotFoundError(f"{res}: no results (run `zuav campaign CAMPAIGN.toml --out {out}` first)")
+    rows = _rows(res)
+    a = analyse(rows)
+    ok = [r for r in rows if not r.get("error")]
+    attacked = [r for r in ok if r.get("attack_start_s") is not None]
+    written = []
+    with open(out / "roc.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["detector", "threshold", "false_alarm_flights", "false_alarms_per_hour", "detected",
+                    "p_detect", "median_delay_s"])
+        for name, d in a["detectors"].items():
+            for p in d["roc"]:
+                w.writerow([name, p["threshold"], p["false_alarm_flights"], p["false_alarms_per_hour"], p["detected"],
+                            p["p_detect"], p["median_delay_s"]])
+    written.append(out / "roc.csv")
+    lines = [f"# Campaign {out.name}", "",
+             f"{a['flights']} flights ({a['nominal']} nominal, {a['attacked']} attacked; {a['failed']} failed), "
+             f"{a['nominal_hours']:.2f} nominal flight-hours.", "",
+             "Per detector, the lowest threshold with no false alarm on these nominal flights, and what it detects "
+             f"({CONFIDENCE:.0%} intervals: Poisson for the rate, Clopper-Pearson for the probability):", "",
+             "| detector | largest nominal value | threshold | false alarms / h | P(detect) | median delay s |",
+             "|---|---|---|---|---|---|"]
+    delays = {}
+    for name, d in a["detectors"].items():
+        h = np.nextafter(d["max_nominal"], np.inf) if math.isfinite(d["max_nominal"]) else float("nan")
+        if not math.isfinite(h):
+            continue
+        s = at_threshold(a, name, float(h), attacked, a["nominal_hours"])
+        delays[name] = s["delays"]
+        lo, hi = s["per_hour_ci"]
+        plo, phi = s["p_detect_ci"]
+        med = f"{np.median(s['delays']):.2f}" if s["delays"] else "-"
+        lines.append(f"| {name} | {d['max_nominal']:.3g} | {h:.3g} | {s['per_hour']:.2f} [{lo:.2f}, {hi:.2f}] | "
+                     f"{s['p_detect']:.2f} [{plo:.2f}, {phi:.2f}] ({s['detected']}/{s['of']}) | {med} |")
+    (out / "report.md").write_text("\n".join(lines) + "\n")
+    written.append(out / "report.md")
+    with open(out / "delays.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["detector", "delay_s"])
+        for name, ds in delays.items():
+            for x in ds:
+                w.writerow([name, x])
+    written.append(out / "delays.csv")
+    written += _plots(out, a, delays)
+    return written
+
+
+def _plots(out: Path, a: dict, delays: dict) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for name, d in a["detectors"].items():
+        pts = sorted((p["false_alarms_per_hour"], p["p_detect"]) for p in d["roc"])
+        ax.step([x for x, _ in pts], [y for _, y in pts], where="post", label=name)
+    ax.set_xlabel("false alarms per flight-hour")
+    ax.set_ylabel("detection probability")
+    ax.set_xscale("symlog", linthresh=0.1)
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"ROC over {a['nominal']} nominal and {a['attacked']} attacked flights")
+    fig.tight_layout()
+    fig.savefig(out / "roc.png", dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for name, ds in delays.items():
+        if ds:
+            ax.step(sorted(ds), np.arange(1, len(ds) + 1) / max(a["attacked"], 1), where="post", label=name)
+    ax.set_xlabel("detection delay after the attack's start, s")
+    ax.set_ylabel("fraction of attacked flights detected")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Detection delay at the lowest threshold without nominal false alarms")
+    fig.tight_layout()
+    fig.savefig(out / "delay_cdf.png", dpi=110)
+    plt.close(fig)
+    return [out / "roc.png", out / "delay_cdf.png"]
