@@ -62,6 +62,16 @@ ENVELOPE_STEP = 0.01  # [D] a running maximum is recorded when it grows by 1 % (
                       # between two recorded values is dated to the later one)
 
 
+def _sum0(a: np.ndarray) -> np.ndarray:
+    """The sum over the first axis, added in order: the same bits for a vehicle whatever the number of
+    vehicles beside it (numpy's reductions pick their order from the array's shape, and batch and
+    distributed runs must agree to the last bit)."""
+    out = a[0].copy()
+    for row in a[1:]:
+        out += row
+    return out
+
+
 class Statistics:
     """Per vehicle and statistic: its largest value before the vehicle's first attack and over the run,
     and after the attack began, the envelope of its running maximum as [[t, value], ...] (when it first
@@ -161,7 +171,7 @@ class Detectors:
             vel = np.stack([fix.vel_ned[:, 1], fix.vel_ned[:, 0], -fix.vel_ned[:, 2]], axis=1)  # NED -> ENU
             self._gnss_vel = np.where(fresh[:, None], vel, self._gnss_vel)
             self._gnss_t = np.where(fresh, t, self._gnss_t)
-            mean = fix.cn0_dbhz.mean(axis=1)  # over every channel in view
+            mean = _sum0(fix.cn0_dbhz.T) / fix.cn0_dbhz.shape[1]  # over every channel in view
             drop = self.nominal_cn0 - mean
             self.stats.update("cn0_drop", t, drop, fix.present, self.attack_start)
             self.stats.update("cn0_rise", t, -drop, fix.present, self.attack_start)
@@ -188,20 +198,20 @@ class Detectors:
         self._resets = ekf.gnss_pos_resets.copy()
         slot = self._nis_count % p.nis_window
         rows = np.flatnonzero(live)
-        self._nis[slot[rows], rows] = z2[rows].sum(axis=1)
+        self._nis[slot[rows], rows] = _sum0(z2[rows].T)
         self._vinn[slot[rows], rows] = innov[rows, 3:5]
         self._vvar[slot[rows], rows] = var[rows, 3:5]
         self._nis_count[rows] += 1
         full = self._nis_count >= p.nis_window
-        self.nis = np.where(full, self._nis.sum(axis=0), 0.0)
+        self.nis = np.where(full, _sum0(self._nis), 0.0)
         self.stats.update("nis_window", t, self.nis, live & full, self.attack_start)
         self._alarm(live & full & (self.nis > self.nis_threshold), "nis_window", t,
                     lambda i: f"windowed NIS {self.nis[i]:.0f} > {self.nis_threshold:.0f}")
         w = p.nis_window
-        mean_v = self._vinn.mean(axis=0)
-        bound = p.gnss_imu_z * np.sqrt(self._vvar.mean(axis=0) / w)
-        self.stats.update("gnss_imu", t, (np.abs(mean_v) / np.sqrt(self._vvar.mean(axis=0) / w)).max(axis=1),
-                          live & full, self.attack_start)
+        mean_v = _sum0(self._vinn) / w
+        se = np.sqrt(_sum0(self._vvar) / w / w)  # the standard error of the mean over the window
+        bound = p.gnss_imu_z * se
+        self.stats.update("gnss_imu", t, (np.abs(mean_v) / se).max(axis=1), live & full, self.attack_start)
         self._alarm(live & full & (np.abs(mean_v) > bound).any(axis=1), "gnss_imu", t,
                     lambda i: f"mean GNSS velocity innovation {np.round(mean_v[i], 2).tolist()} m/s beyond "
                               f"{np.round(bound[i], 2).tolist()}")
