@@ -246,6 +246,12 @@ def test_mavsdk_flies_a_whole_sortie_and_reports_the_positions_the_simulation_ha
 
     async def sortie():
         sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            await fly(sdk)
+        finally:  # destroyed here, pass or fail: left to the garbage collector it aborts the interpreter later
+            sdk.destroy()
+
+    async def fly(sdk):
         await sdk.add_any_connection(f"udpin://127.0.0.1:{world['api']}")
         system = await sdk.first_autopilot(30)
         assert system is not None, "MAVSDK found no autopilot"
@@ -291,7 +297,6 @@ def test_mavsdk_flies_a_whole_sortie_and_reports_the_positions_the_simulation_ha
         p = await until(tel.subscribe_position(), lambda p: True, 5, "a position")
         assert _horizontal_m(p.latitude_deg, p.longitude_deg, home.latitude_deg, home.longitude_deg) < 2.5
         assert truth.latest.landed
-        sdk.destroy()
 
     try:
         asyncio.run(asyncio.wait_for(sortie(), 300))
