@@ -344,8 +344,7 @@ class UavAgent(BusAgent):
 
     def _apply_commands(self) -> None:
         """Commands pass the vehicle's checks (zuav.models.commands) before the autopilot sees them; a
-        rejected one becomes a command_rejected event (once per reason) and is counted."""
-        ap, t = self.stack.autopilot, self.stack.t
+        rejected one becomes a command_rejected event (_note_refusal) and is counted."""
         key = keys.cmd(self.world, self.vid)
         with self._cmd_lock:
             todo = list(self._commands)

@@ -8,7 +8,6 @@ mission leg, stop and landing touches every kernel; with a warm cache this costs
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
