@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
-from benchmarks import batch, bus
+from benchmarks import batch, bus, campaign
 
 
 def emit(name: str, value: float, unit: str, baseline: float | None = None, **extra) -> None:
@@ -31,6 +31,10 @@ def main(argv: list[str]) -> int:
         emit(f"batch_loop_under_attack_n{n}", batch.attacked_throughput(n, True), "drone-s/s", clean,
              baseline_name="same_loop_without_attackers",
              note="GNSS jammer and drag-off spoofer reaching every vehicle; target ratio >= 0.67 (within 1.5x)")
+    rate, base, wall = campaign.campaign_rate()
+    emit("campaign_variants_per_s", rate, "variants/s", base, baseline_name="run_batch_loop_one_variant_at_a_time",
+         wall_s=round(wall, 1), variants=1000,
+         note="1000 seeds of a 60-s one-vehicle scenario through zuav campaign (LocalCluster, stacked); target: 1000 in <= 60 s")
     rates = batch.planner_rates()
     emit("planner_primitives", rates["generate"], "primitives/s", rates["baseline_python_loop"],
          baseline_name="same_closed_form_python_loop")

@@ -5,6 +5,7 @@ rows into false-alarm rates, detection probabilities and a ROC."""
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -115,8 +116,9 @@ def test_a_campaign_on_a_local_cluster_writes_rows_and_a_rerun_skips_and_gives_t
     first = (out / "results.parquet").read_bytes()
     again = run_campaign(path, out, workers=1, progress=lambda s: None)
     assert again["ran"] == 0 and (out / "results.parquet").read_bytes() == first
-    # the same campaign from scratch gives the same file, byte for byte
-    fresh = run_campaign(path, tmp_path / "fresh", workers=2, progress=lambda s: None)
+    # the same campaign from scratch, every variant alone in its own stack, gives the same file, byte
+    # for byte: stacking variants changes no number
+    fresh = run_campaign(path, tmp_path / "fresh", workers=2, progress=lambda s: None, max_stack=1)
     assert fresh["ran"] == 6 and (tmp_path / "fresh" / "results.parquet").read_bytes() == first
 
 
@@ -163,7 +165,8 @@ def test_a_campaign_on_a_dask_scheduler_and_two_workers_loses_no_variant_when_a_
         killed = []
 
         def progress(line):
-            if "1/" in line and not killed:  # the first variant is done: kill one worker mid-campaign
+            # the first stack is done: kill one worker, busy with another stack, mid-campaign
+            if re.match(r"\s+\d+/6 variants", line) and not killed:
                 os.killpg(workers[0].pid, signal.SIGKILL)
                 killed.append(True)
 

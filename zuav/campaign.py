@@ -19,8 +19,9 @@ A campaign file (TOML)::
 A variant is one point of the design with one seed: the base scenario with the varied fields set,
 checked as a scenario file is. With ``paired``, every point is also flown with its seed and no attackers
 (its nominal twin: the same values but for the attackers' own, one twin for the points that agree on the
-rest), the rows that false-alarm rates come from. Variants run in
-worker processes of a Dask cluster (a local one by default, ``--scheduler tcp://HOST:PORT`` for a real
+rest), the rows that false-alarm rates come from. Variants that differ only in seeds, vehicles and
+attackers fly together in one vectorised vehicle stack (zuav.runtime.stacked), each giving the numbers it
+gives alone; stacks run in worker processes of a Dask cluster (a local one by default, ``--scheduler tcp://HOST:PORT`` for a real
 one). Each finished variant's rows land in ``parts/<variant>.parquet`` at once, so Ctrl-C or a lost worker
 loses nothing and a re-run skips what is done; ``results.parquet`` is made from the parts at the end, in
 variant order, so the same campaign gives the same file. A variant that fails is recorded with its error.
@@ -231,20 +232,60 @@ def load_campaign(path: str | Path) -> Campaign:
 
 
 # -- running ---------------------------------------------------------------------------------------
-def run_variant(v: Variant) -> list[dict]:
-    """One variant in this process (a Dask worker): a row per vehicle, or one row with its error."""
-    from zuav.runtime.batch import run_batch
+MAX_STACK = 512  # [D] vehicles in one stack: a task's memory (~80 kB a vehicle with its twin) and granularity
 
+
+def _base_row(v: Variant) -> dict:
     base = {"variant": v.id, "seed": v.seed, "nominal": v.nominal, "error": ""}
     base.update({f"vary.{k}": val for k, val in v.values.items()})
+    return base
+
+
+def _rows(v: Variant, summary: dict) -> list[dict]:
+    base = _base_row(v)  # no wall time in a row: rows repeat exactly
+    return [dict(base, **flatten(veh), duration_s=v.scenario.duration_s) for veh in summary["vehicles"]]
+
+
+def run_variant(v: Variant) -> list[dict]:
+    """One variant alone in this process (a Dask worker): a row per vehicle, or one row with its error."""
+    from zuav.runtime.batch import run_batch
+
     try:
-        summary = run_batch(v.scenario, None, progress=False, quiet=True)
+        summary = run_batch(v.scenario, None, progress=False, quiet=True, record=False)
     except Exception as e:  # noqa: BLE001 - a failing variant is a result, and the rest go on
-        return [dict(base, error=f"{type(e).__name__}: {e}"[:2000])]
-    rows = []
-    for veh in summary["vehicles"]:
-        rows.append(dict(base, **flatten(veh), duration_s=v.scenario.duration_s))  # no wall time: rows repeat
-    return rows
+        return [dict(_base_row(v), error=f"{type(e).__name__}: {e}"[:2000])]
+    return _rows(v, summary)
+
+
+def run_chunk(variants: list[Variant]) -> dict[str, list[dict]]:
+    """Variants of one stack key flown in one vehicle stack (zuav.runtime.stacked): {variant id: rows}, the
+    rows each would give alone. If the stack fails, each variant is run alone, so one variant's error
+    stays its own."""
+    from zuav.runtime.stacked import run_stacked
+
+    if len(variants) == 1:
+        return {variants[0].id: run_variant(variants[0])}
+    try:
+        summaries = run_stacked([v.scenario for v in variants])
+    except Exception:  # noqa: BLE001 - find the variant that fails, alone
+        return {v.id: run_variant(v) for v in variants}
+    return {v.id: _rows(v, s) for v, s in zip(variants, summaries)}
+
+
+def chunks(todo: list[Variant], workers: int, max_stack: int = MAX_STACK) -> list[list[Variant]]:
+    """The variants as stacks: those of one stack key together, split so that every worker gets work and
+    no stack holds more than max_stack vehicles (max_stack 1: every variant alone)."""
+    from zuav.runtime.stacked import stack_key
+
+    groups: dict[str, list[Variant]] = {}
+    for v in todo:
+        groups.setdefault(stack_key(v.scenario), []).append(v)
+    out = []
+    for group in groups.values():
+        per = max(1, len(group[0].scenario.vehicles))
+        size = max(1, min(max_stack // per, math.ceil(len(group) / max(workers, 1))))
+        out += [group[i:i + size] for i in range(0, len(group), size)]
+    return out
 
 
 def flatten(veh: dict) -> dict:
@@ -303,8 +344,10 @@ def _versions() -> dict:
 
 
 def run_campaign(path: str | Path, out_dir: str | Path | None = None, *, scheduler: str | None = None,
-                 workers: int | None = None, progress=None) -> dict:
+                 workers: int | None = None, progress=None, max_stack: int = MAX_STACK) -> dict:
     """Run every variant not done yet; returns {"variants", "done", "ran", "failed", "rows", "results"}."""
+    if max_stack < 1:
+        raise CampaignError(f"--stack {max_stack}: give at least 1 vehicle a stack")
     c = load_campaign(path)
     out = Path(out_dir) if out_dir else Path("campaigns") / c.spec.name
     parts = out / "parts"
@@ -320,14 +363,17 @@ def run_campaign(path: str | Path, out_dir: str | Path | None = None, *, schedul
     say(f"zuav campaign {c.spec.name}: {len(c.variants)} variants, {len(c.variants) - len(todo)} done before, "
         f"{len(todo)} to run")
     failed = 0
+    t0 = time.monotonic()
     if todo:
-        failed = _run_on_dask(todo, parts, scheduler, workers, say)
+        failed = _run_on_dask(todo, parts, scheduler, workers, say, max_stack)
+    wall = time.monotonic() - t0
     rows = combine(parts, [v.id for v in c.variants], out / "results.parquet")
     return {"variants": len(c.variants), "ran": len(todo), "failed": failed, "rows": rows,
-            "results": str(out / "results.parquet"), "out": str(out)}
+            "results": str(out / "results.parquet"), "out": str(out), "wall_s": wall}
 
 
-def _run_on_dask(todo: list[Variant], parts: Path, scheduler: str | None, workers: int | None, say) -> int:
+def _run_on_dask(todo: list[Variant], parts: Path, scheduler: str | None, workers: int | None, say,
+                 max_stack: int) -> int:
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -343,20 +389,23 @@ def _run_on_dask(todo: list[Variant], parts: Path, scheduler: str | None, worker
     failed = 0
     t0 = time.monotonic()
     try:
-        # retries: a worker lost mid-variant (killed, its machine gone) has its variant run again elsewhere
-        futures = {client.submit(run_variant, v, key=f"variant-{v.id}", retries=3, pure=False): v for v in todo}
+        stacks = chunks(todo, max(1, sum(client.nthreads().values())), max_stack)
+        say(f"  as {len(stacks)} stacks of up to {max(len(s) for s in stacks)} variants")
+        # retries: a worker lost mid-stack (killed, its machine gone) has its stack run again elsewhere
+        futures = {client.submit(run_chunk, s, key=f"stack-{s[0].id}-{len(s)}", retries=3, pure=False): s
+                   for s in stacks}
         done = 0
         for fut in as_completed(futures):
-            v = futures[fut]
+            stack = futures[fut]
             try:
-                rows = fut.result()
+                results = fut.result()
             except Exception as e:  # noqa: BLE001 - lost beyond its retries: recorded as failed
-                rows = [{"variant": v.id, "seed": v.seed, "nominal": v.nominal,
-                         **{f"vary.{k}": val for k, val in v.values.items()},
-                         "error": f"{type(e).__name__}: {e}"[:2000]}]
-            failed += any(r.get("error") for r in rows)
-            _write_part(parts / f"{v.id}.parquet", rows)
-            done += 1
+                results = {v.id: [dict(_base_row(v), error=f"{type(e).__name__}: {e}"[:2000])] for v in stack}
+            for v in stack:
+                rows = results[v.id]
+                failed += any(r.get("error") for r in rows)
+                _write_part(parts / f"{v.id}.parquet", rows)
+            done += len(stack)
             rate = done / max(time.monotonic() - t0, 1e-9)
             eta = (len(todo) - done) / rate if rate > 0 else float("inf")
             say(f"  {done}/{len(todo)} variants  {rate:.2f}/s  ETA {eta:.0f} s" + (f"  ({failed} failed)" if failed else ""))

@@ -314,15 +314,15 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
     _interruptible()
     try:
-        res = run_campaign(args.what, args.out, scheduler=args.scheduler, workers=args.workers)
+        res = run_campaign(args.what, args.out, scheduler=args.scheduler, workers=args.workers, max_stack=args.stack)
     except CampaignError as e:
         print(f"zuav campaign: error: {e}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("zuav campaign: interrupted; finished variants are kept, a re-run goes on from there", file=sys.stderr)
         return EXIT_INTERRUPTED
-    print(f"{res['variants']} variants ({res['ran']} run now, {res['failed']} failed); {res['rows']} rows in "
-          f"{res['results']}")
+    print(f"{res['variants']} variants ({res['ran']} run now in {res['wall_s']:.1f} s, {res['failed']} failed); "
+          f"{res['rows']} rows in {res['results']}")
     return EXIT_INCOMPLETE if res["failed"] else EXIT_OK
 
 
@@ -452,6 +452,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="output directory (default campaigns/<name>)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="a Dask scheduler (default: a local cluster)")
     p.add_argument("--workers", type=int, metavar="N", help="local cluster: worker processes (default: the cores)")
+    p.add_argument("--stack", type=int, metavar="N", default=512,
+                   help="at most N vehicles flown in one vectorised stack (default 512; 1: every variant alone)")
     p.set_defaults(func=cmd_campaign)
 
     p = sub.add_parser("report", help="plots (PNG) and the attack metrics table of a finished run's directory")

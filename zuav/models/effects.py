@@ -16,6 +16,7 @@ The physics that turns an emitter's emission into these quantities (path loss, s
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -149,6 +150,28 @@ class Effects:
                        self.imu_acoustic_keying[idx],
                        self.flow_laser_irradiance_w_m2[idx], self.flow_pattern_vel_enu[idx], faults,
                        [(name, kind, reached[idx]) for name, kind, reached in self.sources])
+
+    @staticmethod
+    def concat(parts: list["Effects"]) -> "Effects":
+        """The effects of several groups of vehicles, one after another (the inverse of :meth:`rows`): each
+        part's sources stay its own, reaching none of the other parts' vehicles."""
+        n = sum(p.n for p in parts)
+        arrays = {f.name: np.concatenate([getattr(p, f.name) for p in parts])
+                  for f in dataclasses.fields(Effects) if f.name not in ("n", "faults", "sources")}
+        faults = {}
+        for sensor in dict.fromkeys(k for p in parts for k in p.faults):
+            fs = [p.faults.get(sensor) or SensorFault.none(p.n, FAULT_DIMS[sensor]) for p in parts]
+            faults[sensor] = SensorFault(*(np.concatenate([getattr(f, a) for f in fs])
+                                           for a in ("mode", "value", "delay_samples", "drop_probability",
+                                                     "every_samples")))
+        sources, start = [], 0
+        for p in parts:
+            for name, kind, reached in p.sources:
+                full = np.zeros(n, dtype=bool)
+                full[start:start + p.n] = reached
+                sources.append((name, kind, full))
+            start += p.n
+        return Effects(n=n, faults=faults, sources=sources, **arrays)
 
     @property
     def gnss_jammed(self) -> bool:

@@ -31,11 +31,23 @@ def vehicle_generator(seed: int, vehicle_id: int, stream: int) -> np.random.Gene
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), int(vehicle_id), int(stream)])))
 
 
+def seeds_of(seed, vehicle_ids) -> list[int]:
+    """One seed per vehicle: the scenario's for all (an int), or each vehicle's own (a sequence: the
+    variants of a campaign stacked in one batch, each with its scenario's seed)."""
+    ids = list(vehicle_ids)
+    if isinstance(seed, (int, np.integer)):
+        return [int(seed)] * len(ids)
+    seeds = [int(s) for s in seed]
+    if len(seeds) != len(ids):
+        raise ValueError(f"{len(seeds)} seeds for {len(ids)} vehicles")
+    return seeds
+
+
 class NoiseBank:
     """Standard-normal draws of shape (N, dim) per call, each row from its own vehicle's stream."""
 
-    def __init__(self, seed: int, vehicle_ids, stream: int, dim: int, chunk: int = 256) -> None:
-        self._gens = [vehicle_generator(seed, vid, stream) for vid in vehicle_ids]
+    def __init__(self, seed, vehicle_ids, stream: int, dim: int, chunk: int = 256) -> None:
+        self._gens = [vehicle_generator(s, vid, stream) for s, vid in zip(seeds_of(seed, vehicle_ids), vehicle_ids)]
         self.dim = dim
         self.chunk = chunk
         self._buf = np.empty((len(self._gens), chunk, dim))
@@ -52,6 +64,7 @@ class NoiseBank:
         return out
 
 
-def turn_on_draw(seed: int, vehicle_ids, stream: int, dim: int) -> np.ndarray:
+def turn_on_draw(seed, vehicle_ids, stream: int, dim: int) -> np.ndarray:
     """One (N, dim) standard-normal draw per vehicle from a stream used only once (turn-on biases)."""
-    return np.stack([vehicle_generator(seed, vid, stream).standard_normal(dim) for vid in vehicle_ids])
+    return np.stack([vehicle_generator(s, vid, stream).standard_normal(dim)
+                     for s, vid in zip(seeds_of(seed, vehicle_ids), vehicle_ids)])

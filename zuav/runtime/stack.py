@@ -43,61 +43,61 @@ def _divider(physics_hz: int, rate_hz: float | None) -> int:
     return 1 if rate_hz is None else max(1, int(round(physics_hz / rate_hz)))
 
 
-def _fault_state(scenario: Scenario, ids, sensor: str) -> FaultState:
+def _fault_state(scenario: Scenario, ids, sensor: str, seeds) -> FaultState:
     """Fault bookkeeping of one sensor. Its history (for stuck and delay faults) is kept from the start
     only for sensors the scenario schedules faults on; otherwise it starts when a fault first arrives."""
-    gens = [nz.vehicle_generator(scenario.seed, vid, nz.STREAM_FAULTS + 16 * SENSOR_ORDER.index(sensor))
-            for vid in ids]
+    gens = [nz.vehicle_generator(seed, vid, nz.STREAM_FAULTS + 16 * SENSOR_ORDER.index(sensor))
+            for seed, vid in zip(seeds, ids)]
     scheduled = {f.vehicle for f in scenario.faults if f.sensor == sensor}
     return FaultState(len(ids), FAULT_DIMS[sensor], gens, tracking=np.array([vid in scheduled for vid in ids]))
 
 
 # -- the sensor table: one builder per sensor, in the order they sample ------------------------------
-def _imu(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
+def _imu(scn: Scenario, ids, origin: GeodeticOrigin, n: int, seeds: list[int]):
     p = ImuParams.ideal() if scn.sensors.ideal else ImuParams()
-    return Imu(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_IMU, 12), nz.turn_on_draw(scn.seed, ids, nz.STREAM_IMU_TURN_ON, 6),
-               _fault_state(scn, ids, "imu"))
+    return Imu(p, nz.NoiseBank(seeds, ids, nz.STREAM_IMU, 12), nz.turn_on_draw(seeds, ids, nz.STREAM_IMU_TURN_ON, 6),
+               _fault_state(scn, ids, "imu", seeds))
 
 
-def _imu2(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
+def _imu2(scn: Scenario, ids, origin: GeodeticOrigin, n: int, seeds: list[int]):
     """A second IMU of another make, built for every vehicle when any has ``redundant_imu``."""
     if not any(v.redundant_imu for v in scn.vehicles):
         return None
     p = ImuParams.ideal() if scn.sensors.ideal else ImuParams()
     p = dataclasses.replace(p, gyro_resonance_hz=(SECOND_IMU_RESONANCE_HZ,) * 3)
-    return Imu(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_IMU2, 12), nz.turn_on_draw(scn.seed, ids, nz.STREAM_IMU2_TURN_ON, 6),
-               _fault_state(scn, ids, "imu2"), name="imu2")
+    return Imu(p, nz.NoiseBank(seeds, ids, nz.STREAM_IMU2, 12), nz.turn_on_draw(seeds, ids, nz.STREAM_IMU2_TURN_ON, 6),
+               _fault_state(scn, ids, "imu2", seeds), name="imu2")
 
 
-def _gnss(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
+def _gnss(scn: Scenario, ids, origin: GeodeticOrigin, n: int, seeds: list[int]):
     p = GnssParams.ideal() if scn.sensors.ideal else GnssParams()
     if scn.sensors.gnss_correlated_errors:
         p = dataclasses.replace(p, pos_error_tau_s=PX4_POS_TAU_S, vel_error_tau_s=PX4_VEL_TAU_S)
-    return GnssReceiver(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_GNSS, 6, chunk=64), origin, n,
-                        _fault_state(scn, ids, "gnss"))
+    return GnssReceiver(p, nz.NoiseBank(seeds, ids, nz.STREAM_GNSS, 6, chunk=64), origin, n,
+                        _fault_state(scn, ids, "gnss", seeds))
 
 
-def _baro(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
+def _baro(scn: Scenario, ids, origin: GeodeticOrigin, n: int, seeds: list[int]):
     p = BaroParams.ideal() if scn.sensors.ideal else BaroParams()
-    return Barometer(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_BARO, 2, chunk=64), origin.alt_m,
-                     _fault_state(scn, ids, "baro"), nz.turn_on_draw(scn.seed, ids, nz.STREAM_BARO_TURN_ON, 2))
+    return Barometer(p, nz.NoiseBank(seeds, ids, nz.STREAM_BARO, 2, chunk=64), origin.alt_m,
+                     _fault_state(scn, ids, "baro", seeds), nz.turn_on_draw(seeds, ids, nz.STREAM_BARO_TURN_ON, 2))
 
 
-def _mag(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
+def _mag(scn: Scenario, ids, origin: GeodeticOrigin, n: int, seeds: list[int]):
     p = MagParams.ideal() if scn.sensors.ideal else MagParams()
     s = scn.sensors
     field = earth_field_enu(s.mag_declination_deg, s.mag_inclination_deg, s.mag_intensity_ut * 1e-6)
-    return Magnetometer(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_MAG, 3, chunk=64), field, _fault_state(scn, ids, "mag"))
+    return Magnetometer(p, nz.NoiseBank(seeds, ids, nz.STREAM_MAG, 3, chunk=64), field, _fault_state(scn, ids, "mag", seeds))
 
 
-def _range(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
+def _range(scn: Scenario, ids, origin: GeodeticOrigin, n: int, seeds: list[int]):
     p = RangefinderParams.ideal() if scn.sensors.ideal else RangefinderParams()
-    return Rangefinder(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_RANGE, 1, chunk=64), _fault_state(scn, ids, "range"))
+    return Rangefinder(p, nz.NoiseBank(seeds, ids, nz.STREAM_RANGE, 1, chunk=64), _fault_state(scn, ids, "range", seeds))
 
 
-def _flow(scn: Scenario, ids, origin: GeodeticOrigin, n: int):
+def _flow(scn: Scenario, ids, origin: GeodeticOrigin, n: int, seeds: list[int]):
     p = FlowParams.ideal() if scn.sensors.ideal else FlowParams()
-    return OpticalFlow(p, nz.NoiseBank(scn.seed, ids, nz.STREAM_FLOW, 2, chunk=64), _fault_state(scn, ids, "flow"))
+    return OpticalFlow(p, nz.NoiseBank(seeds, ids, nz.STREAM_FLOW, 2, chunk=64), _fault_state(scn, ids, "flow", seeds))
 
 
 # a builder may return None: that sensor is not fitted (imu2 without redundant IMUs)
@@ -110,11 +110,14 @@ class VehicleStack:
     """N vehicles of a scenario with the full model stack."""
 
     def __init__(self, scenario: Scenario, vehicles: list[Vehicle] | None = None, *, full_loop: bool = True,
-                 ekf_params: EkfParams | None = None) -> None:
+                 ekf_params: EkfParams | None = None, seeds: list[int] | None = None) -> None:
         vehicles = list(scenario.vehicles if vehicles is None else vehicles)
         self.scenario = scenario
         self.vehicles = vehicles
         self.ids = [v.id for v in vehicles]
+        # each vehicle's random streams come from (seed, id): the scenario's seed, or per vehicle when the
+        # variants of a campaign share one stack (zuav.runtime.stacked)
+        self.seeds = seeds = nz.seeds_of(scenario.seed if seeds is None else seeds, self.ids)
         n = self.n = len(vehicles)
         self.full_loop = full_loop
         hz = scenario.timing.physics_hz
@@ -132,7 +135,7 @@ class VehicleStack:
         self.motors[:] = 0.0
         self.mean_wind = np.tile(np.asarray(scenario.wind, float), (n, 1))
         turbulence = DrydenTurbulence(DrydenParams(turbulence_w20(scenario)),
-                                      nz.NoiseBank(scenario.seed, ids, nz.STREAM_WIND, 3), self.mean_wind)
+                                      nz.NoiseBank(seeds, ids, nz.STREAM_WIND, 3), self.mean_wind)
         self.wind_field = WindField(self.mean_wind, turbulence, scenario.wind_profile)
         self.wind = self.mean_wind.copy()  # mean plus turbulence near the ground's profile: what drag acts on
         self.landed = self.state[:, 2] <= 0.0
@@ -145,7 +148,7 @@ class VehicleStack:
         # sensors, from the table; each samples every `dividers[name]` physics steps
         self.origin = GeodeticOrigin(scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.alt_m)
         self.sensors = {name: s for name, build in SENSOR_TABLE.items()
-                        if (s := build(scenario, ids, self.origin, n)) is not None}
+                        if (s := build(scenario, ids, self.origin, n, seeds)) is not None}
         self.dividers = {name: _divider(hz, s.rate_hz) for name, s in self.sensors.items()}
         self.imu, self.gnss, self.mag = self.sensors["imu"], self.sensors["gnss"], self.sensors["mag"]
         self.field_enu = self.mag.field_enu

@@ -15,7 +15,7 @@ from zuav.runtime.stack import VehicleStack
 
 class NominalTwin:
     def __init__(self, stack: VehicleStack) -> None:
-        self.stack = VehicleStack(stack.scenario, stack.vehicles)
+        self.stack = VehicleStack(stack.scenario, stack.vehicles, seeds=stack.seeds)
         n = stack.n
         self.max_deviation_m = np.zeros(n)
         self.max_before_detection_m = np.zeros(n)

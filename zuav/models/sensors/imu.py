@@ -126,7 +126,8 @@ class Imu:
             phase = np.sin(2.0 * np.pi * aliased_hz(effects.imu_acoustic_freq_hz, p.internal_sample_hz) * truth.t)
             tone = amp * phase[:, None]
             tone = np.where(tone < 0.0, tone * effects.imu_acoustic_keying[:, None], tone)  # switching / side-swing
-            gyro = np.clip(gyro + tone, -p.gyro_range, p.gyro_range)
+            heard = np.isfinite(effects.imu_acoustic_spl_db)[:, None]  # the others' readings untouched
+            gyro = np.where(heard, np.clip(gyro + tone, -p.gyro_range, p.gyro_range), gyro)
         fault = effects.fault(self.name)
         if fault is not None or self.faults.tracking:
             values, present = self.faults.apply(fault, np.concatenate([gyro, accel], axis=1), present)
