@@ -2,8 +2,8 @@
 
 An :class:`Attacker` is built from a scenario's ``[[attackers]]`` entry. In every step it learns what it
 can see — the time, and its targets' true positions and velocities at the step's start (what the UAVs
-published at the end of the step before), seen through a tracker
-with ``tracker_sigma_m`` of noise — decides whether it is on (:mod:`zuav.attacks.activation`) and returns
+published at the end of the step before), seen through a tracker with ``tracker_sigma_m`` of noise
+and ``tracker_latency_s`` of delay (what it knows is that old, not extrapolated) — decides whether it is on (:mod:`zuav.attacks.activation`) and returns
 the :class:`~zuav.models.propagation.Emission` it puts on the air during that step. The attacker agent
 (``zuav attacker`` / ``zuav jammer``) and the batch runtime call the same object, so both runtimes
 compute the same emissions. A victim knows nothing of the attacker except what reaches its sensors.
@@ -50,6 +50,8 @@ class Attacker:
         self._time_t0 = 0.0  # time-only spoofing: the onset
         self.events: list[tuple[float, str, str]] = []  # (t, kind, detail): attack_start / attack_end
         self._path = np.asarray(spec.path, float).reshape(-1, 4)
+        self._history: list[tuple[float, Observed]] = []  # what the tracker saw, for its latency
+        self.tracking_error: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # id -> seen minus true (pos, vel)
 
     # -- what the attacker knows -------------------------------------------------------------------
     def position(self, t: float) -> np.ndarray:
@@ -64,14 +66,26 @@ class Attacker:
         h = 0.5 * self.step_dt
         return (self.position(t + h) - self.position(t - h)) / (2.0 * h)
 
-    def _seen(self, observed: Observed) -> tuple[list[int], np.ndarray, np.ndarray]:
+    def _seen(self, t: float, observed: Observed) -> tuple[list[int], np.ndarray, np.ndarray]:
+        """The targets as the tracker reports them at t: tracker_latency_s old, with tracker_sigma_m of
+        noise on the position; and how far that is from the truth now (``tracking_error``)."""
+        now = observed
+        latency = self.spec.tracker_latency_s
+        if latency > 0:
+            self._history.append((t, observed))
+            while len(self._history) > 1 and self._history[1][0] <= t - latency + 1e-9:
+                self._history.pop(0)
+            observed = self._history[0][1]  # the newest report at least `latency` old (the first one, early on)
         ids = [v for v in self.targets if v in observed]
+        self.tracking_error = {}
         if not ids:
             return [], np.zeros((0, 3)), np.zeros((0, 3))
         pos = np.array([observed[v][0] for v in ids], float)
         vel = np.array([observed[v][1] for v in ids], float)
         if self.spec.tracker_sigma_m > 0:
             pos = pos + self.spec.tracker_sigma_m * self.rng.standard_normal(pos.shape)
+        if latency > 0 or self.spec.tracker_sigma_m > 0:
+            self.tracking_error = {v: (pos[j] - now[v][0], vel[j] - now[v][1]) for j, v in enumerate(ids) if v in now}
         return ids, pos, vel
 
     def set_user(self, on: bool) -> None:
@@ -82,7 +96,7 @@ class Attacker:
         """What the attacker emits during the step that starts at t, having seen ``observed``."""
         s = self.spec
         own = self.position(t)
-        ids, pos, vel = self._seen(observed)
+        ids, pos, vel = self._seen(t, observed)
         on = self.activation.evaluate(t, own, pos)
         onset = on and not self.active
         if on != self.active:
@@ -130,10 +144,15 @@ class Attacker:
                 fake_v = vel[0] + rate
             return Emission(**base, **extra, spoof_absolute=True, spoof_pos_enu=tuple(fake_p),
                             spoof_vel_enu=tuple(fake_v))
+        # per victim, the counterfeit is built on where the tracker saw that victim: its error (noise,
+        # latency) is in the offset from the truth each receiver gets (Tanil et al., IEEE TAES 2018: what
+        # an INS monitor can see of a spoofer that does not track its victim perfectly)
         victims = tuple(self.targets)
+        zero = (np.zeros(3), np.zeros(3))
+        errs = [self.tracking_error.get(v, zero) for v in victims]
         return Emission(**base, **extra, spoof_pos_offset_enu=tuple(delta), spoof_vel_offset_enu=tuple(rate),
-                        victims=victims, victim_pos_offsets=tuple(tuple(delta) for _ in victims),
-                        victim_vel_offsets=tuple(tuple(rate) for _ in victims))
+                        victims=victims, victim_pos_offsets=tuple(tuple(delta + e[0]) for e in errs),
+                        victim_vel_offsets=tuple(tuple(rate + e[1]) for e in errs))
 
 
 def scenario_attackers(scn, step_dt: float) -> list[Attacker]:

@@ -1,7 +1,5 @@
 """Helpers: normalised estimation error squared of the EKF against the truth (used by tests)."""
 
-import math
-
 import numpy as np
 
 from zuav.models.estimator import EkfParams
@@ -13,27 +11,9 @@ from zuav.runtime.stack import VehicleStack
 from zuav.scenario import Scenario, Vehicle
 
 
-def matched_ekf_params(dt: float) -> EkfParams:
-    """EKF noise equal to the simulated sensors' (PX4's defaults are deliberately conservative)."""
-    imu, gnss = ImuParams(), GnssParams()
-    period = EkfParams().filter_period_s  # the EKF's noises are per-prediction sigmas at its filter period
-    def phi(tau):  # the receiver's epoch-to-epoch error correlation (0: white)
-        return math.exp(-1.0 / gnss.rate_hz / tau) if tau > 0 else 0.0
-
-    phi_p, phi_v = phi(gnss.pos_error_tau_s), phi(gnss.vel_error_tau_s)
-    return EkfParams(
-        gyro_noise=imu.gyro_noise_density / math.sqrt(period),
-        accel_noise=imu.accel_noise_density / math.sqrt(period),
-        gyro_bias_noise=imu.gyro_random_walk / math.sqrt(period),
-        accel_bias_noise=imu.accel_random_walk / math.sqrt(period),
-        gps_pos_noise=0.0, gps_vel_noise=0.0, gps_vel_vert_scale=1.0,
-        gps_pos_correlation_inflation=math.sqrt((1 + phi_p) / (1 - phi_p)),
-        gps_vel_correlation_inflation=math.sqrt((1 + phi_v) / (1 - phi_v)),
-        # baro_noise stays PX4's 3.5 m: it absorbs the barometer's offset, which the filter does not model
-        mag_noise=max(MagParams().noise_t), range_noise=RangefinderParams().noise_m, flow_noise=FlowParams().noise_rad_s,
-        init_gyro_bias_sigma=imu.gyro_turn_on_bias_sigma, init_accel_bias_sigma=imu.accel_turn_on_bias_sigma,
-        init_tilt_sigma=0.001, init_vel_sigma=0.1,
-    )
+def matched_ekf_params(dt: float | None = None) -> EkfParams:
+    """The shipped "matched" EKF noises for the default sensors (what ekf = "matched" gives a vehicle)."""
+    return EkfParams.matched(ImuParams(), GnssParams(), MagParams(), RangefinderParams(), FlowParams())
 
 
 def attitude_error(r_true: np.ndarray, r_est: np.ndarray) -> np.ndarray:
@@ -42,14 +22,15 @@ def attitude_error(r_true: np.ndarray, r_est: np.ndarray) -> np.ndarray:
     return 0.5 * np.stack([m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1]], axis=1)
 
 
-def nees_run(moving: bool, n: int = 20, seconds: float = 40.0, seed: int = 5, params=None):
+def nees_run(moving: bool, n: int = 20, seconds: float = 40.0, seed: int = 5, params=None, ekf: str = "matched"):
     vehicles = []
     for i in range(n):
         x, y = 10.0 * (i % 5), 10.0 * (i // 5)
         mission = [[x + 15, y, 8.0], [x + 15, y + 15, 10.0], [x, y, 8.0]] if moving else []
-        vehicles.append(Vehicle(id=i + 1, start=[x, y, 0.0], takeoff_time_s=2.0 if moving else 1e9, mission=mission))
+        vehicles.append(Vehicle(id=i + 1, start=[x, y, 0.0], takeoff_time_s=2.0 if moving else 1e9, mission=mission,
+                                ekf=ekf))
     scn = Scenario(name="nees", duration_s=seconds, vehicles=vehicles, seed=seed)
-    st = VehicleStack(scn, ekf_params=params or matched_ekf_params(1.0 / scn.timing.physics_hz))
+    st = VehicleStack(scn, ekf_params=params)  # params None: each vehicle's ekf choice, as users run it
     out = []
     def observe(s):  # the estimate and the truth both at t_k
         if s.k % 25 == 0 and s.t > 5.0:
@@ -68,7 +49,8 @@ BLOCKS = {"position": slice(0, 3), "velocity": slice(3, 6), "attitude": slice(6,
 CONDITIONS = ("parked", "hovering", "flying", "wind")
 
 
-def nees_blocks(condition: str, n: int = 24, seconds: float = 30.0, seed: int = 1, params=None):
+def nees_blocks(condition: str, n: int = 24, seconds: float = 30.0, seed: int = 1, params=None,
+                ekf: str = "matched"):
     """NEES per error-state block, (samples, vehicles, blocks), every 0.1 s after 5 s.
 
     condition: parked on the ground, hovering at 8 m, flying a mission, or flying it in 7 m/s of wind
@@ -79,11 +61,11 @@ def nees_blocks(condition: str, n: int = 24, seconds: float = 30.0, seed: int = 
         x, y = 12.0 * (i % 6), 12.0 * (i // 6)
         mission = [[x + 15, y, 8.0], [x + 15, y + 15, 10.0], [x, y, 8.0]] if condition in ("flying", "wind") else []
         vehicles.append(Vehicle(id=i + 1, start=[x, y, 0.0], takeoff_time_s=1e9 if condition == "parked" else 2.0,
-                                takeoff_alt_m=8.0, mission=mission))
+                                takeoff_alt_m=8.0, mission=mission, ekf=ekf))
     windy = condition == "wind"
     scn = Scenario(name="nees", duration_s=seconds, vehicles=vehicles, seed=seed,
                    wind=[7.0, 0.0, 0.0] if windy else [0.0, 0.0, 0.0], turbulence=7.0 if windy else "none")
-    st = VehicleStack(scn, ekf_params=params or matched_ekf_params(1.0 / scn.timing.physics_hz))
+    st = VehicleStack(scn, ekf_params=params)  # params None: each vehicle's ekf choice, as users run it
     out = []
 
     def observe(s):

@@ -37,7 +37,8 @@ def test_ekf_is_consistent_on_a_moving_vehicle():
 
 
 def test_px4_default_tuning_is_conservative():
-    nees = nees_run(moving=False, n=RUNS, seconds=20.0, params=EkfParams())
+    """ekf = "px4" (the default): PX4's noise floors make the filter believe itself worse than it is."""
+    nees = nees_run(moving=False, n=RUNS, seconds=20.0, ekf="px4")
     assert nees.mean() < 15.0
 
 
@@ -95,28 +96,54 @@ def test_slow_gnss_drift_passes_the_gate_and_drags_the_vehicle():
     assert st.state[0, 0] == pytest.approx(-rate * 30.0, abs=1.5)
 
 
-def test_ekf_blocks_are_consistent_over_seeds_parked_hovering_flying_and_in_wind(capsys):
-    """Issue #6: position, velocity, attitude and each bias block, 3 scenario seeds x 24 vehicles
-    (72 Monte Carlo runs) per condition. Reports ANEES and the fraction of epochs inside the 95 % chi^2
-    band of 24 runs; asserts no block is far off its 3 degrees of freedom anywhere, and none diverges."""
+def block_consistency(conditions=None, seeds=(1, 2, 3), m_runs: int = 24, params=None):
+    """ANEES per error-state block of m_runs vehicles (independent noise streams) x seeds per condition,
+    against 3 degrees of freedom: (table lines, problems). A problem is a block whose ANEES is off by
+    more than [0.6, 1.7] x dof in a condition, or whose peak exceeds 4 x dof (divergence)."""
     from ekf_nees import BLOCKS, CONDITIONS, nees_blocks
 
-    m_runs, dof = 24, 3
+    dof = 3
     lo, hi = chi2_bounds(dof, m_runs)
-    table, overall = [], {b: [] for b in BLOCKS}
-    for cond in CONDITIONS:
+    table, problems, overall = [], [], {b: [] for b in BLOCKS}
+    for cond in conditions or CONDITIONS:
         per_block = {b: [] for b in BLOCKS}
-        for seed in (1, 2, 3):
-            anees = nees_blocks(cond, n=m_runs, seed=seed).mean(axis=1)  # (epochs, blocks)
+        for seed in seeds:
+            anees = nees_blocks(cond, n=m_runs, seed=seed, params=params).mean(axis=1)  # (epochs, blocks)
             for j, b in enumerate(BLOCKS):
                 per_block[b].append(anees[:, j])
         for b, series in per_block.items():
             a = np.concatenate(series)
             overall[b].append(a)
-            table.append(f"{cond:9s} {b:11s} ANEES {a.mean():5.2f}  inside {np.mean((a > lo) & (a < hi)):4.2f}")
-            assert 0.6 * dof < a.mean() < 1.7 * dof, table[-1]
-            assert a.max() < 4.0 * dof, table[-1]  # no divergence at take-off, in manoeuvres, in gusts
+            table.append(f"{cond:9s} {b:11s} ANEES {a.mean():5.2f}  inside {np.mean((a > lo) & (a < hi)):4.2f}"
+                         f"  max {a.max():6.2f}")
+            if not 0.6 * dof < a.mean() < 1.7 * dof or not a.max() < 4.0 * dof:
+                problems.append(table[-1])
     for b, series in overall.items():
-        assert 0.8 * dof < np.concatenate(series).mean() < 1.35 * dof, b
+        if not 0.8 * dof < np.concatenate(series).mean() < 1.35 * dof:
+            problems.append(f"all conditions {b}: ANEES {np.concatenate(series).mean():.2f}")
+    return table, problems, (lo, hi)
+
+
+def test_ekf_blocks_are_consistent_over_seeds_parked_hovering_flying_and_in_wind(capsys):
+    """Issues #6, #17: the shipped ekf = "matched" (as a scenario's vehicle declares it): position,
+    velocity, attitude and each bias block, 3 scenario seeds x 24 vehicles (72 Monte Carlo runs) per
+    condition. Reports ANEES and the fraction of epochs inside the 95 % chi^2 band of 24 runs; asserts
+    no block is far off its 3 degrees of freedom anywhere, and none diverges."""
+    table, problems, (lo, hi) = block_consistency()
     with capsys.disabled():
-        print(f"\nEKF block consistency, 95 % band for {m_runs} runs [{lo:.2f}, {hi:.2f}]:\n" + "\n".join(table))
+        print(f"\nEKF block consistency, 95 % band for 24 runs [{lo:.2f}, {hi:.2f}]:\n" + "\n".join(table))
+    assert not problems, problems
+
+
+def test_a_broken_process_noise_fails_the_consistency_check():
+    """The check can fail: the matched filter with its accelerometer noise and bias walk 5x too small
+    (over-confident in its prediction) is caught on the flying condition."""
+    import dataclasses
+
+    from ekf_nees import matched_ekf_params
+
+    base = matched_ekf_params()
+    broken = dataclasses.replace(base, accel_noise=base.accel_noise / 5, accel_bias_noise=base.accel_bias_noise / 5,
+                                 gyro_bias_noise=base.gyro_bias_noise / 5)
+    _, problems, _ = block_consistency(("flying",), seeds=(1,), params=broken)
+    assert problems

@@ -379,6 +379,8 @@ def _run_on_dask(todo: list[Variant], parts: Path, scheduler: str | None, worker
     cluster = None
     if scheduler:
         client = Client(scheduler, timeout="20s")
+        client.wait_for_workers(1, timeout=120)
+        n = max(1, sum(client.nthreads().values()))
     else:
         import os
 
@@ -389,7 +391,7 @@ def _run_on_dask(todo: list[Variant], parts: Path, scheduler: str | None, worker
     failed = 0
     t0 = time.monotonic()
     try:
-        stacks = chunks(todo, max(1, sum(client.nthreads().values())), max_stack)
+        stacks = chunks(todo, n, max_stack)
         say(f"  as {len(stacks)} stacks of up to {max(len(s) for s in stacks)} variants")
         # retries: a worker lost mid-stack (killed, its machine gone) has its stack run again elsewhere
         futures = {client.submit(run_chunk, s, key=f"stack-{s[0].id}-{len(s)}", retries=3, pure=False): s

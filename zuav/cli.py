@@ -326,6 +326,33 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     return EXIT_INCOMPLETE if res["failed"] else EXIT_OK
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """zuav calibrate CAMPAIGN.toml [--out DIR] [--target-per-hour R]."""
+    from zuav.calibrate import calibrate
+    from zuav.campaign import CampaignError
+
+    _interruptible()
+    try:
+        cal = calibrate(args.campaign, args.out, target_per_hour=args.target_per_hour, scheduler=args.scheduler,
+                        workers=args.workers)
+    except (CampaignError, ValueError) as e:
+        print(f"zuav calibrate: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("zuav calibrate: interrupted; finished flights are kept, a re-run goes on from there", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print(f"{cal['nominal_flights']} nominal flights, {cal['flight_hours']:.2f} flight-hours; target "
+          f"{cal['target_per_hour']:g}/h: {cal['allowed_false_alarms']} false alarms allowed per detector")
+    for field, t in cal["thresholds"].items():
+        lo, hi = t["per_hour_ci95"]
+        print(f"  {field:22s} {t['value']:>12.6g}   largest nominal {t['largest_nominal']:.6g}, "
+              f"{t['false_alarm_flights']} false alarms = {t['per_hour']:.3f}/h [{lo:.3f}, {hi:.3f}]")
+    for field, why in cal["not_calibrated"].items():
+        print(f"  {field:22s} not calibrated: {why}")
+    print(f"wrote {cal['profile']} (a [detectors] table for a scenario)")
+    return EXIT_INCOMPLETE if cal["failed"] else EXIT_OK
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from zuav.report import report
 
@@ -455,6 +482,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stack", type=int, metavar="N", default=512,
                    help="at most N vehicles flown in one vectorised stack (default 512; 1: every variant alone)")
     p.set_defaults(func=cmd_campaign)
+
+    p = sub.add_parser("calibrate", help="set detector thresholds on a nominal campaign for a false-alarm rate",
+                       description="zuav calibrate CAMPAIGN.toml: run the campaign (resumable), then set each "
+                                   "detector's threshold so that at most floor(R x flight-hours) nominal flights "
+                                   "would have alarmed; writes profile.toml ([detectors]) and calibration.json.")
+    p.add_argument("campaign", metavar="CAMPAIGN.toml")
+    p.add_argument("--out", metavar="DIR", help="output directory (default campaigns/<name>)")
+    p.add_argument("--target-per-hour", type=float, default=0.1, metavar="R",
+                   help="false alarms per flight-hour to allow (default 0.1)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="a Dask scheduler (default: a local cluster)")
+    p.add_argument("--workers", type=int, metavar="N", help="local cluster: worker processes (default: the cores)")
+    p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("report", help="plots (PNG) and the attack metrics table of a finished run's directory")
     p.add_argument("dir", metavar="DIR", help="what zuav run --out wrote (batch or distributed)")

@@ -56,6 +56,9 @@ class Vehicle(msgspec.Struct, forbid_unknown_fields=True):
     # who flies it: zuav's own autopilot, PX4 SITL over HIL (TCP [mavlink].hil_port + instance), or
     # ArduPilot SITL over its JSON backend (UDP [mavlink].json_port + instance); distributed runtime only
     autopilot: Literal["zuav", "px4-hil", "ardupilot-json"] = "zuav"
+    # its EKF's noises: PX4 EKF2's defaults (conservative floors: the filter believes itself 2-10x worse than
+    # it is) or "matched" to the simulated sensors (consistent: zuav.models.estimator.EkfParams.matched)
+    ekf: Literal["px4", "matched"] = "px4"
 
 
 class GeofenceSpec(msgspec.Struct, forbid_unknown_fields=True):
@@ -191,6 +194,7 @@ class Attacker(msgspec.Struct, forbid_unknown_fields=True):
     activation: Activation = msgspec.field(default_factory=Activation)
     targets: list[int] = []  # vehicles it observes and aims at (closed loop, location); [] = every vehicle
     tracker_sigma_m: float = 0.0  # noise of its view of the targets' positions (radar/optical tracker)
+    tracker_latency_s: float = 0.0  # how old that view is (not extrapolated): a spoofer's counterfeit lags
     # rf
     eirp_dbm: float = 30.0  # transmit power plus antenna gain
     band: Literal["gnss-l1", "2.4ghz", "900mhz"] = "gnss-l1"
@@ -245,12 +249,13 @@ def turbulence_w20(scn: "Scenario") -> float:
 
 class DetectorsSpec(msgspec.Struct, forbid_unknown_fields=True):
     """``[detectors]``: each detector's threshold, window and persistence (zuav.models.detectors). A
-    field left out takes the named profile's value; ``profile = "default"`` is the values in
-    DetectorParams (set by assumption, not yet calibrated on nominal flights: docs/architecture.md)."""
+    field left out takes the named profile's value: ``profile = "default"`` is DetectorParams, calibrated
+    on nominal flights (zuav calibrate; docs/architecture.md), ``"assumed"`` the thresholds before that."""
 
     profile: str = "default"
     nis_window: int | None = None  # GNSS epochs summed
     nis_alpha: float | None = None  # false-alarm probability per window
+    nis_threshold: float | None = None  # the windowed NIS threshold itself (instead of nis_alpha's chi^2 quantile)
     cusum_kappa: float | None = None
     cusum_h: float | None = None
     cn0_drop_db: float | None = None
@@ -262,9 +267,12 @@ class DetectorsSpec(msgspec.Struct, forbid_unknown_fields=True):
     time_drift_s: float | None = None
 
 
-DETECTOR_PROFILES = ("default",)
+# named profiles: "default" is DetectorParams (calibrated by zuav calibrate on nominal flights,
+# docs/architecture.md); "assumed" the thresholds set by assumption before that (#8), for older results
+DETECTOR_PROFILES = {"default": {}, "assumed": {"cusum_h": 40.0, "gnss_imu_z": 4.0, "gnss_flow_bound_m_s": 0.3,
+                                                "nis_threshold": None}}
 # [D] what a threshold may be: outside these, a detector never or always fires
-DETECTOR_BOUNDS = {"nis_window": (1, 1000), "nis_alpha": (1e-15, 0.5), "cusum_kappa": (0.0, 10.0),
+DETECTOR_BOUNDS = {"nis_window": (1, 1000), "nis_alpha": (1e-15, 0.5), "nis_threshold": (1e-3, 1e9), "cusum_kappa": (0.0, 10.0),
                    "cusum_h": (1e-3, 1e6), "cn0_drop_db": (0.1, 60.0), "cn0_rise_db": (0.1, 60.0),
                    "gnss_imu_z": (0.1, 100.0), "gnss_flow_tau_s": (0.01, 100.0), "gnss_flow_bound_m_s": (1e-3, 100.0),
                    "time_jump_s": (1e-9, 1e3), "time_drift_s": (1e-9, 1e6)}
@@ -274,7 +282,8 @@ def detector_params(spec: DetectorsSpec):
     """The DetectorParams a scenario's [detectors] asks for."""
     from zuav.models.detectors import DetectorParams
 
-    kw = {k: getattr(spec, k) for k in DETECTOR_BOUNDS if getattr(spec, k) is not None}
+    kw = dict(DETECTOR_PROFILES.get(spec.profile, {}))
+    kw.update({k: getattr(spec, k) for k in DETECTOR_BOUNDS if getattr(spec, k) is not None})
     return DetectorParams(**kw)
 
 
@@ -613,7 +622,7 @@ def _check_attacker(a: Attacker, here: str, names: set[str], ids: set[int], dura
     for fld, lo, hi in (("eirp_dbm", -100.0, 90.0), ("speed_m_s", 0.0, 1e3), ("accel_m_s2", 1e-6, 1e3),
                         ("delay_s", 0.0, 10.0), ("spoof_eph_m", 0.0, 1e4), ("spl_1m_db", 0.0, 200.0),
                         ("freq_hz", 0.0, 1e6), ("power_w", 0.0, 1e5), ("divergence_rad", 1e-9, 3.2),
-                        ("radius_m", 0.0, 1e4), ("tracker_sigma_m", 0.0, 1e4), ("swing_asymmetry", 0.0, 1.0),
+                        ("radius_m", 0.0, 1e4), ("tracker_sigma_m", 0.0, 1e4), ("tracker_latency_s", 0.0, 10.0), ("swing_asymmetry", 0.0, 1.0),
                         ("time_offset_s", -1e5, 1e5), ("time_drift", -1.0, 1.0)):
         if not lo <= getattr(a, fld) <= hi:
             fail(f"{here}.{fld}", f"{getattr(a, fld)} is impossible here; must be in [{lo:g}, {hi:g}]")

@@ -39,15 +39,26 @@ DETECTORS = ("ekf_gate", "ekf_reset", "nis_window", "cusum", "cn0", "jamming", "
 
 @dataclass(frozen=True)
 class DetectorParams:
+    """Thresholds, windows and allowances. "calibrated": set by ``zuav calibrate
+    campaigns/calibrate-nominal.toml --target-per-hour 0.1`` (1620 nominal flights, 67.5 flight-hours of
+    the default vehicle: ekf = "px4", white GNSS errors; seeds x wind 0-8 m/s x Dryden turbulence none to
+    moderate x three missions) for at most 0.1 false alarms per flight-hour on those flights; measured
+    out of sample in docs/architecture.md. Detectors whose statistic does not vary on nominal flights
+    (C/N0) keep values set by assumption [D]. The thresholds are those of that configuration: a vehicle
+    with ekf = "matched" or other sensors needs its own calibration."""
+
     nis_window: int = 10  # [D] GNSS epochs (1 s at 10 Hz)
     nis_alpha: float = 1e-4  # [D] false-alarm probability per window
+    # the windowed NIS threshold itself; None: the chi^2 quantile at nis_alpha with 6 W degrees of freedom
+    # (which assumes a consistent filter and white innovations)
+    nis_threshold: float | None = 61.1  # calibrated (below)
     cusum_kappa: float = 0.5  # [D] allowance: half the smallest mean shift (1σ) worth detecting (Page 1954)
-    cusum_h: float = 40.0  # [D] decision interval; high because 10 Hz GNSS innovations are correlated in time
+    cusum_h: float = 3.6  # calibrated (below); 40 by assumption before
     cn0_drop_db: float = 6.0  # [D] mean C/N0 this far below open sky: interference (a quarter of the SNR)
     cn0_rise_db: float = 3.0  # [D] this far above: a counterfeit stronger than the sky (authentic power is bounded)
-    gnss_imu_z: float = 4.0  # [D] mean velocity innovation this many standard errors away from zero
+    gnss_imu_z: float = 1.76  # calibrated (below): the mean velocity innovation in standard errors; 4 by assumption before
     gnss_flow_tau_s: float = 2.0  # [D] running mean of the GNSS-flow velocity difference
-    gnss_flow_bound_m_s: float = 0.3  # [D] ~6x the GNSS velocity accuracy plus flow noise x 2 m, averaged
+    gnss_flow_bound_m_s: float = 0.118  # calibrated (below); 0.3 by assumption before
     gnss_fresh_s: float = 0.3  # a GNSS velocity older than this is not compared with flow
     time_jump_s: float = 1e-3  # [D] GNSS time against the local clock between fixes (a TCXO drifts ~1e-6 s/s)
     time_drift_s: float = 0.1  # [D] ... and since the first fix
@@ -113,7 +124,8 @@ class Detectors:
         self.n = n
         self.nominal_cn0 = nominal_cn0_dbhz
         w = params.nis_window
-        self.nis_threshold = float(chi2.ppf(1.0 - params.nis_alpha, 6 * w))
+        self.nis_threshold = (float(params.nis_threshold) if params.nis_threshold is not None
+                              else float(chi2.ppf(1.0 - params.nis_alpha, 6 * w)))
         self._nis = np.zeros((w, n))
         self._nis_count = np.zeros(n, dtype=np.int64)
         self.cusum_pos = np.zeros((n, 4))

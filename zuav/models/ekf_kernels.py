@@ -126,10 +126,10 @@ def predict(pos, vel, rot, bg, ba, cov, gyro, accel, dt, period, gravity, q_gyro
         # process noise: PX4 EKF2 adds (sigma * T)^2 per prediction at its filter period T
         # (EKF2_PREDICT_US), i.e. sigma^2 T per second; added here as sigma^2 T dt per step of dt so the
         # per-second growth is EKF2's at any IMU rate (../shared/reference/wind-contact-ekf.md §4.2)
-        qv = q_accel * q_accel * period * dt
-        qa = q_gyro * q_gyro * period * dt
-        qbg = q_gyro_bias * q_gyro_bias * period * dt
-        qba = q_accel_bias * q_accel_bias * period * dt
+        qv = q_accel[v] * q_accel[v] * period * dt  # each vehicle's own noises (N,)
+        qa = q_gyro[v] * q_gyro[v] * period * dt
+        qbg = q_gyro_bias[v] * q_gyro_bias[v] * period * dt
+        qba = q_accel_bias[v] * q_accel_bias[v] * period * dt
         for i in range(3):
             p[IV + i, IV + i] += qv
             p[IA + i, IA + i] += qa

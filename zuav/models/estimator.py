@@ -66,6 +66,51 @@ class EkfParams:
     init_vel_sigma: float = 0.5  # m/s [D]
     gravity: float = 9.80665
 
+    @staticmethod
+    def matched(imu, gnss, mag, rangefinder, flow) -> "EkfParams":
+        """The noises equal to the simulated sensors' (a consistent filter), where PX4's defaults are
+        deliberately conservative floors; the gates stay PX4's. ``imu`` ... ``flow`` are the sensor
+        models' parameters (zuav.models.sensors). The receiver's epoch-to-epoch error correlation phi
+        (PX4 sensor_gps_sim's Gauss-Markov, when the scenario has it) is fused as white noise with its
+        sigma inflated by sqrt((1 + phi) / (1 - phi)), the long-run variance of that sequence. The
+        barometer keeps PX4's 3.5 m: it absorbs the barometer's offset and drift, which the filter does
+        not model. Validated: ANEES of every error-state block inside the chi^2 band over 24 runs
+        parked, hovering, flying and in turbulence (tests/test_estimator.py)."""
+        period = EkfParams.filter_period_s  # the EKF's noises are per-prediction sigmas at its period
+
+        def inflation(tau: float) -> float:
+            phi = math.exp(-1.0 / gnss.rate_hz / tau) if tau > 0 else 0.0
+            return math.sqrt((1 + phi) / (1 - phi))
+
+        return EkfParams(
+            gyro_noise=imu.gyro_noise_density / math.sqrt(period),
+            accel_noise=imu.accel_noise_density / math.sqrt(period),
+            gyro_bias_noise=imu.gyro_random_walk / math.sqrt(period),
+            accel_bias_noise=imu.accel_random_walk / math.sqrt(period),
+            gps_pos_noise=0.0, gps_vel_noise=0.0, gps_vel_vert_scale=1.0,  # the receiver's own eph / sacc
+            gps_pos_correlation_inflation=inflation(gnss.pos_error_tau_s),
+            gps_vel_correlation_inflation=inflation(gnss.vel_error_tau_s),
+            mag_noise=float(max(mag.noise_t)), range_noise=rangefinder.noise_m, flow_noise=flow.noise_rad_s,
+            init_gyro_bias_sigma=imu.gyro_turn_on_bias_sigma, init_accel_bias_sigma=imu.accel_turn_on_bias_sigma,
+            init_tilt_sigma=0.001, init_vel_sigma=0.1,  # [D] levelled at rest: the alignment's own terms dominate
+        )
+
+
+# the fields that may differ between the vehicles of one filter (each vehicle's "px4" or "matched"
+# noises); the gates, periods and timeouts are one for all
+NOISE_FIELDS = ("gyro_noise", "accel_noise", "gyro_bias_noise", "accel_bias_noise", "gps_pos_noise", "gps_vel_noise",
+                "gps_vel_vert_scale", "gps_pos_correlation_inflation", "gps_vel_correlation_inflation", "baro_noise",
+                "mag_noise", "range_noise", "flow_noise", "init_tilt_sigma", "init_gyro_bias_sigma",
+                "init_accel_bias_sigma", "init_vel_sigma")
+
+
+class _Noises:
+    """Each of NOISE_FIELDS as an (N,) array: one value per vehicle."""
+
+    def __init__(self, params: list[EkfParams]) -> None:
+        for f in NOISE_FIELDS:
+            setattr(self, f, np.array([getattr(p, f) for p in params], float))
+
 
 @numba.njit(cache=True)
 def _euler_all(rot, out):
@@ -95,8 +140,16 @@ def _align(accel, mag, declination, rot_out):
 class Ekf:
     """EKF of N vehicles. Arrays are public so runtimes and tests can read them without copies."""
 
-    def __init__(self, params: EkfParams, n: int, declination_rad: float) -> None:
-        self.params = params
+    def __init__(self, params: EkfParams | list[EkfParams], n: int, declination_rad: float) -> None:
+        per_vehicle = list(params) if isinstance(params, (list, tuple)) else [params] * n
+        if len(per_vehicle) != n:
+            raise ValueError(f"{len(per_vehicle)} EKF parameter sets for {n} vehicles")
+        base = per_vehicle[0]
+        for q in per_vehicle[1:]:
+            if any(getattr(q, f) != getattr(base, f) for f in base.__dataclass_fields__ if f not in NOISE_FIELDS):
+                raise ValueError("the vehicles of one filter may differ in their noises only, not gates or periods")
+        self.params = base  # gates, periods, timeouts
+        self.q = _Noises(per_vehicle)  # the noises, per vehicle
         self.n = n
         self.declination = declination_rad
         self.pos = np.zeros((n, 3))
@@ -132,12 +185,12 @@ class Ekf:
         idx = np.flatnonzero(mask & ~self.initialised)
         if idx.size == 0:
             return
-        p = self.params
+        q = self.q
         rot = np.empty((idx.size, 3, 3))
         _align(np.ascontiguousarray(accel[idx]), np.ascontiguousarray(mag[idx]), self.declination, rot)
         self.rot[idx] = rot
         self.pos[idx] = pos_enu[idx]
-        sig_z = np.maximum(epv[idx], p.gps_pos_noise)
+        sig_z = np.maximum(epv[idx], q.gps_pos_noise[idx])
         if on_ground is not None:
             grounded = on_ground[idx]
             self.pos[idx[grounded], 2] = 0.0
@@ -145,11 +198,11 @@ class Ekf:
         self.vel[idx] = 0.0
         self.baro_offset[idx] = baro_alt[idx] - self.pos[idx, 2]
         sig = np.concatenate([
-            np.stack([np.maximum(eph[idx], p.gps_pos_noise)] * 2 + [sig_z], 1),
-            np.full((idx.size, 3), p.init_vel_sigma),
-            np.full((idx.size, 3), p.init_tilt_sigma),
-            np.full((idx.size, 3), p.init_gyro_bias_sigma),
-            np.full((idx.size, 3), p.init_accel_bias_sigma),
+            np.stack([np.maximum(eph[idx], q.gps_pos_noise[idx])] * 2 + [sig_z], 1),
+            np.repeat(q.init_vel_sigma[idx, None], 3, axis=1),
+            np.repeat(q.init_tilt_sigma[idx, None], 3, axis=1),
+            np.repeat(q.init_gyro_bias_sigma[idx, None], 3, axis=1),
+            np.repeat(q.init_accel_bias_sigma[idx, None], 3, axis=1),
         ], axis=1)
         self.cov[idx] = np.einsum("ni,ij->nij", sig ** 2, np.eye(k.NX))
         # The alignment maps the accelerometer's bias and noise and the magnetometer's noise into
@@ -157,10 +210,11 @@ class Ekf:
         # heading inherits that tilt through the field's inclination). Linearise the alignment and
         # carry those covariances and the tilt/bias correlation into P.
         j_f, j_m = self._alignment_jacobians(np.ascontiguousarray(accel[idx]), np.ascontiguousarray(mag[idx]), rot)
-        sb2 = p.init_accel_bias_sigma ** 2
+        col = lambda a: a[idx, None, None]  # noqa: E731 - a vehicle's value against its matrices
+        sb2 = col(q.init_accel_bias_sigma) ** 2
         jt = lambda j: np.transpose(j, (0, 2, 1))  # noqa: E731
-        self.cov[idx, 6:9, 6:9] = (np.eye(3) * p.init_tilt_sigma ** 2 + (sb2 + p.accel_noise ** 2) * j_f @ jt(j_f)
-                                   + p.mag_noise ** 2 * j_m @ jt(j_m))
+        self.cov[idx, 6:9, 6:9] = (np.eye(3) * col(q.init_tilt_sigma) ** 2 + (sb2 + col(q.accel_noise) ** 2) * j_f @ jt(j_f)
+                                   + col(q.mag_noise) ** 2 * j_m @ jt(j_m))
         self.cov[idx, 6:9, 12:15] = -sb2 * j_f
         self.cov[idx, 12:15, 6:9] = -sb2 * jt(j_f)
         self.last_gnss_pos_fused_t[idx] = t
@@ -190,8 +244,10 @@ class Ekf:
     # -- prediction ---------------------------------------------------------------------------
     def predict(self, gyro: np.ndarray, accel: np.ndarray, dt: float) -> None:
         p = self.params
+        q = self.q
         k.predict(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov, gyro, accel, dt,
-                  p.filter_period_s, p.gravity, p.gyro_noise, p.accel_noise, p.gyro_bias_noise, p.accel_bias_noise, self.initialised)
+                  p.filter_period_s, p.gravity, q.gyro_noise, q.accel_noise, q.gyro_bias_noise, q.accel_bias_noise,
+                  self.initialised)
         np.subtract(gyro, self.gyro_bias, out=self.rates)
         self._euler_stale = True
 
@@ -217,15 +273,15 @@ class Ekf:
     def fuse_gnss(self, pos_enu: np.ndarray, vel_enu: np.ndarray, eph: np.ndarray, epv: np.ndarray,
                   sacc: np.ndarray, has_fix: np.ndarray, t: float) -> None:
         """GNSS position and velocity (ENU), with the 7-s reset to GNSS after continuous rejection."""
-        p = self.params
-        k_pos, k_vel = p.gps_pos_correlation_inflation, p.gps_vel_correlation_inflation
-        var_h = np.maximum(eph * k_pos, p.gps_pos_noise) ** 2
-        var_v = np.maximum(epv * k_pos, p.gps_pos_noise) ** 2
+        p, q = self.params, self.q
+        k_pos, k_vel = q.gps_pos_correlation_inflation, q.gps_vel_correlation_inflation
+        var_h = np.maximum(eph * k_pos, q.gps_pos_noise) ** 2
+        var_v = np.maximum(epv * k_pos, q.gps_pos_noise) ** 2
         var_pos = np.stack([var_h, var_h, var_v], axis=1)
         h = self._h(3, ((0, 0, 1.0), (1, 1, 1.0), (2, 2, 1.0)))
         self._fuse(h, pos_enu - self.pos, var_pos, (p.gps_pos_gate,) * 3, (0, 0, 1), has_fix, C_GNSS_POS)
-        var_sh = np.maximum(sacc * k_vel, p.gps_vel_noise) ** 2
-        var_vel = np.stack([var_sh, var_sh, var_sh * p.gps_vel_vert_scale ** 2], axis=1)
+        var_sh = np.maximum(sacc * k_vel, q.gps_vel_noise) ** 2
+        var_vel = np.stack([var_sh, var_sh, var_sh * q.gps_vel_vert_scale ** 2], axis=1)
         h = self._h(3, ((0, 3, 1.0), (1, 4, 1.0), (2, 5, 1.0)))
         self._fuse(h, vel_enu - self.vel, var_vel, (p.gps_vel_gate,) * 3, (0, 0, 1), has_fix, C_GNSS_VEL)
         live = has_fix & self.initialised
@@ -255,7 +311,7 @@ class Ekf:
     def fuse_baro(self, baro_alt: np.ndarray, has_data: np.ndarray) -> None:
         p = self.params
         innov = (baro_alt - self.baro_offset - self.pos[:, 2])[:, None]
-        var = np.full((self.n, 1), p.baro_noise ** 2)
+        var = (self.q.baro_noise ** 2)[:, None]
         self._fuse(self._h(1, ((0, 2, 1.0),)), innov, var, (p.baro_gate,), (0,), has_data, C_BARO)
 
     def fuse_mag(self, mag_body: np.ndarray, field_enu: np.ndarray, has_data: np.ndarray) -> None:
@@ -271,7 +327,7 @@ class Ekf:
         h = np.zeros((self.n, 3, k.NX))
         h[:, :, 6:9] = rt @ skew
         innov = mag_body - rt @ m
-        var = np.full((self.n, 3), p.mag_noise ** 2)
+        var = np.repeat((self.q.mag_noise ** 2)[:, None], 3, axis=1)
         self._fuse(h, innov, var, (p.mag_gate,) * 3, (0, 0, 0), has_data, C_MAG)
 
     def fuse_range(self, distance: np.ndarray, valid: np.ndarray) -> None:
@@ -279,7 +335,7 @@ class Ekf:
         height = distance * self.rot[:, 2, 2]
         use = valid & (height < p.range_max_height)
         innov = (height - self.pos[:, 2])[:, None]
-        var = np.full((self.n, 1), p.range_noise ** 2)
+        var = (self.q.range_noise ** 2)[:, None]
         self._fuse(self._h(1, ((0, 2, 1.0),)), innov, var, (p.range_gate,), (0,), use, C_RANGE)
 
     def flow_usable(self, quality: np.ndarray, distance: np.ndarray, range_valid: np.ndarray) -> np.ndarray:
@@ -296,7 +352,7 @@ class Ekf:
         h = np.zeros((self.n, 2, k.NX))
         h[:, 0, 3:6] = self.rot[:, :, 0] / d[:, None]
         h[:, 1, 3:6] = self.rot[:, :, 1] / d[:, None]
-        var = np.full((self.n, 2), p.flow_noise ** 2)
+        var = np.repeat((self.q.flow_noise ** 2)[:, None], 2, axis=1)
         self._fuse(h, innov, var, (p.flow_gate,) * 2, (0, 0), use, C_FLOW)
 
     # -- outputs ------------------------------------------------------------------------------

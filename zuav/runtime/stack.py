@@ -162,7 +162,7 @@ class VehicleStack:
         redundant = np.array([v.redundant_imu for v in vehicles])
         self.imu_selector = ImuSelector(redundant) if "imu2" in self.sensors else None
         # estimator, autopilot
-        self.ekf = Ekf(ekf_params or EkfParams(), n, math.radians(scenario.sensors.mag_declination_deg))
+        self.ekf = Ekf(ekf_params or self._ekf_params(), n, math.radians(scenario.sensors.mag_declination_deg))
         self.autopilot = Autopilot(AutopilotParams(), start, self.state[:, 5].copy(), self.params.hover_thrust)
         # the steady airspeed a tilt holds against SIH's linear drag: g tan(tilt) m / KDV
         per_tan = self.params.gravity * self.params.mass / self.params.drag_linear
@@ -189,6 +189,17 @@ class VehicleStack:
         self._logged_effects: Effects | None = None
         # the estimate the controller uses when the estimator is bypassed (dynamics + controller only)
         self._truth_view = not full_loop
+
+    def _ekf_params(self) -> list[EkfParams]:
+        """Each vehicle's EKF noises: PX4's defaults, or matched to the sensors this stack simulates (with
+        ideal sensors there is no noise to match, and PX4's are kept)."""
+        px4 = EkfParams()
+        if self.scenario.sensors.ideal or all(v.ekf == "px4" for v in self.vehicles):
+            return [px4] * self.n
+        s = self.sensors
+        matched = EkfParams.matched(s["imu"].params, s["gnss"].params, s["mag"].params, s["range"].params,
+                                    s["flow"].params)
+        return [matched if v.ekf == "matched" else px4 for v in self.vehicles]
 
     @property
     def t(self) -> float:
