@@ -73,6 +73,9 @@ class CampaignSpec(msgspec.Struct, forbid_unknown_fields=True):
     samples: int = 0
     sample_seed: int = 0  # the random and lhs designs' own seed
     paired: bool = False
+    # more seeds flown without attackers only (each twin point once): false-alarm rates need many more
+    # nominal flight-hours than detection probabilities need attacked flights
+    nominal_seeds: Seeds | list[int] | None = None
     vary: list[Vary] = []
 
 
@@ -124,11 +127,11 @@ def set_path(doc: dict, path: str, value) -> None:
         node = seq[int(index)]
 
 
-def _seeds(spec: CampaignSpec) -> list[int]:
-    seeds = spec.seeds if isinstance(spec.seeds, list) else list(range(spec.seeds.start,
-                                                                        spec.seeds.start + spec.seeds.count))
+def _seeds(spec: CampaignSpec, field: str = "seeds") -> list[int]:
+    given = getattr(spec, field)
+    seeds = given if isinstance(given, list) else list(range(given.start, given.start + given.count))
     if not seeds or any(not 0 <= s < 2**63 for s in seeds) or len(set(seeds)) != len(seeds):
-        raise CampaignError("seeds: give distinct non-negative seeds (a list, or {start, count} with count >= 1)")
+        raise CampaignError(f"{field}: give distinct non-negative seeds (a list, or {{start, count}} with count >= 1)")
     return seeds
 
 
@@ -194,9 +197,14 @@ def load_campaign(path: str | Path) -> Campaign:
     try:
         base = load_scenario(scn_path)
         seeds, points = _seeds(spec), _points(spec)
+        extra = _seeds(spec, "nominal_seeds") if spec.nominal_seeds is not None else []
     except (ScenarioError, CampaignError) as e:
         raise CampaignError(f"{path}: {e}") from None
-    n = len(seeds) * len(points) * (2 if spec.paired else 1)
+    if set(extra) & set(seeds):
+        raise CampaignError(f"{path}: nominal_seeds: seeds {sorted(set(extra) & set(seeds))[:5]} are in seeds too")
+    if extra and not spec.paired:
+        raise CampaignError(f"{path}: nominal_seeds: needs paired = true (they are the points' nominal twins)")
+    n = len(seeds) * len(points) * (2 if spec.paired else 1) + len(extra) * len(points)
     if n > MAX_VARIANTS:
         raise CampaignError(f"{path}: {n} variants; at most {MAX_VARIANTS}")
     if spec.paired and not base.attackers and not base.emitters:
@@ -204,8 +212,9 @@ def load_campaign(path: str | Path) -> Campaign:
     doc = msgspec.to_builtins(base)
     doc.pop("source", None)
     variants = []
-    for seed in seeds:
-        todo = [(pt, False) for pt in points]
+    only_nominal = set(extra)
+    for seed in seeds + extra:
+        todo = [(pt, False) for pt in points] if seed not in only_nominal else []
         if spec.paired:  # each point's twin: the same seed and values, no attackers (shared where they agree)
             twins = []
             for pt in points:

@@ -97,6 +97,66 @@ def at_threshold(a: dict, name: str, h: float, attacked: list[dict], hours: floa
             "delays": sorted(hits)}
 
 
+def _vary_columns(rows: list[dict]) -> list[str]:
+    return sorted({k for r in rows for k in r if k.startswith("vary.")})
+
+
+def _key(v):
+    return json.dumps(v, sort_keys=True) if isinstance(v, (list, dict)) else v
+
+
+def alarm_detectors(rows: list[dict]) -> list[str]:
+    return sorted({k[len("alarm."):-2] for r in rows for k in r if k.startswith("alarm.") and k.endswith("_s")})
+
+
+def at_scenario_thresholds(rows: list[dict]) -> dict:
+    """Each detector as the flights flew it (their scenario's [detectors] thresholds): false alarms per
+    flight-hour on the nominal flights, and detection of the attacked ones (its first alarm at or after
+    the attack's start; an alarm before the start counts as a false alarm of that flight, not a detection)."""
+    ok = [r for r in rows if not r.get("error")]
+    nominal = [r for r in ok if r.get("attack_start_s") is None]
+    attacked = [r for r in ok if r.get("attack_start_s") is not None]
+    hours = sum(float(r.get("duration_s") or 0.0) for r in nominal) / 3600.0
+    out = {}
+    for d in alarm_detectors(ok):
+        col = f"alarm.{d}_s"
+        fa = sum(r.get(col) is not None for r in nominal)
+        hits = [r for r in attacked if r.get(col) is not None and r[col] >= r["attack_start_s"]]
+        out[d] = {"false_alarms": fa, "per_hour": fa / hours if hours > 0 else float("nan"),
+                  "per_hour_ci": poisson_interval(fa, hours) if hours > 0 else (float("nan"),) * 2,
+                  "detected": len(hits), "of": len(attacked),
+                  "p_detect": len(hits) / len(attacked) if attacked else float("nan"),
+                  "p_detect_ci": clopper_pearson(len(hits), len(attacked)) if attacked else (float("nan"),) * 2}
+    return {"nominal_hours": hours, "nominal": len(nominal), "detectors": out}
+
+
+def by_point(rows: list[dict]) -> list[dict]:
+    """The attacked flights grouped by their varied values: detection (any detector, and each one, at the
+    scenario's thresholds) with its interval, time to detect, deviation from the nominal twin."""
+    ok = [r for r in rows if not r.get("error") and r.get("attack_start_s") is not None]
+    cols = [c for c in _vary_columns(ok) if len({str(r.get(c)) for r in ok}) > 1]  # a value all share says nothing
+    dets = alarm_detectors(ok)
+    groups: dict[tuple, list[dict]] = {}
+    for r in ok:
+        groups.setdefault(tuple(_key(r.get(c)) for c in cols), []).append(r)
+    out = []
+    for key in sorted(groups, key=lambda k: tuple((0, x) if isinstance(x, (int, float)) else (1, str(x)) for x in k)):
+        g = groups[key]
+        found = [r["time_to_detect_s"] for r in g if r.get("time_to_detect_s") is not None]
+        lo, hi = clopper_pearson(len(found), len(g))
+        per = {}
+        for d in dets:
+            col = f"alarm.{d}_s"
+            per[d] = sum(r.get(col) is not None and r[col] >= r["attack_start_s"] for r in g) / len(g)
+        out.append({"values": dict(zip(cols, key)), "flights": len(g), "detected": len(found),
+                    "p_detect": len(found) / len(g), "p_detect_ci": (lo, hi),
+                    "median_time_to_detect_s": float(np.median(found)) if found else float("nan"),
+                    "median_deviation_before_detection_m": float(np.median([r["max_deviation_before_detection_m"] for r in g])),
+                    "median_max_deviation_m": float(np.median([r["max_deviation_m"] for r in g])),
+                    "p_detect_by": per})
+    return out
+
+
 def report(out_dir: str | Path) -> list[Path]:
     """Write report.md, roc.csv, delays.csv and the plots into the campaign's directory."""
     out = Path(out_dir)
@@ -136,6 +196,41 @@ def report(out_dir: str | Path) -> list[Path]:
         med = f"{np.median(s['delays']):.2f}" if s["delays"] else "-"
         lines.append(f"| {name} | {d['max_nominal']:.3g} | {h:.3g} | {s['per_hour']:.2f} [{lo:.2f}, {hi:.2f}] | "
                      f"{s['p_detect']:.2f} [{plo:.2f}, {phi:.2f}] ({s['detected']}/{s['of']}) | {med} |")
+    sc = at_scenario_thresholds(rows)
+    if sc["detectors"]:
+        lines += ["", f"At the thresholds the flights flew with (their scenario's `[detectors]`; {sc['nominal']} nominal "
+                  f"flights, {sc['nominal_hours']:.2f} h):", "",
+                  "| detector | false alarms | per flight-hour | P(detect) |", "|---|---|---|---|"]
+        for d, x in sc["detectors"].items():
+            lo, hi = x["per_hour_ci"]
+            plo, phi = x["p_detect_ci"]
+            lines.append(f"| {d} | {x['false_alarms']} | {x['per_hour']:.3f} [{lo:.3f}, {hi:.3f}] | "
+                         f"{x['p_detect']:.2f} [{plo:.2f}, {phi:.2f}] ({x['detected']}/{x['of']}) |")
+    points = by_point(rows)
+    if points and points[0]["values"]:
+        cols = list(points[0]["values"])
+        dets = sorted({d for p in points for d in p["p_detect_by"] if any(q["p_detect_by"].get(d) for q in points)})
+        lines += ["", "Attacked flights by their varied values, at the scenario's thresholds (any detector; then each):", "",
+                  "| " + " | ".join(c[len("vary."):] for c in cols) + " | flights | P(detect) | median time to detect s | "
+                  "median deviation before detection m | " + " | ".join(dets) + " |",
+                  "|" + "---|" * (len(cols) + 4 + len(dets))]
+        for p in points:
+            lo, hi = p["p_detect_ci"]
+            ttd = f"{p['median_time_to_detect_s']:.2f}" if math.isfinite(p["median_time_to_detect_s"]) else "-"
+            lines.append("| " + " | ".join(str(p["values"][c]) for c in cols) + f" | {p['flights']} | "
+                         f"{p['p_detect']:.2f} [{lo:.2f}, {hi:.2f}] | {ttd} | "
+                         f"{p['median_deviation_before_detection_m']:.2f} | "
+                         + " | ".join(f"{p['p_detect_by'].get(d, 0.0):.2f}" for d in dets) + " |")
+        with open(out / "points.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow([c[len("vary."):] for c in cols] + ["flights", "detected", "p_detect", "p_lo", "p_hi",
+                        "median_time_to_detect_s", "median_deviation_before_detection_m", "median_max_deviation_m"]
+                       + [f"p_detect.{d}" for d in dets])
+            for p in points:
+                w.writerow([p["values"][c] for c in cols] + [p["flights"], p["detected"], p["p_detect"], *p["p_detect_ci"],
+                            p["median_time_to_detect_s"], p["median_deviation_before_detection_m"],
+                            p["median_max_deviation_m"]] + [p["p_detect_by"].get(d, 0.0) for d in dets])
+        written.append(out / "points.csv")
     (out / "report.md").write_text("\n".join(lines) + "\n")
     written.append(out / "report.md")
     with open(out / "delays.csv", "w", newline="") as f:
@@ -146,7 +241,48 @@ def report(out_dir: str | Path) -> list[Path]:
                 w.writerow([name, x])
     written.append(out / "delays.csv")
     written += _plots(out, a, delays)
+    if points and points[0]["values"]:
+        written += _deviation_plot(out, points)
     return written
+
+
+def _deviation_plot(out: Path, points: list[dict]) -> list[Path]:
+    """Deviation before detection against the first varied number that takes several values, one line
+    per combination of the other varied values."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = list(points[0]["values"])
+    numeric = [c for c in cols if all(isinstance(p["values"][c], (int, float)) and not isinstance(p["values"][c], bool)
+                                      for p in points) and len({p["values"][c] for p in points}) > 1]
+    if not numeric:
+        return []
+    x = numeric[0]
+    others = [c for c in cols if c != x and len({str(p["values"][c]) for p in points}) > 1]
+    lines: dict[tuple, list] = {}
+    for p in points:
+        lines.setdefault(tuple(p["values"][c] for c in others), []).append(p)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    for key, ps in lines.items():
+        ps = sorted(ps, key=lambda p: p["values"][x])
+        label = ", ".join(f"{c[len('vary.'):].split('.')[-1]}={v}" for c, v in zip(others, key)) or None
+        xs = [p["values"][x] for p in ps]
+        axes[0].plot(xs, [p["median_deviation_before_detection_m"] for p in ps], marker="o", label=label)
+        axes[1].plot(xs, [p["p_detect"] for p in ps], marker="o", label=label)
+    axes[0].set_ylabel("median deviation before detection, m")
+    axes[1].set_ylabel("detection probability (any detector)")
+    axes[1].set_ylim(-0.02, 1.02)
+    for ax in axes:
+        ax.set_xlabel(x[len("vary."):])
+        ax.grid(alpha=0.3)
+    if len(lines) > 1:
+        axes[1].legend(fontsize=6, loc="best")
+    fig.tight_layout()
+    fig.savefig(out / "deviation.png", dpi=110)
+    plt.close(fig)
+    return [out / "deviation.png"]
 
 
 def _plots(out: Path, a: dict, delays: dict) -> list[Path]:
