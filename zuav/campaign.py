@@ -76,6 +76,9 @@ class CampaignSpec(msgspec.Struct, forbid_unknown_fields=True):
     # more seeds flown without attackers only (each twin point once): false-alarm rates need many more
     # nominal flight-hours than detection probabilities need attacked flights
     nominal_seeds: Seeds | list[int] | None = None
+    # every point flies its own seeds: variant (seed s, point j) flies seed s x points + j, so no two
+    # variants share sensor draws (a calibration's flights are then independent, not 27 views of a seed)
+    seed_per_point: bool = False
     vary: list[Vary] = []
 
 
@@ -213,30 +216,43 @@ def load_campaign(path: str | Path) -> Campaign:
     doc.pop("source", None)
     variants = []
     only_nominal = set(extra)
-    for seed in seeds + extra:
-        todo = [(pt, False) for pt in points] if seed not in only_nominal else []
-        if spec.paired:  # each point's twin: the same seed and values, no attackers (shared where they agree)
-            twins = []
-            for pt in points:
-                twin = {k: v for k, v in pt.items() if not k.startswith(("attackers", "emitters"))}
-                if twin not in twins:
-                    twins.append(twin)
-            todo += [(twin, True) for twin in twins]
-        for pt, nominal in todo:
-            d = json.loads(json.dumps(doc))
-            d["seed"] = seed
-            for p, value in pt.items():
-                set_path(d, p, value)
-            if nominal:
-                d["attackers"], d["emitters"] = [], []
-            where = f"{path} (seed {seed}{', nominal' if nominal else ''}{', ' if pt else ''}" \
-                    + ", ".join(f"{k} = {v}" for k, v in pt.items()) + ")"
-            try:
-                scn = scenario_from_dict(d, where)
-            except ScenarioError as e:
-                raise CampaignError(str(e)) from None
-            scn.source = str(scn_path)
-            variants.append(Variant(variant_id(seed, pt, nominal), seed, pt, nominal, scn))
+    twins = []  # each point's twin: the same seed and values, no attackers (shared where they agree)
+    for pt in points:
+        twin = {k: v for k, v in pt.items() if not k.startswith(("attackers", "emitters"))}
+        if twin not in twins:
+            twins.append(twin)
+    runs = []  # (seed, point, nominal)
+    for s0 in seeds + extra:
+        if spec.seed_per_point:
+            if s0 not in only_nominal:
+                for j, pt in enumerate(points):
+                    runs.append((s0 * len(points) + j, pt, False))
+                    if spec.paired:
+                        twin = {k: v for k, v in pt.items() if not k.startswith(("attackers", "emitters"))}
+                        runs.append((s0 * len(points) + j, twin, True))
+            else:
+                runs += [(s0 * len(points) + j, twin, True) for j, twin in enumerate(twins)]
+            continue
+        runs += [(s0, pt, False) for pt in points] if s0 not in only_nominal else []
+        if spec.paired:
+            runs += [(s0, twin, True) for twin in twins]
+    for seed, pt, nominal in runs:
+        if seed >= 2**63:
+            raise CampaignError(f"{path}: seed {seed} (seed_per_point) is beyond 2**63 - 1")
+        d = json.loads(json.dumps(doc))
+        d["seed"] = seed
+        for p, value in pt.items():
+            set_path(d, p, value)
+        if nominal:
+            d["attackers"], d["emitters"] = [], []
+        where = f"{path} (seed {seed}{', nominal' if nominal else ''}{', ' if pt else ''}" \
+                + ", ".join(f"{k} = {v}" for k, v in pt.items()) + ")"
+        try:
+            scn = scenario_from_dict(d, where)
+        except ScenarioError as e:
+            raise CampaignError(str(e)) from None
+        scn.source = str(scn_path)
+        variants.append(Variant(variant_id(seed, pt, nominal), seed, pt, nominal, scn))
     return Campaign(spec, path, base, variants)
 
 

@@ -263,6 +263,8 @@ class DetectorsSpec(msgspec.Struct, forbid_unknown_fields=True):
     gnss_imu_z: float | None = None
     gnss_flow_tau_s: float | None = None
     gnss_flow_bound_m_s: float | None = None
+    baro_gnss_tau_s: float | None = None
+    baro_gnss_bound_m: float | None = None
     time_jump_s: float | None = None
     time_drift_s: float | None = None
 
@@ -274,7 +276,7 @@ DETECTOR_PROFILES = {"default": {}, "assumed": {"cusum_h": 40.0, "gnss_imu_z": 4
 # [D] what a threshold may be: outside these, a detector never or always fires
 DETECTOR_BOUNDS = {"nis_window": (1, 1000), "nis_alpha": (1e-15, 0.5), "nis_threshold": (1e-3, 1e9), "cusum_kappa": (0.0, 10.0),
                    "cusum_h": (1e-3, 1e6), "cn0_drop_db": (0.1, 60.0), "cn0_rise_db": (0.1, 60.0),
-                   "gnss_imu_z": (0.1, 100.0), "gnss_flow_tau_s": (0.01, 100.0), "gnss_flow_bound_m_s": (1e-3, 100.0),
+                   "gnss_imu_z": (0.1, 100.0), "gnss_flow_tau_s": (0.01, 100.0), "gnss_flow_bound_m_s": (1e-3, 100.0), "baro_gnss_tau_s": (0.01, 100.0), "baro_gnss_bound_m": (1e-3, 1e3),
                    "time_jump_s": (1e-9, 1e3), "time_drift_s": (1e-9, 1e6)}
 
 

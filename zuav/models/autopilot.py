@@ -548,7 +548,8 @@ class Autopilot:
         for i in np.flatnonzero(bad & ~self.failsafe):
             self.failsafe[i] = True
             self.failsafe_since[i] = t
-            self.events.append(Event(t, i, "failsafe", f"position estimate unusable (eph {est_eph[i]:.1f} m)"))
+            why = f"eph {est_eph[i]:.1f} m" if est_eph[i] > p.failsafe_eph_m else "no aiding within EKF2_NOAID_TOUT"
+            self.events.append(Event(t, i, "failsafe", f"position estimate unusable ({why})"))
             self._stop(i, t)
             self._set_mode(i, HOLD, t, "failsafe")
         for i in np.flatnonzero(self.failsafe & self.armed & (self.mode == HOLD)):

@@ -21,6 +21,9 @@ crosses its threshold; the run's metrics report the first alarm per detector.
   fixes, or a drift of more than 0.1 s from the first fix.
 * ``gnss_flow``: GNSS velocity against optical flow: flow × distance is the body-frame horizontal
   velocity; its running mean difference from the GNSS velocity (in the body frame) beyond a bound.
+* ``baro_gnss``: the barometer against the height the filter holds (GNSS holds it: EKF2_BARO_NOISE is
+  3.5 m against the receiver's ~0.5 m): the running mean of the barometer's innovation beyond a bound.
+  A vertical drag-off moves the GNSS height and the filter with it; the barometer stays.
 
 The innovations are those of the filter's sequential update (per axis, S = HPHᵀ + R diagonal), so the
 NIS is the sum of per-axis terms.
@@ -34,15 +37,15 @@ import numpy as np
 from scipy.stats import chi2
 
 DETECTORS = ("ekf_gate", "ekf_reset", "nis_window", "cusum", "cn0", "jamming", "imu_vote", "gnss_imu", "gnss_flow",
-             "gnss_time")
+             "gnss_time", "baro_gnss")
 
 
 @dataclass(frozen=True)
 class DetectorParams:
     """Thresholds, windows and allowances. "calibrated": set by ``zuav calibrate
     campaigns/calibrate-nominal.toml --target-per-hour 0.1`` (1620 nominal flights, 67.5 flight-hours of
-    the default vehicle: ekf = "px4", white GNSS errors; seeds x wind 0-8 m/s x Dryden turbulence none to
-    moderate x three missions) for at most 0.1 false alarms per flight-hour on those flights; measured
+    the default vehicle, each flight its own seed: ekf = "px4", white GNSS errors; wind 0-8 m/s x Dryden
+    turbulence none to moderate x three missions) for at most 0.1 false alarms per flight-hour on those; measured
     out of sample in docs/architecture.md. Detectors whose statistic does not vary on nominal flights
     (C/N0) keep values set by assumption [D]. The thresholds are those of that configuration: a vehicle
     with ekf = "matched" or other sensors needs its own calibration."""
@@ -51,15 +54,17 @@ class DetectorParams:
     nis_alpha: float = 1e-4  # [D] false-alarm probability per window
     # the windowed NIS threshold itself; None: the chi^2 quantile at nis_alpha with 6 W degrees of freedom
     # (which assumes a consistent filter and white innovations)
-    nis_threshold: float | None = 61.1  # calibrated (below)
+    nis_threshold: float | None = 56.4  # calibrated (below)
     cusum_kappa: float = 0.5  # [D] allowance: half the smallest mean shift (1σ) worth detecting (Page 1954)
-    cusum_h: float = 3.6  # calibrated (below); 40 by assumption before
+    cusum_h: float = 4.26  # calibrated (below); 40 by assumption before
     cn0_drop_db: float = 6.0  # [D] mean C/N0 this far below open sky: interference (a quarter of the SNR)
     cn0_rise_db: float = 3.0  # [D] this far above: a counterfeit stronger than the sky (authentic power is bounded)
-    gnss_imu_z: float = 1.76  # calibrated (below): the mean velocity innovation in standard errors; 4 by assumption before
+    gnss_imu_z: float = 2.18  # calibrated (below): the mean velocity innovation in standard errors; 4 by assumption before
     gnss_flow_tau_s: float = 2.0  # [D] running mean of the GNSS-flow velocity difference
-    gnss_flow_bound_m_s: float = 0.118  # calibrated (below); 0.3 by assumption before
+    gnss_flow_bound_m_s: float = 0.129  # calibrated (below); 0.3 by assumption before
     gnss_fresh_s: float = 0.3  # a GNSS velocity older than this is not compared with flow
+    baro_gnss_tau_s: float = 2.0  # [D] running mean of the barometer's innovation (as gnss_flow_tau_s)
+    baro_gnss_bound_m: float = 0.547  # calibrated (below)
     time_jump_s: float = 1e-3  # [D] GNSS time against the local clock between fixes (a TCXO drifts ~1e-6 s/s)
     time_drift_s: float = 0.1  # [D] ... and since the first fix
 
@@ -68,7 +73,7 @@ class DetectorParams:
 # threshold sweep over them gives the detector at every setting (nis_window: the windowed NIS; cusum: the
 # largest CUSUM; gnss_imu: the mean velocity innovation in standard errors; cn0_drop / cn0_rise: the mean
 # C/N0 below / above open sky, dB; gnss_flow: the flow-GNSS velocity difference, m/s)
-STATISTICS = ("nis_window", "cusum", "gnss_imu", "cn0_drop", "cn0_rise", "gnss_flow")
+STATISTICS = ("nis_window", "cusum", "gnss_imu", "cn0_drop", "cn0_rise", "gnss_flow", "baro_gnss")
 ENVELOPE_STEP = 0.01  # [D] a running maximum is recorded when it grows by 1 % (a crossing of a threshold
                       # between two recorded values is dated to the later one)
 
@@ -142,6 +147,7 @@ class Detectors:
         self._gnss_vel = np.zeros((n, 3))  # the last GNSS velocity (ENU) and when it came
         self._gnss_t = np.full(n, -np.inf)
         self.flow_residual = np.zeros((n, 2))  # running mean of flow-implied minus GNSS body velocity
+        self.baro_residual = np.zeros(n)  # running mean of the barometer's innovation [m]
         self._clock = np.full(n, np.nan)  # GNSS time minus local time: at the last fix and the first
         self._clock0 = np.full(n, np.nan)
         self.new_alarms: list[tuple[int, str, str]] = []  # (vehicle index, detector, detail) since last read
@@ -252,6 +258,22 @@ class Detectors:
         self.stats.update("gnss_flow", t, off, live, self.attack_start)
         self._alarm(live & (off > p.gnss_flow_bound_m_s), "gnss_flow", t,
                     lambda i: f"flow and GNSS velocities differ by {off[i]:.2f} m/s")
+
+    def update_baro(self, t: float, dt: float, ekf, used: np.ndarray) -> None:
+        """After the filter fused a barometer sample (``used`` (N,) the vehicles that had one)."""
+        from zuav.models.estimator import C_BARO
+
+        p = self.params
+        live = used & ekf.initialised
+        if not live.any():
+            return
+        k = min(dt / p.baro_gnss_tau_s, 1.0)
+        innov = ekf.innov[:, C_BARO]
+        self.baro_residual = np.where(live, self.baro_residual + k * (innov - self.baro_residual), self.baro_residual)
+        off = np.abs(self.baro_residual)
+        self.stats.update("baro_gnss", t, off, live, self.attack_start)
+        self._alarm(live & (off > p.baro_gnss_bound_m), "baro_gnss", t,
+                    lambda i: f"barometer {self.baro_residual[i]:+.1f} m off the height GNSS holds")
 
     def take_alarms(self) -> list[tuple[int, str, str]]:
         out, self.new_alarms = self.new_alarms, []

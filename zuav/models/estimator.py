@@ -59,6 +59,9 @@ class EkfParams:
     flow_noise: float = 0.15  # rad/s, EKF2_OF_N_MIN
     flow_gate: float = 3.0  # SD, EKF2_OF_GATE
     reset_timeout_s: float = 7.0  # s, EKF2 reset_timeout_max (hard-coded 7e6 us)
+    # s, EKF2_NOAID_TOUT (5e6 us): without a fusion that bounds the velocity drift (GNSS position or
+    # velocity, optical flow) for this long, the horizontal solution is reported invalid
+    noaid_timeout_s: float = 5.0
     filter_period_s: float = 0.01  # s, EKF2_PREDICT_US: the noises above are per-prediction sigmas at this period
     init_tilt_sigma: float = 0.1  # rad, EKF2_ANGERR_INIT
     init_gyro_bias_sigma: float = 0.1  # rad/s, EKF2_GBIAS_INIT
@@ -166,6 +169,7 @@ class Ekf:
         self.accepted = np.zeros((n, N_INNOV), dtype=bool)
         self.last_gnss_pos_fused_t = np.zeros(n)
         self.last_gnss_vel_fused_t = np.zeros(n)
+        self.last_aiding_t = np.zeros(n)  # the last fusion that bounds horizontal drift (GNSS pos/vel, flow)
         self.gnss_pos_resets = np.zeros(n, dtype=np.int64)
         self.gnss_vel_resets = np.zeros(n, dtype=np.int64)
         self.rates = np.zeros((n, 3))
@@ -219,6 +223,7 @@ class Ekf:
         self.cov[idx, 12:15, 6:9] = -sb2 * jt(j_f)
         self.last_gnss_pos_fused_t[idx] = t
         self.last_gnss_vel_fused_t[idx] = t
+        self.last_aiding_t[idx] = t
         self.initialised[idx] = True
         self._euler_stale = True
 
@@ -289,6 +294,7 @@ class Ekf:
         vel_ok = live & self.accepted[:, C_GNSS_VEL]
         self.last_gnss_pos_fused_t[pos_ok] = t
         self.last_gnss_vel_fused_t[vel_ok] = t
+        self.last_aiding_t[pos_ok | vel_ok] = t
         reset_pos = live & (t - self.last_gnss_pos_fused_t > p.reset_timeout_s)
         reset_vel = live & (t - self.last_gnss_vel_fused_t > p.reset_timeout_s)
         if reset_pos.any():
@@ -354,6 +360,14 @@ class Ekf:
         h[:, 1, 3:6] = self.rot[:, :, 1] / d[:, None]
         var = np.repeat((self.q.flow_noise ** 2)[:, None], 2, axis=1)
         self._fuse(h, innov, var, (p.flow_gate,) * 2, (0, 0), use, C_FLOW)
+
+    def flow_aided(self, t: float, used: np.ndarray) -> None:
+        """After fuse_flow at t: the vehicles whose flow was used and accepted were aided."""
+        self.last_aiding_t[used & self.initialised & self.accepted[:, C_FLOW]] = t
+
+    def aiding_timed_out(self, t: float) -> np.ndarray:
+        """(N,) no aiding fusion for longer than EKF2_NOAID_TOUT: the horizontal solution is invalid."""
+        return self.initialised & (t - self.last_aiding_t > self.params.noaid_timeout_s)
 
     # -- outputs ------------------------------------------------------------------------------
     @property

@@ -248,6 +248,8 @@ class VehicleStack:
             self._detector_events()
         if baro is not None:
             ekf.fuse_baro(baro.pressure_alt_m, baro.present)
+            self.detectors.update_baro(t, self.dividers["baro"] * self.dt, ekf, baro.present)
+            self._detector_events()
         if mag is not None:
             ekf.fuse_mag(mag.field_flu, self.field_enu, mag.present)
         if rng is not None:
@@ -255,6 +257,7 @@ class VehicleStack:
         if flow is not None and rng is not None:
             ekf.fuse_flow(flow.flow_rad_s, flow.quality, rng.distance_m, rng.valid)
             used = ekf.flow_usable(flow.quality, rng.distance_m, rng.valid) & flow.present
+            ekf.flow_aided(t, used)
             self.detectors.update_flow(t, self.dividers["flow"] * self.dt, flow, rng.distance_m, used, ekf.rot)
             self._detector_events()
 
@@ -293,8 +296,8 @@ class VehicleStack:
         if self.k % self.div_autopilot == 0:
             if self._truth_view:
                 eph, ok = np.zeros(self.n), np.ones(self.n, dtype=bool)
-            else:
-                eph, ok = self.ekf.pos_sigma_h, self.ekf.initialised
+            else:  # a filter without aiding for EKF2_NOAID_TOUT has no usable position either
+                eph, ok = self.ekf.pos_sigma_h, self.ekf.initialised & ~self.ekf.aiding_timed_out(self.t)
             ap.wind_estimate[:] = self.wind_estimate
             ap.update(self.t, pos, vel, eph, ok, self.wrench[:, 0] * rot[:, 2, 2], self.div_autopilot * self.dt,
                       self.saturated)
