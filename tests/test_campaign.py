@@ -76,6 +76,22 @@ def test_a_campaign_expands_into_checked_variants_with_their_nominal_twins(tmp_p
     assert {v.seed for v in c.variants} == {1, 2} and len({v.id for v in c.variants}) == 6
 
 
+def test_extra_nominal_seeds_and_a_seed_per_point(tmp_path):
+    text = CAMPAIGN.replace("paired = true", "paired = true\nnominal_seeds = { start = 10, count = 3 }")
+    c = load_campaign(write(tmp_path, text))
+    extra = [v for v in c.variants if v.seed >= 10]
+    assert len(extra) == 3 and all(v.nominal and not v.scenario.attackers for v in extra)
+    assert len(c.variants) == 2 * 3 + 3
+    c = load_campaign(write(tmp_path, text.replace("paired = true", "paired = true\nseed_per_point = true")))
+    attacked = [v for v in c.variants if not v.nominal]
+    assert len({v.seed for v in attacked}) == len(attacked) == 4  # no two points share a seed's draws
+    for v in attacked:  # each attacked flight has its nominal twin with its own seed
+        assert any(t.nominal and t.seed == v.seed for t in c.variants)
+    with pytest.raises(CampaignError, match="nominal_seeds"):
+        load_campaign(write(tmp_path, text.replace("count = 3 }", "count = 3 }\nseeds = [1, 10]").replace(
+            "seeds = { start = 1, count = 2 }\n", "")))
+
+
 @pytest.mark.parametrize("change, field", [
     ('path = "attackers[3].accel_m_s2"', "attackers[3]"),
     ('path = "attackers[0].accel_m_s2"\nvalues = [-1.0]', "attackers[0].accel_m_s2"),

@@ -1,0 +1,52 @@
+"""Monitors beyond GNSS innovations (issue #17): the barometer against the GNSS-held height catches a
+vertical drag-off that the GNSS detectors let through; PX4's EKF2_NOAID_TOUT makes a jammed drone's
+position invalid 5 s after its last aiding fusion. Both with the default (calibrated) profile, over
+several seeds."""
+
+import msgspec
+import pytest
+
+from zuav.runtime.batch import run_batch
+from zuav.scenario import scenario_from_dict
+
+HOVER = {"name": "mon", "duration_s": 60.0,
+         "vehicles": [{"id": 1, "start": [0.0, 0.0, 0.0], "takeoff_time_s": 2.0, "takeoff_alt_m": 15.0,
+                       "mission_end": "hold"}]}
+
+
+def scenario(seed: int, attacker: dict):
+    d = msgspec.json.decode(msgspec.json.encode(HOVER))
+    d["seed"] = seed
+    d["attackers"] = [attacker]
+    return scenario_from_dict(d, f"monitor seed {seed}")
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
+def test_a_vertical_drag_off_is_caught_by_the_barometer_before_the_ground(seed):
+    # the counterfeit says the drone is up to 12 m higher than it is, consistently in velocity, from a
+    # spoofer right below the hover (its power hardly changes as the drone sinks: the C/N0 monitor has
+    # nothing to see); the drone, holding 15 m on its estimate, sinks
+    spoof = {"id": "lift", "kind": "gnss-spoof", "pos": [0.0, 0.0, 0.0], "eirp_dbm": -64.0, "strategy": "ramp",
+             "offset_enu": [0.0, 0.0, 12.0], "accel_m_s2": 0.05, "speed_m_s": 0.5, "multi": "per-victim",
+             "consistent_velocity": True, "activation": {"windows": [[25.0, 1e6]]}}
+    v = run_batch(scenario(seed, spoof), None, quiet=True, record=False)["vehicles"][0]
+    alarms = {a["detector"]: a["t_s"] for a in v["alarms"]}
+    assert v["attacks"] and v["max_deviation_m"] > 5.0  # the drag-off worked: the drone sank
+    # the barometer sees it within 12 s (the offset then ~3.6 m); the GNSS-innovation monitors, which the
+    # consistent counterfeit leaves nominal, do not (the C/N0 monitor may: the counterfeit is stronger)
+    assert "baro_gnss" in alarms and 25.0 < alarms["baro_gnss"] < 37.0, v["alarms"]
+    assert not {"cusum", "nis_window", "gnss_imu", "ekf_gate"} & set(alarms), v["alarms"]
+    assert not v["crashed"]
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_jammed_drone_loses_its_position_five_seconds_after_its_last_gnss_fusion(seed):
+    jam = {"id": "jam", "kind": "jammer", "pos": [20.0, 0.0, 2.0], "eirp_dbm": 10.0,
+           "activation": {"windows": [[25.0, 1e6]]}}
+    v = run_batch(scenario(seed, jam), None, quiet=True, record=False)["vehicles"][0]
+    failsafe = [f for f in v["failsafe"] if f["kind"] == "failsafe"]
+    assert failsafe, v["failsafe"]
+    # the fix goes at the jammer's onset (25 s; the last fusion at most one 10 Hz epoch before it): the
+    # position is invalid EKF2_NOAID_TOUT = 5 s later, not when the estimate's eph has grown past 5 m
+    assert 29.9 <= failsafe[0]["t_s"] <= 30.3, failsafe
+    assert "NOAID" in failsafe[0]["detail"]
