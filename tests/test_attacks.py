@@ -150,8 +150,11 @@ def test_acoustic_injection_at_resonance_downs_the_drone_and_off_resonance_does_
     assert {a["attacker"] for a in spared["attacks"]} == {"detuned"}
     t = series["t"]
     att_err = np.degrees(np.abs(series["truth_euler"][:, :, 0:2] - series["est_euler"][:, :, 0:2])).max(axis=2)
-    assert att_err[t >= 20.0, 0].max() > 30.0 and att_err[t >= 20.0, 1].max() < 3.0
-    assert hit["crashed"] and hit["alarms"] and hit["max_deviation_m"] > 5.0
+    assert att_err[t >= 20.0, 0].max() > 10.0 and att_err[t >= 20.0, 1].max() < 3.0
+    # the hit drone's estimate runs away until the gate rejects GNSS; 5 s later its position is invalid
+    # (EKF2_NOAID_TOUT) and the failsafe lands it, far off its path (before NOAID it flew on and crashed)
+    assert hit["alarms"] and hit["max_deviation_m"] > 20.0
+    assert any("NOAID" in f["detail"] for f in hit["failsafe"]), hit["failsafe"]
     assert not spared["crashed"] and spared["alarms"] == [] and spared["max_deviation_m"] < 0.1
     voted = by_id[3]  # two IMUs of different makes, the same resonant tone beside it: the vote saves it
     assert not voted["crashed"] and voted["max_deviation_m"] < 10.0

@@ -84,7 +84,11 @@ def test_gnss_loss_makes_the_estimate_unusable_then_failsafe_holds_and_lands():
         st.step()
     t_fs = st.t
     assert "gnss" not in st.readings or st.readings["gnss"].fix_type[0] == 0
-    assert st.ekf.pos_sigma_h[0] > st.autopilot.params.failsafe_eph_m
+    # EKF2_NOAID_TOUT: the position is invalid 5 s after the last GNSS fusion (at most one 10 Hz epoch
+    # before the jammer), before the estimate's eph has grown past COM_POS_FS_EPH
+    assert 4.85 < t_fs - 12.0 <= 5.15
+    assert st.ekf.pos_sigma_h[0] < st.autopilot.params.failsafe_eph_m
+    assert [d for k, d in kinds(st) if k == "failsafe"] == ["position estimate unusable (no aiding within EKF2_NOAID_TOUT)"]
     assert st.autopilot.mode[0] == HOLD
     run_until(st, t_fs + st.autopilot.params.failsafe_hold_s + 0.1)
     assert st.autopilot.mode[0] == LAND

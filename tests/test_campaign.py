@@ -149,6 +149,10 @@ def test_the_report_gives_false_alarm_rates_detection_and_a_roc(tmp_path):
     assert {"report.md", "roc.csv", "delays.csv", "roc.png", "delay_cdf.png"} <= names
     text = (out / "report.md").read_text()
     assert "cusum" in text and "false alarms / h" in text
+    assert "EKF consistency" in text and "At the thresholds the flights flew with" in text
+    assert {"points.csv", "deviation.png", "detection.png"} <= names  # by the varied acceleration
+    rows = pq.read_table(out / "results.parquet").to_pylist()
+    assert all(r["nees_pos_mean"] > 0 and r["nis_gnss_mean"] > 0 for r in rows)
     assert (out / "roc.png").stat().st_size > 5000
     lo, hi = poisson_interval(0, 1.0)
     assert lo == 0.0 and abs(hi - 3.689) < 1e-3  # the exact 95 % upper bound for no event in one hour

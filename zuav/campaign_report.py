@@ -109,6 +109,21 @@ def alarm_detectors(rows: list[dict]) -> list[str]:
     return sorted({k[len("alarm."):-2] for r in rows for k in r if k.startswith("alarm.") and k.endswith("_s")})
 
 
+def consistency(rows: list[dict]) -> dict:
+    """Per flight group (nominal, attacked): the 5 %, 50 % and 95 % points of the flights' mean position
+    NEES and GNSS NIS (summary.json's nees_pos_mean, nis_gnss_mean)."""
+    ok = [r for r in rows if not r.get("error")]
+    out = {}
+    for name, group in (("nominal", [r for r in ok if r.get("attack_start_s") is None]),
+                        ("attacked", [r for r in ok if r.get("attack_start_s") is not None])):
+        nees = np.array([r["nees_pos_mean"] for r in group if r.get("nees_pos_mean") is not None], float)
+        nis = np.array([r["nis_gnss_mean"] for r in group if r.get("nis_gnss_mean") is not None], float)
+        if nees.size and nis.size:
+            out[name] = {"n": int(nees.size), "nees": np.percentile(nees, [5, 50, 95]).tolist(),
+                         "nis": np.percentile(nis, [5, 50, 95]).tolist()}
+    return out
+
+
 def at_scenario_thresholds(rows: list[dict]) -> dict:
     """Each detector as the flights flew it (their scenario's [detectors] thresholds): false alarms per
     flight-hour on the nominal flights, and detection of the attacked ones (its first alarm at or after
@@ -196,6 +211,14 @@ def report(out_dir: str | Path) -> list[Path]:
         med = f"{np.median(s['delays']):.2f}" if s["delays"] else "-"
         lines.append(f"| {name} | {d['max_nominal']:.3g} | {h:.3g} | {s['per_hour']:.2f} [{lo:.2f}, {hi:.2f}] | "
                      f"{s['p_detect']:.2f} [{plo:.2f}, {phi:.2f}] ({s['detected']}/{s['of']}) | {med} |")
+    cons = consistency(rows)
+    if cons:
+        lines += ["", "EKF consistency per flight (a consistent filter: position NEES 3, GNSS NIS 6 per epoch; "
+                  "median and 5-95 % of the flights' means):", "",
+                  "| flights | n | position NEES | GNSS NIS |", "|---|---|---|---|"]
+        for name, c in cons.items():
+            lines.append(f"| {name} | {c['n']} | {c['nees'][1]:.2f} [{c['nees'][0]:.2f}, {c['nees'][2]:.2f}] | "
+                         f"{c['nis'][1]:.2f} [{c['nis'][0]:.2f}, {c['nis'][2]:.2f}] |")
     sc = at_scenario_thresholds(rows)
     if sc["detectors"]:
         lines += ["", f"At the thresholds the flights flew with (their scenario's `[detectors]`; {sc['nominal']} nominal "
@@ -243,7 +266,52 @@ def report(out_dir: str | Path) -> list[Path]:
     written += _plots(out, a, delays)
     if points and points[0]["values"]:
         written += _deviation_plot(out, points)
+        written += _detection_plot(out, points)
     return written
+
+
+def _detection_plot(out: Path, points: list[dict]) -> list[Path]:
+    """Per detector, its detection probability (at the flights' thresholds) against the first varied
+    number, one line per combination of the other varied values: where each detector stops catching."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = list(points[0]["values"])
+    numeric = [c for c in cols if all(isinstance(p["values"][c], (int, float)) and not isinstance(p["values"][c], bool)
+                                      for p in points)]
+    dets = sorted({d for p in points for d, v in p["p_detect_by"].items() if v > 0})
+    if not numeric or not dets:
+        return []
+    x = numeric[0]
+    others = [c for c in cols if c != x]
+    lines: dict[tuple, list] = {}
+    for p in points:
+        lines.setdefault(tuple(p["values"][c] for c in others), []).append(p)
+    ncols = min(3, len(dets))
+    nrows = math.ceil(len(dets) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.2 * nrows + 1.2), squeeze=False)
+    colours = plt.cm.tab20(np.linspace(0, 1, max(len(lines), 2)))
+    for ax, d in zip(axes.flat, dets):
+        for j, (key, ps) in enumerate(lines.items()):
+            ps = sorted(ps, key=lambda p: p["values"][x])
+            label = ", ".join(f"{c[len('vary.'):].split('.')[-1]}={v}" for c, v in zip(others, key)) or None
+            ax.plot([p["values"][x] for p in ps], [p["p_detect_by"].get(d, 0.0) for p in ps], marker="o", ms=3,
+                    label=label, color=colours[j], linestyle=("-", "--", ":")[j % 3])
+        ax.set_title(d, fontsize=9)
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_xlabel(x[len("vary."):], fontsize=8)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(dets):]:
+        ax.axis("off")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    if labels:
+        fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=6)
+    fig.tight_layout(rect=(0, min(0.25, 0.012 * math.ceil(len(labels) / 3) + 0.02), 1, 1))
+    fig.savefig(out / "detection.png", dpi=100)
+    plt.close(fig)
+    return [out / "detection.png"]
 
 
 def _deviation_plot(out: Path, points: list[dict]) -> list[Path]:

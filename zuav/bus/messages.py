@@ -256,6 +256,8 @@ class UavSummary(Message):
     # per detector statistic (zuav.models.detectors.STATISTICS): its largest value, before the first attack
     # too, and after the attack began the envelope of its running maximum [[t_s, value], ...]
     detector_stats: dict[str, "DetectorStatistic"] = {}
+    nees_pos_mean: float | None = None  # the filter's mean position NEES on this flight (3: consistent)
+    nis_gnss_mean: float | None = None  # its mean GNSS NIS per epoch over position and velocity (6)
 
 
 class DetectorStatistic(Message):

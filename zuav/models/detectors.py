@@ -152,6 +152,8 @@ class Detectors:
         self._clock0 = np.full(n, np.nan)
         self.new_alarms: list[tuple[int, str, str]] = []  # (vehicle index, detector, detail) since last read
         self.stats = Statistics(n)
+        self.nis_sum = np.zeros(n)  # the GNSS NIS (6 axes) summed over every epoch, for its mean
+        self.nis_epochs = np.zeros(n, dtype=np.int64)
 
     def alarm(self, mask: np.ndarray, name: str, t: float, detail) -> None:
         """Raise detector ``name`` for the vehicles in mask (once each; again after their first attack)."""
@@ -217,6 +219,8 @@ class Detectors:
         slot = self._nis_count % p.nis_window
         rows = np.flatnonzero(live)
         self._nis[slot[rows], rows] = _sum0(z2[rows].T)
+        self.nis_sum[rows] += self._nis[slot[rows], rows]
+        self.nis_epochs[rows] += 1
         self._vinn[slot[rows], rows] = innov[rows, 3:5]
         self._vvar[slot[rows], rows] = var[rows, 3:5]
         self._nis_count[rows] += 1

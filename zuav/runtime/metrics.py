@@ -56,6 +56,27 @@ class FlightMetrics:
         self.max_estimation_error_m = np.zeros(n)
         self.path_length_m = np.zeros(n)
         self._last = start.copy()
+        # the filter's consistency on this flight: position NEES e^T P^-1 e (3 for a consistent filter),
+        # summed at each autopilot tick once the filter is initialised
+        self.nees_sum = np.zeros(n)
+        self.nees_count = np.zeros(n, dtype=np.int64)
+
+    def consistency(self, truth_pos: np.ndarray, est_pos: np.ndarray, cov: np.ndarray, live: np.ndarray) -> None:
+        """Accumulate the position NEES; cov (N, 3, 3). The 3x3 inverse is written out so each vehicle's
+        number is the same alone and in a batch (no library picks an order by the batch's shape)."""
+        e = truth_pos - est_pos
+        a, b, c = cov[:, 0, 0], cov[:, 0, 1], cov[:, 0, 2]
+        d, f, i = cov[:, 1, 1], cov[:, 1, 2], cov[:, 2, 2]
+        # symmetric adjugate
+        A, B, C = d * i - f * f, c * f - b * i, b * f - c * d
+        D, F, I = a * i - c * c, b * c - a * f, a * d - b * b
+        det = a * A + b * B + c * C
+        q = (e[:, 0] * (A * e[:, 0] + B * e[:, 1] + C * e[:, 2]) + e[:, 1] * (B * e[:, 0] + D * e[:, 1] + F * e[:, 2])
+             + e[:, 2] * (C * e[:, 0] + F * e[:, 1] + I * e[:, 2]))
+        ok = live & (det > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self.nees_sum += np.where(ok, q / np.where(ok, det, 1.0), 0.0)
+        self.nees_count += ok
 
     def check_crash(self, t: float, state: np.ndarray) -> None:
         _crash(t, state, self.crash_t)
@@ -110,6 +131,10 @@ def vehicle_summaries(ids, metrics: FlightMetrics, autopilot, landed: np.ndarray
             "waypoints_reached": int(autopilot.mission_progress[i]),
             "waypoints": n_wp,
             "gnss_pos_resets": int(ekf.gnss_pos_resets[i]),
+            # the filter's consistency: mean position NEES (3 for a consistent filter) and mean GNSS NIS
+            # per epoch over position and velocity (6)
+            "nees_pos_mean": (round(float(metrics.nees_sum[i] / metrics.nees_count[i]), 6)
+                              if metrics.nees_count[i] else None),
         })
     return out
 
@@ -136,6 +161,7 @@ def run_summaries(stack, twin=None) -> list[dict]:
                          ("final_deviation_m", "final_deviation_m")):
             v[key] = round(float(getattr(twin, arr)[i]), 6) if twin is not None else 0.0
         v["crashed"] = bool(not np.isnan(stack.metrics.crash_t[i]))
+        v["nis_gnss_mean"] = round(float(det.nis_sum[i] / det.nis_epochs[i]), 6) if det.nis_epochs[i] else None
         v["detector_stats"] = det.stats.summary(i)
         v["failsafe"] = [{"t_s": round(e.t, 6), "kind": e.kind, "detail": e.detail} for e in stack.autopilot.events
                          if e.vehicle == i and e.kind in FAILSAFE_EVENTS]

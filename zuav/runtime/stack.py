@@ -328,6 +328,8 @@ class VehicleStack:
         ap, ekf = self.autopilot, self.ekf
         self.metrics.update(self.state[:, 0:3], ekf.pos, ap.p_ref, ap.tracking, ekf.initialised, self.saturated, self.dt)
         self.metrics.check_crash(self.t, self.state)
+        if self.full_loop and self.k % self.div_autopilot == 0:
+            self.metrics.consistency(self.state[:, 0:3], ekf.pos, ekf.cov[:, 0:3, 0:3], ekf.initialised)
         if effects is not self._logged_effects:  # a new effects input (once per lockstep step)
             self._logged_effects = effects
             if effects.sources or self.attack_log.open:
