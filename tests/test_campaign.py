@@ -149,7 +149,7 @@ def test_the_report_gives_false_alarm_rates_detection_and_a_roc(tmp_path):
     assert {"report.md", "roc.csv", "delays.csv", "roc.png", "delay_cdf.png"} <= names
     text = (out / "report.md").read_text()
     assert "cusum" in text and "false alarms / h" in text
-    assert "EKF consistency" in text and "At the thresholds the flights flew with" in text
+    assert "EKF consistency" in text and "At the thresholds the flights flew with" in text and "Mission outcomes" in text
     assert {"points.csv", "deviation.png", "detection.png"} <= names  # by the varied acceleration
     rows = pq.read_table(out / "results.parquet").to_pylist()
     assert all(r["nees_pos_mean"] > 0 and r["nis_gnss_mean"] > 0 for r in rows)

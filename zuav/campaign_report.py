@@ -211,6 +211,14 @@ def report(out_dir: str | Path) -> list[Path]:
         med = f"{np.median(s['delays']):.2f}" if s["delays"] else "-"
         lines.append(f"| {name} | {d['max_nominal']:.3g} | {h:.3g} | {s['per_hour']:.2f} [{lo:.2f}, {hi:.2f}] | "
                      f"{s['p_detect']:.2f} [{plo:.2f}, {phi:.2f}] ({s['detected']}/{s['of']}) | {med} |")
+    lines += ["", "Mission outcomes:", "", "| flights | n | mission complete | landed | crashed | failsafe |",
+              "|---|---|---|---|---|---|"]
+    for name, group in (("nominal", [r for r in ok if r.get("attack_start_s") is None]), ("attacked", attacked)):
+        if group:
+            frac = lambda key: sum(bool(r.get(key)) for r in group)  # noqa: E731
+            fs = sum(json.loads(r.get("failsafe") or "[]") != [] for r in group)
+            lines.append(f"| {name} | {len(group)} | {frac('mission_complete')} | {frac('landed')} | {frac('crashed')} | "
+                         f"{fs} |")
     cons = consistency(rows)
     if cons:
         lines += ["", "EKF consistency per flight (a consistent filter: position NEES 3, GNSS NIS 6 per epoch; "

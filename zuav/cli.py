@@ -310,37 +310,40 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             print(f"zuav campaign report: {e}", file=sys.stderr)
             return EXIT_USAGE
         return EXIT_OK
-    from zuav.campaign import CampaignError, run_campaign
+    from zuav.campaign import run_campaign
 
-    _interruptible()
-    try:
-        res = run_campaign(args.what, args.out, scheduler=args.scheduler, workers=args.workers, max_stack=args.stack)
-    except CampaignError as e:
-        print(f"zuav campaign: error: {e}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("zuav campaign: interrupted; finished variants are kept, a re-run goes on from there", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    res, code = _campaign_command("campaign", "variants", lambda: run_campaign(
+        args.what, args.out, scheduler=args.scheduler, workers=args.workers, max_stack=args.stack))
+    if res is None:
+        return code
     print(f"{res['variants']} variants ({res['ran']} run now in {res['wall_s']:.1f} s, {res['failed']} failed); "
           f"{res['rows']} rows in {res['results']}")
     return EXIT_INCOMPLETE if res["failed"] else EXIT_OK
 
 
-def cmd_calibrate(args: argparse.Namespace) -> int:
-    """zuav calibrate CAMPAIGN.toml [--out DIR] [--target-per-hour R]."""
-    from zuav.calibrate import calibrate
+def _campaign_command(label: str, kept: str, call):
+    """Run a command built on a campaign: (its result, None), or (None, exit code) with the message said."""
     from zuav.campaign import CampaignError
 
     _interruptible()
     try:
-        cal = calibrate(args.campaign, args.out, target_per_hour=args.target_per_hour, scheduler=args.scheduler,
-                        workers=args.workers)
+        return call(), None
     except (CampaignError, ValueError) as e:
-        print(f"zuav calibrate: error: {e}", file=sys.stderr)
-        return EXIT_USAGE
+        print(f"zuav {label}: error: {e}", file=sys.stderr)
+        return None, EXIT_USAGE
     except KeyboardInterrupt:
-        print("zuav calibrate: interrupted; finished flights are kept, a re-run goes on from there", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        print(f"zuav {label}: interrupted; finished {kept} are kept, a re-run goes on from there", file=sys.stderr)
+        return None, EXIT_INTERRUPTED
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """zuav calibrate CAMPAIGN.toml [--out DIR] [--target-per-hour R]."""
+    from zuav.calibrate import calibrate
+
+    cal, code = _campaign_command("calibrate", "flights", lambda: calibrate(
+        args.campaign, args.out, target_per_hour=args.target_per_hour, scheduler=args.scheduler, workers=args.workers))
+    if cal is None:
+        return code
     print(f"{cal['nominal_flights']} nominal flights, {cal['flight_hours']:.2f} flight-hours; target "
           f"{cal['target_per_hour']:g}/h: {cal['allowed_false_alarms']} false alarms allowed per detector")
     for field, t in cal["thresholds"].items():
