@@ -162,15 +162,15 @@ class UavAgent(BusAgent):
         elif scenario.mavlink.enabled:
             self._setup_mavlink(scenario, v)
         self.k_sensor = {s: keys.sensor(w, i, s) for s in SENSOR_MESSAGES}
-        # the referee, vehicle against vehicle: the others' truth at each step's boundary (published at the
-        # end of their step), judged as the batch runtime judges them (zuav.models.referee)
-        self._peer_truth: dict[int, dict[int, list[float]]] = {}
+        # the referee, vehicle against vehicle: the others' true positions at each step's boundary, judged as
+        # the batch runtime judges them (zuav.models.referee). In lockstep the clock hands them over with the
+        # step request (StepRequest.positions, from each vehicle's reply); in real time, with no replies, this
+        # vehicle subscribes to the others' truth keys on its first tick
+        self._peer_truth: dict[int, dict[int, list[float]]] = {
+            other.id: {} for other in scenario.vehicles if other.id != vehicle_id}
         self._peer_lock = threading.Lock()
+        self._peer_subscribed = False
         self._judged: tuple[float, list[float]] | None = None
-        for other in scenario.vehicles:
-            if other.id != vehicle_id:
-                self._peer_truth[other.id] = {}
-                self.subscribe(keys.truth(w, other.id), self._on_peer_truth)
         # the inter-UAV network (zuav.models.swarm): broadcasts heard, judged by the channel at each boundary
         self._net: dict[tuple[int, int], m.NetState] = {}  # (sender, t in ns) -> its broadcast
         self._net_forged: dict[tuple[str, int], m.NetState] = {}  # (transmitter, t in ns) -> a broadcast it sent
@@ -337,6 +337,33 @@ class UavAgent(BusAgent):
         st = self.stack
         ap = st.autopilot
         ap.events.append(Event(t, 0, "joined", f"joined the running world at t={t:.3f} s; parked until commanded"))
+
+    def step_position(self) -> list[float]:
+        return _l(self.stack.state[0, 0:3])
+
+    def _peers_of(self, req: m.StepRequest) -> None:
+        """Where the others are at the step's start: from the clock's request in lockstep; from their
+        truth keys in real time (subscribed on the first tick)."""
+        if self.realtime:
+            if not self._peer_subscribed:
+                self._peer_subscribed = True
+                for other in sorted(self._peer_truth):
+                    self.subscribe(keys.truth(self.world, other), self._on_peer_truth)
+            return
+        k = int(round(req.t * 1e9))
+        with self._peer_lock:
+            for agent, pos in req.positions.items():
+                kind, _, ident = agent.partition("/")
+                if kind != "uav" or not ident.isdigit() or int(ident) not in self._peer_truth:
+                    continue  # this vehicle, or one the scenario does not have (it is not judged against)
+                if not all(math.isfinite(x) and abs(x) <= MAX_COORDINATE_M for x in pos):
+                    self.rejections.reject(keys.step(self.world, "uav", self.vid), f"{agent}'s position at "
+                                           f"t={req.t:.3f} s not finite or outside the world")
+                    continue
+                hist = self._peer_truth[int(ident)]
+                hist[k] = list(pos)
+                while len(hist) > PEER_TRUTH_KEPT:
+                    del hist[min(hist)]
 
     def _on_peer_truth(self, rx) -> None:
         msg = rx.msg
@@ -617,6 +644,7 @@ class UavAgent(BusAgent):
     # -- stepping --------------------------------------------------------------------------------
     def on_step(self, req: m.StepRequest) -> None:
         st = self.stack
+        self._peers_of(req)
         if req.phase == "finish":
             self._judge_peers()
             self.publish_summary()

@@ -62,6 +62,10 @@ def test_zuav_up_runs_in_real_time_and_tools_can_join_until_ctrl_c(tmp_path):
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert [v["id"] for v in summary["vehicles"]] == [1, 2], summary
     assert summary["sim_time_s"] > 2.0 and summary["vehicles"][0]["path_length_m"] > 0.0
+    # in real time (no step replies to hand positions on) each vehicle hears the other's truth and judges
+    # the pair: both report the same separation (lockstep: tests/test_referee.py)
+    seps = [v["min_separation_m"] for v in summary["vehicles"]]
+    assert all(s is not None and 0.0 < s < 100.0 for s in seps), seps
     assert p.survivors == []
 
 

@@ -177,8 +177,9 @@ def test_a_bad_obstacle_is_refused_by_its_field(obstacle, field, words):
 
 
 def test_the_distributed_referee_judges_as_the_batch_one(tmp_path):
-    """Each UAV process judges itself against the truth it hears from the others: the same crashes,
-    collisions, near misses and separations as the batch runtime, to the last digit."""
+    """Each UAV process judges itself against where the others are, handed on by the clock with each
+    step request (StepRequest.positions): the same crashes, collisions, near misses and separations as
+    the batch runtime, to the last digit."""
     from conftest import zuav_run
 
     from zuav.scenario import load_scenario

@@ -280,7 +280,8 @@ class BusAgent:
                         self._last_k = req.k
                         self._stepped(error)
                         self._publish_rejection_events(req.t + req.dt)
-            self._reply(query, StepReply(agent=self.name, k=req.k, published=dict(self._seq), error=error))
+            self._reply(query, StepReply(agent=self.name, k=req.k, published=dict(self._seq), error=error,
+                                         position=None if error else self.step_position()))
             if req.phase == "flush" and not error:
                 self.world_ended.set()  # the lockstep run is over: an agent started by hand leaves now
 
@@ -396,6 +397,11 @@ class BusAgent:
             return ""
         return (f"refused tick {req.k}: {gap} steps after the last one stepped here ({self._last_k}); "
                 f"at most {limit} may be caught up")
+
+    def step_position(self) -> list[float] | None:
+        """Where this agent's body is after its step, for the clock to hand the others (a vehicle's agent
+        says; StepRequest.positions)."""
+        return None
 
     def on_step(self, req: StepRequest) -> None:  # pragma: no cover - every agent overrides it
         raise NotImplementedError

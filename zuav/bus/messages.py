@@ -423,6 +423,10 @@ class StepRequest(Message):
     dt: Annotated[float, msgspec.Meta(gt=0.0)]
     phase: Literal["step", "finish", "flush"] = "step"
     watermarks: dict[str, int] = {}
+    # where each vehicle was at t, as its agent said in its reply to the step before (agent name -> ENU m):
+    # in lockstep the referee, the lidar and the inter-UAV channel read the others from here, not from
+    # every other vehicle's truth key (which would be N * (N - 1) deliveries per step)
+    positions: dict[Annotated[str, msgspec.Meta(max_length=64)], Position] = {}
     # the clock that sent it (its Zenoh session id): an agent follows the one clock it first stepped with
     clock: Annotated[str, msgspec.Meta(max_length=64)] = ""
 
@@ -445,6 +449,7 @@ class StepReply(Message):
     k: int
     published: dict[str, int] = {}
     error: str = ""
+    position: Position | None = None  # a vehicle's true position at the end of the step (StepRequest.positions)
 
 
 class ClockStatus(Message):

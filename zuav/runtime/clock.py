@@ -48,6 +48,7 @@ class Clock:
             raise ValueError("policy is 'abort' or 'drop'")
         self.session, self.world, self.dt = session, world, dt
         self.expected = list(dict.fromkeys(expected))
+        self.positions: dict[str, list[float]] = {}  # each vehicle's agent: where it was after the last step
         self.policy, self.step_timeout_s, self.start_timeout_s = policy, step_timeout_s, start_timeout_s
         self.status_period_s = status_period_s
         self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
@@ -164,9 +165,11 @@ class Clock:
             self.log(f"clock: dropped {d} {where}")
 
     def step_once(self, phase: str, watermarks: dict[str, int]) -> None:
-        req = m.StepRequest(k=self.k, t=self.t, dt=self.dt, phase=phase, watermarks=watermarks, clock=self.clock_id)
+        req = m.StepRequest(k=self.k, t=self.t, dt=self.dt, phase=phase, watermarks=watermarks,
+                            positions=dict(self.positions), clock=self.clock_id)
         replies = self._query(req)
         lost = []
+        self.positions = {}  # only where they are now: a vehicle that did not answer is not handed on
         for agent in list(self.expected):
             rep = replies.get(agent)
             if rep is None:
@@ -177,6 +180,8 @@ class Clock:
                 lost.append((agent, f"failed: {rep.error}"))
             else:
                 watermarks.update(rep.published)
+                if rep.position is not None:
+                    self.positions[agent] = rep.position
         if lost:
             self._lose(lost)
         # an agent that joined the running world answered: admit it at this step boundary, and say so
@@ -185,6 +190,8 @@ class Clock:
             if agent not in self.expected and agent != "clock/0" and not rep.error and phase == "step":
                 self.expected.append(agent)
                 watermarks.update(rep.published)
+                if rep.position is not None:
+                    self.positions[agent] = rep.position
                 self.event("agent_admitted", f"{agent} at t={self.t:.3f} s (step {self.k})")
                 self.log(f"clock: admitted {agent} at t={self.t:.3f} s (step {self.k})")
 
