@@ -215,7 +215,7 @@ class UavAgent(BusAgent):
         ap = self.stack.autopilot
         self.mav_view = StackVehicle(self.stack, self.apply_command, self.twin, check=self.check, fence=self.geofence)
         self.mav = VehicleEndpoint(self.vid, self.mav_view, signing=Signing(v.signing or mv.signing, key),
-                                   takeoff_alt=float(ap.takeoff_alt[0]), rtl_alt=ap.params.rtl_altitude,
+                                   takeoff_alt=float(ap.takeoff_alt[0] - ap.home[0, 2]), rtl_alt=ap.params.rtl_altitude,
                                    cruise=ap.params.cruise_speed, acc_rad=ap.params.acceptance_radius)
         for name, value in (("NAV_DLL_ACT", mv.dll_action), ("COM_DL_LOSS_T", mv.dl_loss_s)):
             self.mav.params.params[self.mav.params.index[name]].value = int(value)
@@ -742,7 +742,8 @@ class UavAgent(BusAgent):
         st, e = self.stack, self.stack.ekf
         lat, lon, alt = (float(np.atleast_1d(x)[0]) for x in st.origin.enu_to_geodetic(e.pos[0:1]))
         airborne = bool(st.autopilot.armed[0])
-        msgs = self.rid.messages(t, lat, lon, alt, e.vel[0], float(e.pos[0, 2]), airborne)
+        # Height type 0: above the take-off point (ASTM F3411 Location message)
+        msgs = self.rid.messages(t, lat, lon, alt, e.vel[0], float(e.pos[0, 2] - st.autopilot.home[0, 2]), airborne)
         if self.mav is not None:  # the same data as OPEN_DRONE_ID_* on MAVLink
             self.mav_view.remote_id = msgs
         for frame in self.rid.frames(msgs):

@@ -25,7 +25,7 @@ def _ray(obs: Obstacles, origin, direction, t=0.0, tmax=100.0):
     d = np.asarray(direction, float)
     cast(np.array([origin], float), (d / np.linalg.norm(d)).reshape(1, 1, 3), obs.kinds, obs.at(t), obs.poly,
          obs.nverts, np.zeros((0, 4)), np.array([-1]), np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64),
-         tmax, True, out)
+         tmax, True, out, obs.terrain.grid, obs.terrain.hdr)
     return float(out[0, 0])
 
 

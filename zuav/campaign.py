@@ -43,7 +43,7 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
-from zuav.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
+from zuav.scenario import Scenario, ScenarioError, copy_scenario, load_scenario, scenario_from_dict
 
 DESIGNS = ("grid", "random", "lhs")
 MAX_VARIANTS = 1_000_000  # [D] a campaign file that expands to more is refused (a typo in a count)
@@ -398,7 +398,7 @@ def run_campaign(path: str | Path, out_dir: str | Path | None = None, *, schedul
     parts = out / "parts"
     parts.mkdir(parents=True, exist_ok=True)
     (out / "campaign.toml").write_text(Path(path).read_text())
-    (out / "scenario.toml").write_text(Path(c.base.source).read_text())
+    copy_scenario(c.base.source, out)
     (out / "manifest.json").write_text(json.dumps({
         "name": c.spec.name, "versions": _versions(), "seeds": sorted({v.seed for v in c.variants}),
         "variants": [{"id": v.id, "seed": v.seed, "nominal": v.nominal, "values": v.values} for v in c.variants],

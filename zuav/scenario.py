@@ -146,6 +146,21 @@ class Buildings(msgspec.Struct, forbid_unknown_fields=True):
     id_property: str = "id"  # the property that names it (obstacle/<id>); default its index
 
 
+class TerrainSpec(msgspec.Struct, forbid_unknown_fields=True):
+    """``[terrain]``: the ground's height, a grid of posts (zuav.models.scene.Terrain): heights_m[j][i] is
+    the height (ENU m) at x = x0 + i * spacing_m, y = y0 + j * spacing_m, rows from south to north;
+    bilinear between posts, the edge held beyond the grid. Without it the ground is the plane z = 0."""
+
+    heights_m: list[list[float]] = []  # the grid inline, or:
+    file: str = ""  # a CSV of the same rows (south first) or a .npy array, relative to the scenario file
+    spacing_m: float = 10.0  # between posts, east and north
+    origin_enu: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0])  # [x0, y0] of heights_m[0][0]
+
+
+MAX_TERRAIN_POSTS = 1_000_000  # [D] 8 MB of heights in every process
+TERRAIN_HEIGHT_M = (-500.0, 9000.0)  # [D] from below the Dead Sea shore (-430 m) to above Everest (8849 m)
+
+
 class GeofenceSpec(msgspec.Struct, forbid_unknown_fields=True):
     """``[geofence]``, relative to each vehicle's start (zuav.models.commands.Geofence)."""
 
@@ -432,6 +447,7 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True):
     observers: list[Observer] = []
     obstacles: list[Obstacle] = []
     buildings: list[Buildings] = []
+    terrain: TerrainSpec = msgspec.field(default_factory=TerrainSpec)
     avoidance: AvoidanceSpec = msgspec.field(default_factory=AvoidanceSpec)
     lidar: LidarSpec = msgspec.field(default_factory=LidarSpec)
     net: NetSpec = msgspec.field(default_factory=NetSpec)
@@ -540,6 +556,7 @@ def _check(scn: Scenario, where: str) -> None:
         fail("duration_s", f"{len(scn.vehicles)} vehicles for {scn.duration_s:g} s at timing.log_hz = {t.log_hz} "
                            f"need about {need / 2**30:.1f} GiB (limit {MAX_MEMORY_BYTES / 2**30:.0f} GiB); "
                            "shorten the run, lower log_hz or split the vehicles")
+    ground = _check_terrain(scn, fail)
     seen: set[int] = set()
     for i, v in enumerate(scn.vehicles):
         here = f"vehicles[{i}]"
@@ -550,7 +567,13 @@ def _check(scn: Scenario, where: str) -> None:
         seen.add(v.id)
         if len(v.start) != 3:
             fail(f"{here}.start", f"expected [x, y, z] in metres ENU, got {len(v.start)} values")
-        if v.start[2] < 0:
+        if ground is not None:  # parked on the terrain: z = 0 (or the terrain's height there) says so
+            h = ground.height(v.start[0], v.start[1])
+            if v.start[2] != 0.0 and abs(v.start[2] - h) > 0.01:
+                fail(f"{here}.start", f"z = {v.start[2]}: with a [terrain] a vehicle starts parked on it; give "
+                                      f"z = 0 (the terrain there is {h:.2f} m)")
+            v.start[2] = h
+        elif v.start[2] < 0:
             fail(f"{here}.start", f"z = {v.start[2]} is below the ground (z >= 0)")
         if max(abs(v.start[0]), abs(v.start[1])) > MAX_COORDINATE_M or v.start[2] > g.max_altitude_m:
             fail(f"{here}.start", f"{v.start} is outside the world ({MAX_COORDINATE_M:.0f} m, "
@@ -564,13 +587,16 @@ def _check(scn: Scenario, where: str) -> None:
         for j, wp in enumerate(v.mission):
             if len(wp) != 3:
                 fail(f"{here}.mission[{j}]", f"expected [x, y, z] in metres ENU, got {len(wp)} values")
-            if wp[2] <= 0:
+            if ground is None and wp[2] <= 0:
                 fail(f"{here}.mission[{j}]", f"altitude {wp[2]} m must be above the ground")
             if math.hypot(wp[0] - v.start[0], wp[1] - v.start[1]) > g.max_horizontal_m:
                 fail(f"{here}.mission[{j}]", f"{wp} is beyond the geofence, {g.max_horizontal_m:.0f} m from the start")
             if not g.min_altitude_m <= wp[2] <= g.max_altitude_m:
                 fail(f"{here}.mission[{j}]", f"altitude {wp[2]} m is outside the geofence "
                                              f"({g.min_altitude_m:g}..{g.max_altitude_m:g} m)")
+            if ground is not None and wp[2] <= (h := ground.height(wp[0], wp[1])):
+                fail(f"{here}.mission[{j}]", f"{wp} is {h - wp[2]:.1f} m below the terrain there ({h:.1f} m); "
+                                             "waypoint altitudes are ENU, above the origin")
         if v.takeoff_alt_m is not None and not g.min_altitude_m <= v.takeoff_alt_m <= g.max_altitude_m:
             fail(f"{here}.takeoff_alt_m", f"{v.takeoff_alt_m} m must be above the ground and inside the geofence "
                                           f"({g.min_altitude_m:g}..{g.max_altitude_m:g} m)")
@@ -757,6 +783,80 @@ def _check_seeing(scn: Scenario, fail) -> None:
             fail(f"vehicles[{i}].check_shared", f"vehicle {v.id} checks the positions it hears: set net = true")
         if v.flock and not v.mission:
             fail(f"vehicles[{i}].flock", "a flock flies its mission's waypoints: give it a mission")
+
+
+def copy_scenario(source: str | Path, out_dir: str | Path) -> None:
+    """Write the scenario file into out_dir as scenario.toml, with the files it names ([terrain] file,
+    [[buildings]] geojson) beside it at the same relative paths, so the run can be repeated from there."""
+    import shutil
+
+    source, out = Path(source), Path(out_dir)
+    text = source.read_text()
+    (out / "scenario.toml").write_text(text)
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return
+    named = [raw.get("terrain", {}).get("file", "")] + [b.get("geojson", "") for b in raw.get("buildings", [])
+                                                         if isinstance(b, dict)]
+    for name in named:
+        if not isinstance(name, str) or not name or Path(name).is_absolute() or ".." in Path(name).parts:
+            continue  # an absolute path still works from anywhere; one above the scenario's folder is left
+        src = source.parent / name
+        if src.is_file():
+            (out / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, out / name)
+
+
+def _check_terrain(scn: Scenario, fail):
+    """Read [terrain] (its file once, into heights_m) and check it; the Terrain, or None for flat ground."""
+    tr = scn.terrain
+    if tr.file:
+        import numpy as np
+
+        base = Path(scn.source).parent if scn.source and Path(scn.source).is_file() else Path.cwd()
+        path = Path(tr.file) if Path(tr.file).is_absolute() else base / tr.file
+        if tr.heights_m:
+            fail("terrain.file", "give the heights inline (heights_m) or in a file, not both")
+        try:
+            if path.suffix == ".npy":
+                grid = np.load(path, allow_pickle=False)
+            else:
+                grid = np.loadtxt(path, delimiter=",", ndmin=2)
+        except OSError as e:
+            fail("terrain.file", f"cannot read {path}: {e.strerror or e}")
+        except ValueError as e:
+            fail("terrain.file", f"{path}: not a grid of numbers ({e})")
+        if grid.ndim != 2 or grid.dtype.kind not in "fiu":
+            fail("terrain.file", f"{path}: expected a 2-D grid of heights, got shape {grid.shape} ({grid.dtype})")
+        if grid.size > MAX_TERRAIN_POSTS:
+            fail("terrain.file", f"{path}: {grid.size} posts; at most {MAX_TERRAIN_POSTS}")
+        tr.heights_m = grid.astype(float).tolist()
+        tr.file = ""  # read once (a campaign's variants are built from this scenario)
+    if not tr.heights_m:
+        return None
+    rows = tr.heights_m
+    if len(rows) < 2 or any(len(r) != len(rows[0]) for r in rows) or len(rows[0]) < 2:
+        fail("terrain.heights_m", f"a rectangular grid of at least 2 x 2 posts, got rows of "
+                                  f"{sorted({len(r) for r in rows})[:4]} posts in {len(rows)} rows")
+    if len(rows) * len(rows[0]) > MAX_TERRAIN_POSTS:
+        fail("terrain.heights_m", f"{len(rows) * len(rows[0])} posts; at most {MAX_TERRAIN_POSTS}")
+    lo, hi = TERRAIN_HEIGHT_M
+    for j, r in enumerate(rows):
+        for i, h in enumerate(r):
+            if not (math.isfinite(h) and lo <= h <= hi):
+                fail(f"terrain.heights_m[{j}][{i}]", f"{h} m; heights are finite, in [{lo:g}, {hi:g}] m")
+    if not 0.1 <= tr.spacing_m <= 1e4:
+        fail("terrain.spacing_m", f"{tr.spacing_m} m must be in [0.1, 10000]")
+    if len(tr.origin_enu) != 2:
+        fail("terrain.origin_enu", f"expected [x0, y0] in metres ENU, got {tr.origin_enu}")
+    x0, y0 = tr.origin_enu
+    far = max(abs(x0), abs(y0), abs(x0 + (len(rows[0]) - 1) * tr.spacing_m), abs(y0 + (len(rows) - 1) * tr.spacing_m))
+    if far > MAX_COORDINATE_M:
+        fail("terrain", f"the grid reaches {far:.0f} m from the origin; the world ends at {MAX_COORDINATE_M:.0f} m")
+    from zuav.models.scene import Terrain
+
+    return Terrain(tr)
 
 
 def _buildings(scn: Scenario, b: Buildings, here: str, fail) -> list[Obstacle]:

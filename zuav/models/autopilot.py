@@ -14,6 +14,7 @@ setpoint is sampled at the control rate by :func:`sample_setpoints`.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import math
@@ -172,9 +173,13 @@ def average_wind(wind_sum, wind_var, weight, wind_estimate, armed, height, min_h
 class Autopilot:
     """Mode logic of N vehicles. Per-vehicle work happens only for vehicles whose state changes."""
 
-    def __init__(self, params: AutopilotParams, home: np.ndarray, yaw: np.ndarray, hover_thrust: float) -> None:
+    def __init__(self, params: AutopilotParams, home: np.ndarray, yaw: np.ndarray, hover_thrust: float,
+                 terrain=None) -> None:
         n = home.shape[0]
         self.params = params
+        # the ground on the vehicle's map (zuav.models.scene.Terrain; None: the plane z = 0): where a landing
+        # ends, what "above the ground" means for a leg and for the wind's profile
+        self.terrain = terrain if terrain is not None and not terrain.flat else None
         self.n = n
         self.hover_thrust = hover_thrust
         self.home = home.copy()
@@ -259,6 +264,16 @@ class Autopilot:
                 mission_end=mission_end)
         self._plan_pending(t)
 
+    def ground(self, pos: np.ndarray) -> np.ndarray:
+        """(N,) the ground's height on the map under each of pos (N, >=2)."""
+        if self.terrain is None:
+            return np.zeros(len(pos))
+        return self.terrain.heights(pos)
+
+    def height(self, pos: np.ndarray) -> np.ndarray:
+        """(N,) the height above the ground on the map of each of pos (N, 3)."""
+        return pos[:, 2] if self.terrain is None else pos[:, 2] - self.terrain.heights(pos)
+
     def set_params(self, **changes) -> None:
         """Change tuning parameters in flight (MAVLink PARAM_SET, DO_CHANGE_SPEED); the next leg uses them."""
         from dataclasses import replace
@@ -267,7 +282,8 @@ class Autopilot:
 
     def _cmd_takeoff(self, i, t, altitude=None, **_):
         if not self.armed[i]:
-            self.takeoff_alt[i] = altitude if altitude is not None else self.takeoff_alt[i]
+            # a commanded altitude is above the take-off point (PX4's MIS_TAKEOFF_ALT, relative to home)
+            self.takeoff_alt[i] = self.home[i, 2] + altitude if altitude is not None else self.takeoff_alt[i]
             self.takeoff_time[i] = t
             self.mission_active[i] = False
             self.takeoff_then_mission[i] = False
@@ -380,13 +396,14 @@ class Autopilot:
             self.v_ref[i] = 0.0
             self.a_ref[i] = 0.0
         sp = self.p_ref[i]
-        pts = [np.array([sp[0], sp[1], 0.0])]
-        if sp[2] > self.params.land_slow_alt + 0.5:
-            pts.insert(0, np.array([sp[0], sp[1], self.params.land_slow_alt]))
+        ground = self.ground(sp[None, :])[0]
+        pts = [np.array([sp[0], sp[1], ground])]
+        if sp[2] > ground + self.params.land_slow_alt + 0.5:
+            pts.insert(0, np.array([sp[0], sp[1], ground + self.params.land_slow_alt]))
         self._start_task(i, t, pts, THEN_HOLD, LAND)
 
     def _rtl(self, i, t):
-        alt = max(self.p_ref[i, 2], self.params.rtl_altitude)
+        alt = max(self.p_ref[i, 2], self.home[i, 2] + self.params.rtl_altitude)  # RTL_RETURN_ALT: above home
         pts = [np.array([self.p_ref[i, 0], self.p_ref[i, 1], alt]), np.array([self.home[i, 0], self.home[i, 1], alt])]
         self._start_task(i, t, pts, THEN_LAND, RTL)
 
@@ -421,7 +438,7 @@ class Autopilot:
         start = self.p_ref[idx]
         up = goal[:, 2] >= start[:, 2]
         vz = np.where(up, p.climb_speed, p.descent_speed)
-        vz = np.where((self.mode[idx] == LAND) & (goal[:, 2] <= 0.0), p.land_speed, vz)
+        vz = np.where((self.mode[idx] == LAND) & (goal[:, 2] <= self.ground(goal) + 1e-9), p.land_speed, vz)
         d = goal - start
         vertical = np.maximum.reduce([1.875 * np.abs(d[:, 2]) / vz,
                                       np.sqrt(10.0 / np.sqrt(3.0) * np.abs(d[:, 2]) / p.vertical_accel),
@@ -444,7 +461,14 @@ class Autopilot:
             prim = planner.generate(start[todo], self.v_ref[sel], self.a_ref[sel], goal[todo], end_vel[todo], 0.0,
                                     duration[todo])
             verdict = planner.input_feasibility(prim, p.thrust_min, p.thrust_max, p.body_rate_max)
-            above = planner.plane_feasibility(prim, (0.0, 0.0, -1e-6), (0.0, 0.0, 1.0))
+            if self.terrain is None:
+                above = planner.plane_feasibility(prim, (0.0, 0.0, -1e-6), (0.0, 0.0, 1.0))
+            else:  # above the lower of the ground at its ends (the leg's own course over a hill is not checked)
+                low = np.minimum(self.ground(start[todo]), self.ground(goal[todo]))
+                p0 = prim.p0.copy()
+                p0[:, 2] -= low  # each leg against its own plane: shift it down to z = 0
+                above = planner.plane_feasibility(dataclasses.replace(prim, p0=p0), (0.0, 0.0, -1e-6),
+                                                  (0.0, 0.0, 1.0))
             ok = (verdict == planner.FEASIBLE) & above
             last = attempt == 9
             if last:  # no lengthening made it feasible: only a landing is flown anyway (land always wins)
@@ -617,7 +641,7 @@ class Autopilot:
         """
         p = self.params
         strong, matured = average_wind(self._wind_sum, self._wind_var, self._wind_weight, self.wind_estimate,
-                                       self.armed, est_pos[:, 2], p.mean_wind_min_height,
+                                       self.armed, self.height(est_pos), p.mean_wind_min_height,
                                        min(dt / p.mean_wind_tau_s, 1.0), (p.mean_wind_margin * self.hold_airspeed) ** 2,
                                        p.mean_wind_min_weight, self._strong, self._matured)
         if strong:
@@ -660,7 +684,7 @@ class Autopilot:
             self.ready[i] = False
             self.failsafe[i] = False
             self.p_ref[i] = est_pos[i]
-            self.p_ref[i, 2] = max(est_pos[i, 2], 0.0)
+            self.p_ref[i, 2] = max(est_pos[i, 2], self.ground(est_pos[i:i + 1])[0])
             self.v_ref[i] = 0.0
             self.a_ref[i] = 0.0
             self.events.append(Event(t, i, "armed", ""))

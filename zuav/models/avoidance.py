@@ -37,7 +37,7 @@ import numpy as np
 
 from zuav.models import planner
 from zuav.models.autopilot import LAND, TAKEOFF, Event
-from zuav.models.scene import Obstacles, _distance
+from zuav.models.scene import Obstacles, _distance, terrain_at
 
 # a 2-D scan's return stands for an obstacle from the ground up, of unknown height: a tilted scanner meets a
 # mast low down (at 20 m ahead and 20 deg of pitch, 7 m below the vehicle), so the column has no top
@@ -51,17 +51,24 @@ CANDIDATE_S = 2.0  # [D] a candidate reaches its velocity over this (about MPC_A
 
 
 @numba.njit(cache=True)
-def margins(points, taus, reach, geo_s, kinds, poly, nverts, clearance, lidar, lidar_vel, band, nb, separation, out):
+def margins(points, taus, reach, geo_s, kinds, poly, nverts, clearance, lidar, lidar_vel, band, nb, separation, out,
+            tgrid, thdr):
     """out (C,): the smallest margin of each candidate path points (C, S, 3) over its samples (at taus (S,)
     from now): distance to a mapped obstacle (geo_s (S, M, 10) at each sample's time) less clearance, to a
     lidar column (P, 3) moving at lidar_vel (P, 3) less clearance, to a drone (nb (S, K, 3) predicted) less
-    separation; only the samples within reach (C,) seconds count. Positive: clear."""
+    separation, and with a terrain on the map (tgrid, thdr: zuav.models.scene.terrain_at) the height above
+    it less clearance; only the samples within reach (C,) seconds count. Positive: clear."""
+    hilly = not (tgrid.shape[0] == 1 and tgrid.shape[1] == 1)
     for c in range(points.shape[0]):
         m = np.inf
         for s in range(points.shape[1]):
             if taus[s] > reach[c]:
                 break
             px, py, pz = points[c, s, 0], points[c, s, 1], points[c, s, 2]
+            if hilly:
+                d = pz - terrain_at(tgrid, thdr, px, py)[0] - clearance
+                if d < m:
+                    m = d
             for o in range(kinds.shape[0]):
                 g = geo_s[s, o]
                 q = int(g[9])
@@ -125,7 +132,7 @@ class Avoidance:
         self.spec = spec
         self.enabled = np.asarray(enabled, dtype=bool)
         mapped = [o for o in scene.specs if (o.mapped if o.mapped is not None else not o.path)]
-        self.map = Obstacles(mapped)
+        self.map = Obstacles(mapped, scene.terrain)
         self.taus = np.linspace(0.0, spec.horizon_s, SAMPLES)
         self.steering = np.zeros(self.enabled.shape[0], dtype=bool)  # flying an avoidance candidate
         self.detours = np.zeros(self.enabled.shape[0], dtype=np.int64)  # candidates flown (replans included)
@@ -158,7 +165,7 @@ class Avoidance:
         margins(np.ascontiguousarray(paths), np.ascontiguousarray(taus, dtype=float), reach, geo, self.map.kinds, self.map.poly,
                 self.map.nverts, self.spec.clearance_m, np.ascontiguousarray(lidar.reshape(-1, 3)),
                 np.ascontiguousarray(lidar_vel.reshape(-1, 3)), LIDAR_BAND_M, np.ascontiguousarray(nb),
-                self.spec.separation_m, out)
+                self.spec.separation_m, out, self.map.terrain.grid, self.map.terrain.hdr)
         return out
 
     # -- the tick ----------------------------------------------------------------------------------

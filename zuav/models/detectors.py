@@ -26,8 +26,9 @@ crosses its threshold; the run's metrics report the first alarm per detector.
   A vertical drag-off moves the GNSS height and the filter with it; the barometer stays.
 * ``range_gnss``: the rangefinder against the height the filter holds, where the rangefinder reads
   the ground (inside its range and tilt limits) and the filter does not fuse it (above EKF2_RNG_A_HMAX):
-  the running mean of the estimated height above the ground minus the measured one beyond a bound. Flat
-  ground at z = 0 (zuav's world has no terrain yet), so the estimated height above it is the estimate's z.
+  the running mean of the estimated height above the ground minus the measured one beyond a bound. The
+  ground is the plane z = 0, or with a terrain where the rangefinder's ray from the estimated pose meets
+  it on the vehicle's map (zuav.models.scene.Terrain.ground_seen).
 
 The innovations are those of the filter's sequential update (per axis, S = HPHᵀ + R diagonal), so the
 NIS is the sum of per-axis terms.
@@ -294,16 +295,19 @@ class Detectors:
         self._alarm(live & (off > p.baro_gnss_bound_m), "baro_gnss", t,
                     lambda i: f"barometer {self.baro_residual[i]:+.1f} m off the height GNSS holds")
 
-    def update_range(self, t: float, dt: float, ekf, distance: np.ndarray, valid: np.ndarray, max_height_m: float) -> None:
+    def update_range(self, t: float, dt: float, ekf, distance: np.ndarray, valid: np.ndarray, max_height_m: float,
+                     ground: np.ndarray | None = None) -> None:
         """After a rangefinder sample: ``valid`` (N,) the vehicles whose reading is inside the sensor's
-        limits; compared only above ``max_height_m`` (EKF2_RNG_A_HMAX), where the filter does not fuse it."""
+        limits; compared only above ``max_height_m`` (EKF2_RNG_A_HMAX), where the filter does not fuse it.
+        ground (N,): the terrain's height under the estimate on the vehicle's map (None: z = 0)."""
         p = self.params
         height = distance * ekf.rot[:, 2, 2]  # along the body -z axis to the vertical (the estimated tilt)
-        live = valid & ekf.initialised & (ekf.pos[:, 2] > max_height_m)
+        above = ekf.pos[:, 2] if ground is None else ekf.pos[:, 2] - ground
+        live = valid & ekf.initialised & (above > max_height_m)
         if not live.any():
             return
         k = min(dt / p.range_gnss_tau_s, 1.0)
-        r = ekf.pos[:, 2] - height
+        r = above - height
         self.range_residual = np.where(live, self.range_residual + k * (r - self.range_residual), self.range_residual)
         off = np.abs(self.range_residual)
         self.stats.update("range_gnss", t, off, live, self.attack_start)

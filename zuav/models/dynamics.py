@@ -32,6 +32,11 @@ import numba
 import numpy as np
 
 from zuav.models.frames import rotation_to_euler
+from zuav.models.scene import FLAT_GRID, FLAT_HDR, terrain_at
+
+# [D] how far above the terrain under its centre a vehicle's feet may touch: a foot 0.3 m off the centre
+# over a slope of up to 70 degrees (tan 70 = 2.7, 0.8 m higher)
+TERRAIN_REACH_MARGIN_M = 1.0
 
 GRAVITY = 9.80665  # standard gravity [m/s^2], ISO 80000-3
 
@@ -164,10 +169,10 @@ def euler_to_quat(roll, pitch, yaw, q):
 
 
 @numba.njit(cache=True)
-def _derivative(x, m, tcmd, wind, p, dx, dm, rot):
+def _derivative(x, m, tcmd, wind, p, dx, dm, rot, tgrid, thdr):
     """Time derivative of the integration state x (13: position, quaternion [w x y z], velocity,
-    body rates) and rotor thrusts m (4) for one vehicle, with ground contact at the feet. rot (3, 3)
-    is scratch space."""
+    body rates) and rotor thrusts m (4) for one vehicle, with ground contact at the feet on the terrain
+    (tgrid, thdr: zuav.models.scene.terrain_at). rot (3, 3) is scratch space."""
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]
     quat_to_rotation(x[3:7], rot)
     f = 0.0
@@ -186,9 +191,13 @@ def _derivative(x, m, tcmd, wind, p, dx, dm, rot):
     fx = f * rot[0, 2] - kdv * (x[7] - wind[0])
     fy = f * rot[1, 2] - kdv * (x[8] - wind[1])
     fz = f * rot[2, 2] - kdv * (x[9] - wind[2]) - mass * p[P_G]
-    # ground contact: a spring-damper with friction at each foot (flat ground z = 0); no impulses
+    # ground contact: a spring-damper with friction at each foot, along the terrain's normal under the
+    # foot (the plane z = 0 without a terrain: normal straight up); no impulses. The reach test allows
+    # for a foot over higher ground on a slope (TERRAIN_REACH_MARGIN_M).
     z = x[2]
-    if z < p[P_FOOT_REACH]:
+    flat = tgrid.shape[0] == 1 and tgrid.shape[1] == 1
+    hc = tgrid[0, 0] if flat else terrain_at(tgrid, thdr, x[0], x[1])[0]
+    if z - hc < p[P_FOOT_REACH] + (0.0 if flat else TERRAIN_REACH_MARGIN_M):
         wx = rot[0, 0] * pr + rot[0, 1] * qr + rot[0, 2] * rr  # body rates in world axes
         wy = rot[1, 0] * pr + rot[1, 1] * qr + rot[1, 2] * rr
         wz = rot[2, 0] * pr + rot[2, 1] * qr + rot[2, 2] * rr
@@ -202,27 +211,36 @@ def _derivative(x, m, tcmd, wind, p, dx, dm, rot):
             rx = rot[0, 0] * bx + rot[0, 1] * by  # foot relative to the centre of mass, world axes
             ry = rot[1, 0] * bx + rot[1, 1] * by
             rz = rot[2, 0] * bx + rot[2, 1] * by
-            depth = -(z + rz)
+            if flat:
+                h, nx, ny, nz = hc, 0.0, 0.0, 1.0
+            else:
+                h, gx, gy = terrain_at(tgrid, thdr, x[0] + rx, x[1] + ry)
+                norm = math.sqrt(gx * gx + gy * gy + 1.0)
+                nx, ny, nz = -gx / norm, -gy / norm, 1.0 / norm
+            depth = (h - (z + rz)) * nz  # into the ground, along its normal (the tangent plane's distance)
             if depth <= 0.0:
                 continue
             vfx = x[7] + wy * rz - wz * ry  # foot velocity v + w x r
             vfy = x[8] + wz * rx - wx * rz
             vfz = x[9] + wx * ry - wy * rx
+            vn = vfx * nx + vfy * ny + vfz * nz
             damp = c * (depth / ramp if depth < ramp else 1.0)
-            fn = k * depth - damp * vfz
+            fn = k * depth - damp * vn
             if fn <= 0.0:
                 continue
-            vt = math.sqrt(vfx * vfx + vfy * vfy)
+            vtx, vty, vtz = vfx - vn * nx, vfy - vn * ny, vfz - vn * nz  # sliding, in the tangent plane
+            vt = math.sqrt(vtx * vtx + vty * vty + vtz * vtz)
             ft = 0.0
             if vt > 1e-9:
                 ft = mu * fn * math.tanh(vt / v_eps) / vt
-            cfx = -ft * vfx
-            cfy = -ft * vfy
+            cfx = fn * nx - ft * vtx
+            cfy = fn * ny - ft * vty
+            cfz = fn * nz - ft * vtz
             fx += cfx
             fy += cfy
-            fz += fn
-            twx += ry * fn - rz * cfy
-            twy += rz * cfx - rx * fn
+            fz += cfz
+            twx += ry * cfz - rz * cfy
+            twy += rz * cfx - rx * cfz
             twz += rx * cfy - ry * cfx
         tx += rot[0, 0] * twx + rot[1, 0] * twy + rot[2, 0] * twz  # into body axes
         ty += rot[0, 1] * twx + rot[1, 1] * twy + rot[2, 1] * twz
@@ -247,8 +265,16 @@ def _derivative(x, m, tcmd, wind, p, dx, dm, rot):
         dm[i] = (tcmd[i] - m[i]) / tau
 
 
+def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_force, rotation, mean_rates,
+                  tgrid=FLAT_GRID, thdr=FLAT_HDR):
+    """One RK4 step of every vehicle over the terrain (the plane z = 0 by default): _step_dynamics."""
+    _step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_force, rotation, mean_rates,
+                   tgrid, thdr)
+
+
 @numba.njit(cache=True)
-def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_force, rotation, mean_rates):
+def _step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_force, rotation, mean_rates,
+                   tgrid, thdr):
     """Advance every vehicle by one RK4 step of ``dt`` seconds, in place.
 
     state (N, 12), motors (N, 4) rotor thrusts [N], thrust_cmd (N, 4) commanded rotor thrusts [N]
@@ -287,22 +313,22 @@ def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_
         for i in range(4):
             c = thrust_cmd[v, i]
             tcmd[i] = 0.0 if c < 0.0 else (tmax if c > tmax else c)
-        _derivative(x, m, tcmd, w, params, k1, m1, rot)
+        _derivative(x, m, tcmd, w, params, k1, m1, rot, tgrid, thdr)
         for i in range(nx):
             xt[i] = x[i] + 0.5 * dt * k1[i]
         for i in range(4):
             mt[i] = m[i] + 0.5 * dt * m1[i]
-        _derivative(xt, mt, tcmd, w, params, k2, m2, rot)
+        _derivative(xt, mt, tcmd, w, params, k2, m2, rot, tgrid, thdr)
         for i in range(nx):
             xt[i] = x[i] + 0.5 * dt * k2[i]
         for i in range(4):
             mt[i] = m[i] + 0.5 * dt * m2[i]
-        _derivative(xt, mt, tcmd, w, params, k3, m3, rot)
+        _derivative(xt, mt, tcmd, w, params, k3, m3, rot, tgrid, thdr)
         for i in range(nx):
             xt[i] = x[i] + dt * k3[i]
         for i in range(4):
             mt[i] = m[i] + dt * m3[i]
-        _derivative(xt, mt, tcmd, w, params, k4, m4, rot)
+        _derivative(xt, mt, tcmd, w, params, k4, m4, rot, tgrid, thdr)
         for i in range(nx):
             x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         for i in range(4):
@@ -330,7 +356,13 @@ def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_
             for j in range(3):
                 rotation[v, i, j] = rot[i, j]
         # on its feet on the ground (in wind stronger than mu m g / KDV ~ 10 m/s it may slide along)
-        landed[v] = s[2] < 0.01 and abs(x[9]) < 0.1 and rot[2, 2] > 0.9
+        if tgrid.shape[0] == 1 and tgrid.shape[1] == 1:
+            landed[v] = s[2] - tgrid[0, 0] < 0.01 and abs(x[9]) < 0.1 and rot[2, 2] > 0.9
+        else:  # on a slope: its feet on the ground, its z axis within 26 degrees of the ground's normal
+            h, gx, gy = terrain_at(tgrid, thdr, s[0], s[1])
+            norm = math.sqrt(1.0 + gx * gx + gy * gy)
+            up = (-gx * rot[0, 2] - gy * rot[1, 2] + rot[2, 2]) / norm
+            landed[v] = (s[2] - h) / norm < 0.01 and abs(x[9]) < 0.1 and up > 0.9
 
 
 @numba.njit(cache=True)

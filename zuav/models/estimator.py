@@ -180,11 +180,13 @@ class Ekf:
     # -- initialisation ----------------------------------------------------------------------
     def initialise(self, mask: np.ndarray, pos_enu: np.ndarray, accel: np.ndarray, mag: np.ndarray,
                    baro_alt: np.ndarray, eph: np.ndarray, epv: np.ndarray, t: float,
-                   on_ground: np.ndarray | None = None, ground_sigma: float = 0.05) -> None:
+                   on_ground: np.ndarray | None = None, ground_sigma: float = 0.05,
+                   ground_z: np.ndarray | None = None) -> None:
         """Align vehicles in ``mask`` at rest: tilt from gravity, heading from the magnetometer.
 
-        A vehicle that starts on the ground takes the ground (z = 0) as its height reference and
-        zeroes its barometer there, as PX4 references height to where the EKF initialised.
+        A vehicle that starts on the ground takes the ground (z = 0, or ground_z (N,): the terrain's height
+        where it is parked, its home's altitude) as its height reference and zeroes its barometer there,
+        as PX4 references height to where the EKF initialised.
         """
         idx = np.flatnonzero(mask & ~self.initialised)
         if idx.size == 0:
@@ -197,7 +199,7 @@ class Ekf:
         sig_z = np.maximum(epv[idx], q.gps_pos_noise[idx])
         if on_ground is not None:
             grounded = on_ground[idx]
-            self.pos[idx[grounded], 2] = 0.0
+            self.pos[idx[grounded], 2] = 0.0 if ground_z is None else ground_z[idx[grounded]]
             sig_z = np.where(grounded, ground_sigma, sig_z)
         self.vel[idx] = 0.0
         self.baro_offset[idx] = baro_alt[idx] - self.pos[idx, 2]
@@ -336,11 +338,15 @@ class Ekf:
         var = np.repeat((self.q.mag_noise ** 2)[:, None], 3, axis=1)
         self._fuse(h, innov, var, (p.mag_gate,) * 3, (0, 0, 0), has_data, C_MAG)
 
-    def fuse_range(self, distance: np.ndarray, valid: np.ndarray) -> None:
+    def fuse_range(self, distance: np.ndarray, valid: np.ndarray, ground: np.ndarray | None = None) -> None:
+        """The rangefinder as a height above the ground below EKF2_RNG_A_HMAX. ground (N,): the terrain's
+        height under the estimate, from the vehicle's map (None: the plane z = 0). PX4 estimates the
+        terrain from the rangefinder itself instead; a map is ArduPilot's way (its terrain database,
+        TERRAIN_ENABLE); the map's slope times the horizontal error is not in the Jacobian."""
         p = self.params
         height = distance * self.rot[:, 2, 2]
         use = valid & (height < p.range_max_height)
-        innov = (height - self.pos[:, 2])[:, None]
+        innov = ((height if ground is None else height + ground) - self.pos[:, 2])[:, None]
         var = (self.q.range_noise ** 2)[:, None]
         self._fuse(self._h(1, ((0, 2, 1.0),)), innov, var, (p.range_gate,), (0,), use, C_RANGE)
 

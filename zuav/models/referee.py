@@ -26,7 +26,7 @@ import math
 import numba
 import numpy as np
 
-from zuav.models.scene import BOX, CYLINDER, SHAPES, SPHERE, Obstacles, _distance  # noqa: F401 (re-exported)
+from zuav.models.scene import BOX, CYLINDER, SHAPES, SPHERE, Obstacles, _distance, terrain_at  # noqa: F401 (re-exported)
 
 # A touchdown the feet do not absorb [D]: within CRASH_HEIGHT_M of the ground, descending faster than
 # CRASH_SPEED_M_S (a drop from ~0.5 m; PX4's landing descends at MPC_LAND_SPEED = 0.7 m/s) or tilted
@@ -47,14 +47,21 @@ _GROUND_MODES = (0, 1, 4)
 
 @numba.njit(cache=True)
 def _ground_and_obstacles(state, mode, armed, crashed, kinds, geo, poly, nverts, radius, cos_tilt, hit_kind,
-                          hit_obstacle):
+                          hit_obstacle, tgrid, thdr):
     """Per vehicle not yet crashed: hit_kind 1 a hard touchdown, 2 contact while flying, 3 an obstacle
-    (hit_obstacle its index); 0 nothing. geo (M, 10): cx, cy, cz, a, b, cos yaw, sin yaw, base, top, -."""
+    (hit_obstacle its index); 0 nothing. geo (M, 10): cx, cy, cz, a, b, cos yaw, sin yaw, base, top, -.
+    The ground is the terrain (tgrid, thdr; zuav.models.scene.terrain_at): the height above it is measured
+    along its normal (on a slope the feet, in the body's plane through its centre, rest on it)."""
+    flat = tgrid.shape[0] == 1 and tgrid.shape[1] == 1
     for v in range(state.shape[0]):
         hit_kind[v] = 0
         if crashed[v]:
             continue
-        z = state[v, 2]
+        if flat:
+            z = state[v, 2] - tgrid[0, 0]
+        else:
+            h, gx, gy = terrain_at(tgrid, thdr, state[v, 0], state[v, 1])
+            z = (state[v, 2] - h) / math.sqrt(1.0 + gx * gx + gy * gy)
         if z < CRASH_HEIGHT_M:
             tilt = math.cos(state[v, 3]) * math.cos(state[v, 4])
             if state[v, 8] < -CRASH_SPEED_M_S or tilt < cos_tilt:
@@ -65,7 +72,7 @@ def _ground_and_obstacles(state, mode, armed, crashed, kinds, geo, poly, nverts,
                 continue
         for o in range(kinds.shape[0]):
             q = int(geo[o, 9])
-            d = _distance(state[v, 0], state[v, 1], z, kinds[o], geo[o, 0], geo[o, 1], geo[o, 2], geo[o, 3],
+            d = _distance(state[v, 0], state[v, 1], state[v, 2], kinds[o], geo[o, 0], geo[o, 1], geo[o, 2], geo[o, 3],
                           geo[o, 4], geo[o, 5], geo[o, 6], geo[o, 7], geo[o, 8], poly[q], nverts[q])
             if d < radius:
                 hit_kind[v] = 3
@@ -154,7 +161,7 @@ class Referee:
     def check(self, t: float, state: np.ndarray, mode: np.ndarray, armed: np.ndarray) -> None:
         obs = self.obstacles
         _ground_and_obstacles(state, mode, armed, self.crashed, obs.kinds, obs.at(t), obs.poly, obs.nverts, self.radius,
-                              self._cos_tilt, self._hit_kind, self._hit_obstacle)
+                              self._cos_tilt, self._hit_kind, self._hit_obstacle, obs.terrain.grid, obs.terrain.hdr)
         if not self._hit_kind.any():
             return
         for i in np.flatnonzero(self._hit_kind):

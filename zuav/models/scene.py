@@ -6,7 +6,9 @@ lidar's rays (zuav.models.sensors.lidar) and the avoidance planner's clearance t
 (zuav.models.avoidance). Obstacles are vertical cylinders, boxes (a footprint rotated by its yaw, from
 its base to its top), spheres and prisms (a building's footprint polygon extruded from its base to its
 top, from GeoJSON); each may move along a scripted path. The ground is the plane z = 0 (DESIGN.md §4,
-ENU with the origin on the ground).
+ENU with the origin on the ground), or a terrain: a grid of heights, bilinear between its posts and held
+at its edges beyond it (``Terrain``; the dynamics' feet, the referee, the rays and the autopilot all stand
+on the same surface).
 
 Kernels take the obstacles as arrays: ``kinds`` (M,) and ``geo`` (M, 10) = cx, cy, cz, a, b, cos yaw,
 sin yaw, base, top, polygon index; a prism's vertices are rows of ``poly`` (Q, V, 2) with ``nverts``.
@@ -22,6 +24,153 @@ import numpy as np
 SHAPES = ("cylinder", "box", "sphere", "prism")
 CYLINDER, BOX, SPHERE, PRISM = range(4)
 NO_HIT = np.inf
+# the flat ground of a world without a terrain: one post at z = 0 (terrain_at returns it everywhere)
+FLAT_GRID = np.zeros((1, 1))
+FLAT_HDR = np.array([0.0, 0.0, 1.0, 0.0])  # x0, y0, spacing, highest post
+TERRAIN_BISECTIONS = 40  # [D] a ray's hit on the terrain to 2^-40 of its marching step
+
+
+@numba.njit(cache=True)
+def terrain_at(grid, hdr, x, y):
+    """The terrain's height at (x, y) and its slope (dh/dx, dh/dy): bilinear in the cell of posts around
+    the point (grid[j, i] at x0 + i s, y0 + j s; hdr = x0, y0, s, max); beyond the grid the edge post's
+    height is held, flat across the edge."""
+    ny, nx = grid.shape
+    if nx == 1 and ny == 1:
+        return grid[0, 0], 0.0, 0.0
+    s = hdr[2]
+    u = (x - hdr[0]) / s
+    w = (y - hdr[1]) / s
+    gx = 1.0
+    gy = 1.0
+    if u <= 0.0:
+        u, gx = 0.0, 0.0
+    elif u >= nx - 1:
+        u, gx = nx - 1.0, 0.0
+    if w <= 0.0:
+        w, gy = 0.0, 0.0
+    elif w >= ny - 1:
+        w, gy = ny - 1.0, 0.0
+    i = min(int(u), nx - 2)
+    j = min(int(w), ny - 2)
+    fu, fw = u - i, w - j
+    h00, h10, h01, h11 = grid[j, i], grid[j, i + 1], grid[j + 1, i], grid[j + 1, i + 1]
+    h = (1.0 - fu) * (1.0 - fw) * h00 + fu * (1.0 - fw) * h10 + (1.0 - fu) * fw * h01 + fu * fw * h11
+    hx = gx * ((1.0 - fw) * (h10 - h00) + fw * (h11 - h01)) / s
+    hy = gy * ((1.0 - fu) * (h01 - h00) + fu * (h11 - h10)) / s
+    return h, hx, hy
+
+
+@numba.njit(cache=True)
+def terrain_heights(grid, hdr, xy, out):
+    """out (N,) the terrain's height under each of xy (N, >=2)."""
+    for v in range(xy.shape[0]):
+        out[v] = terrain_at(grid, hdr, xy[v, 0], xy[v, 1])[0]
+
+
+@numba.njit(cache=True)
+def ray_terrain(grid, hdr, ox, oy, oz, ux, uy, uz, tmax):
+    """Distance along a unit ray to the terrain's surface within tmax, or inf (also from below it). A flat
+    ground is a plane; a grid is marched half a post spacing at a time horizontally, and the crossing
+    found by bisection."""
+    ny, nx = grid.shape
+    if nx == 1 and ny == 1:
+        if uz < -1e-9:
+            t = (grid[0, 0] - oz) / uz
+            if 0.0 <= t <= tmax:
+                return t
+        return NO_HIT
+    hmax = hdr[3]
+    t = 0.0
+    if oz > hmax:  # above every post: nothing until the ray comes down to the highest
+        if uz >= 0.0:
+            return NO_HIT
+        t = (oz - hmax) / -uz
+        if t > tmax:
+            return NO_HIT
+    f0 = oz + t * uz - terrain_at(grid, hdr, ox + t * ux, oy + t * uy)[0]
+    if f0 <= 0.0:
+        return t if t > 0.0 else NO_HIT  # from below the surface it meets nothing (as the plane's formula)
+    horizontal = math.sqrt(ux * ux + uy * uy)
+    dt = 0.5 * hdr[2] / horizontal if horizontal > 1e-9 else tmax
+    while t < tmax:
+        t1 = min(t + dt, tmax)
+        f1 = oz + t1 * uz - terrain_at(grid, hdr, ox + t1 * ux, oy + t1 * uy)[0]
+        if f1 <= 0.0:
+            a, b, fa, fb = t, t1, f0, f1
+            for _ in range(TERRAIN_BISECTIONS):
+                mid = 0.5 * (a + b)
+                fm = oz + mid * uz - terrain_at(grid, hdr, ox + mid * ux, oy + mid * uy)[0]
+                if fm > 0.0:
+                    a, fa = mid, fm
+                else:
+                    b, fb = mid, fm
+            # the last bracket: linear (exact on a plane, the rounding's width elsewhere)
+            return a + (b - a) * fa / (fa - fb) if fa > fb else b
+        if uz >= 0.0 and oz + t1 * uz > hmax:
+            return NO_HIT  # climbing above every post
+        t, f0 = t1, f1
+    return NO_HIT
+
+
+@numba.njit(cache=True)
+def terrain_ranges(grid, hdr, origin, dirs, tmax, out):
+    """out (R,) the distance from one origin along each of dirs (R, 3) to the terrain (inf within tmax)."""
+    for r in range(dirs.shape[0]):
+        out[r] = ray_terrain(grid, hdr, origin[0], origin[1], origin[2], dirs[r, 0], dirs[r, 1], dirs[r, 2], tmax)
+
+
+class Terrain:
+    """A scenario's ground: ``[terrain]`` heights (ENU m, grid[j][i] at x0 + i s, y0 + j s), or the flat
+    plane z = 0 (None). ``grid``/``hdr`` are what the kernels take."""
+
+    def __init__(self, spec=None) -> None:
+        if spec is None or not spec.heights_m:
+            self.grid, self.hdr = FLAT_GRID, FLAT_HDR
+        else:
+            self.grid = np.ascontiguousarray(np.asarray(spec.heights_m, float))
+            x0, y0 = spec.origin_enu
+            self.hdr = np.array([x0, y0, spec.spacing_m, float(self.grid.max())])
+        self.flat = self.grid.shape == (1, 1)
+
+    def height(self, x, y) -> float:
+        return float(terrain_at(self.grid, self.hdr, float(x), float(y))[0])
+
+    def attitude_on(self, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """(N, 2) roll and pitch (Z-Y-X Euler, rad) of a body at yaw (N,) whose z axis is the terrain's
+        normal under each of xy (N, >=2): how a vehicle stands parked on a slope."""
+        out = np.zeros((len(xy), 2))
+        for v in range(len(xy)):
+            _, gx, gy = terrain_at(self.grid, self.hdr, float(xy[v][0]), float(xy[v][1]))
+            norm = math.sqrt(1.0 + gx * gx + gy * gy)
+            nx, ny, nz = -gx / norm, -gy / norm, 1.0 / norm
+            c, s = math.cos(yaw[v]), math.sin(yaw[v])
+            fx, fy = c * nx + s * ny, -s * nx + c * ny  # the normal in the yawed frame
+            out[v] = (math.asin(-fy), math.atan2(fx, nz))
+        return out
+
+    def ground_seen(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        """(N,) the height of the terrain where a ray along each body's -z axis (rot (N, 3, 3)) from pos (N, 3)
+        meets it: what a downward rangefinder reads on this map, as a ground height (the height under pos
+        where the ray meets nothing)."""
+        n = len(pos)
+        out = np.empty(n)
+        dirs = np.ascontiguousarray(-rot[:, :, 2])
+        for v in range(n):
+            t = ray_terrain(self.grid, self.hdr, pos[v, 0], pos[v, 1], pos[v, 2], dirs[v, 0], dirs[v, 1], dirs[v, 2], 1e4)
+            out[v] = pos[v, 2] + t * dirs[v, 2] if math.isfinite(t) else terrain_at(self.grid, self.hdr, pos[v, 0],
+                                                                                        pos[v, 1])[0]
+        return out
+
+    def heights(self, xy: np.ndarray) -> np.ndarray:
+        """(N,) the height under each row of xy (N, >=2)."""
+        xy = np.ascontiguousarray(np.asarray(xy, float).reshape(-1, np.shape(xy)[-1]))
+        out = np.empty(xy.shape[0])
+        if self.flat:
+            out[:] = self.grid[0, 0]
+        else:
+            terrain_heights(self.grid, self.hdr, xy, out)
+        return out
 
 
 @numba.njit(cache=True)
@@ -156,20 +305,19 @@ def _ray_obstacle(ox, oy, oz, ux, uy, uz, kind, g, poly, nv, tmax):
 
 
 @numba.njit(cache=True)
-def cast(origin, dirs, kinds, geo, poly, nverts, spheres, skip, sgroup, vgroup, tmax, ground, out):
+def cast(origin, dirs, kinds, geo, poly, nverts, spheres, skip, sgroup, vgroup, tmax, ground, out, tgrid, thdr):
     """Rays from N origins: dirs (N, R, 3) unit vectors; out (N, R) the distance to the first thing hit
     within tmax (inf: nothing). spheres (P, 4) extra bodies (other vehicles: x, y, z, radius); vehicle v
     skips spheres[skip[v]] (itself) and those of another group (sgroup (P,) against vgroup (N,): the
-    variants of a campaign stack fly in worlds of their own). ground: the plane z = 0 counts."""
+    variants of a campaign stack fly in worlds of their own). ground: the terrain (tgrid, thdr; see
+    terrain_at) counts."""
     for v in range(origin.shape[0]):
         ox, oy, oz = origin[v, 0], origin[v, 1], origin[v, 2]
         for r in range(dirs.shape[1]):
             ux, uy, uz = dirs[v, r, 0], dirs[v, r, 1], dirs[v, r, 2]
             best = NO_HIT
-            if ground and uz < -1e-9:
-                t = -oz / uz
-                if 0.0 <= t <= tmax:
-                    best = t
+            if ground:
+                best = ray_terrain(tgrid, thdr, ox, oy, oz, ux, uy, uz, tmax)
             for o in range(kinds.shape[0]):
                 q = int(geo[o, 9])
                 t = _ray_obstacle(ox, oy, oz, ux, uy, uz, kinds[o], geo[o], poly[q], nverts[q], min(best, tmax))
@@ -195,7 +343,8 @@ class Obstacles:
     ``specs`` are scenario Obstacle entries; a prism's ``footprint`` is its polygon ([[x, y], ...] ENU m,
     relative to its centre, which is [0, 0] for buildings read from GeoJSON)."""
 
-    def __init__(self, obstacles) -> None:
+    def __init__(self, obstacles, terrain: Terrain | None = None) -> None:
+        self.terrain = terrain if terrain is not None else Terrain()
         self.specs = list(obstacles)
         self.kinds = np.array([SHAPES.index(o.shape) for o in self.specs], dtype=np.int64)
         self.names = [f"obstacle/{o.id or i}" for i, o in enumerate(self.specs)]
@@ -218,7 +367,14 @@ class Obstacles:
                 self.poly[q, :len(fp)] = fp
                 self.nverts[q] = len(fp)
                 index, q = float(q), q + 1
-            self.geo[i] = (c[0], c[1], c[2], a, b, math.cos(yaw), math.sin(yaw), o.base_m, o.height_m, index)
+            ground = 0.0
+            if not self.terrain.flat and o.shape != "sphere":
+                # it stands on the terrain: its base and top are above the ground at its centre (a prism's:
+                # the lowest under its footprint, so no corner floats); a moving one keeps that height
+                under = np.asarray(o.footprint, float) + np.asarray(c[:2]) if o.shape == "prism" else np.array([c[:2]])
+                ground = float(self.terrain.heights(under).min())
+            self.geo[i] = (c[0], c[1], c[2], a, b, math.cos(yaw), math.sin(yaw), ground + o.base_m, ground + o.height_m,
+                           index)
         self._t: float | None = None
 
     def __len__(self) -> int:
@@ -265,5 +421,6 @@ def ray_down(obstacles: Obstacles, t: float, pos: np.ndarray, rot: np.ndarray, t
     dirs = -rot[:, :, 2].reshape(n, 1, 3)
     out = np.empty((n, 1))
     cast(pos, np.ascontiguousarray(dirs), obstacles.kinds, obstacles.at(t), obstacles.poly, obstacles.nverts,
-         _NO_SPHERES, np.full(n, -1, dtype=np.int64), _NO_GROUPS, np.zeros(n, dtype=np.int64), tmax, True, out)
+         _NO_SPHERES, np.full(n, -1, dtype=np.int64), _NO_GROUPS, np.zeros(n, dtype=np.int64), tmax, True, out,
+         obstacles.terrain.grid, obstacles.terrain.hdr)
     return out[:, 0]

@@ -16,7 +16,7 @@ from zuav.runtime.metrics import format_table, summary_text, run_summaries
 from zuav.runtime.stack import VehicleStack
 from zuav.runtime.twin import NominalTwin
 from zuav.runtime.world import BatchWorld
-from zuav.scenario import Scenario
+from zuav.scenario import Scenario, copy_scenario
 
 
 class TimeSeries:
@@ -184,7 +184,7 @@ def run_batch(scenario: Scenario, out_dir: str | Path | None = None, *, progress
         if series is not None:
             series.save(out / "timeseries.npz", st.ids, st.detectors)
         if scenario.source and Path(scenario.source).is_file():  # what was run, for zuav report and reruns
-            (out / "scenario.toml").write_text(Path(scenario.source).read_text())
+            copy_scenario(scenario.source, out)
         with open(out / "events.jsonl", "w") as f:
             rows = [{"t": round(ev.t, 6), "vehicle": int(st.ids[ev.vehicle]), "kind": ev.kind, "detail": ev.detail}
                     for ev in st.autopilot.events]

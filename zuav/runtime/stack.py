@@ -38,7 +38,7 @@ from zuav.models import planner
 from zuav.models.autopilot import MISSION
 from zuav.models.avoidance import Avoidance, track_returns
 from zuav.models.referee import Referee
-from zuav.models.scene import Obstacles
+from zuav.models.scene import Obstacles, Terrain
 from zuav.models.sensors.lidar import Lidar, LidarParams
 from zuav.models.swarm import Swarm, flock_velocity
 from zuav.runtime.metrics import AttackLog, FlightMetrics
@@ -148,8 +148,14 @@ class VehicleStack:
                                       nz.NoiseBank(seeds, ids, nz.STREAM_WIND, 3), self.mean_wind)
         self.wind_field = WindField(self.mean_wind, turbulence, scenario.wind_profile)
         self.wind = self.mean_wind.copy()  # mean plus turbulence near the ground's profile: what drag acts on
-        self.landed = self.state[:, 2] <= 0.0
-        self.state[self.landed, 2] = -self.params.static_sag_m  # parked: resting on its feet
+        # the ground (zuav.models.scene): the plane z = 0, or the scenario's terrain; a start at or below it
+        # is parked on it (the scenario puts such starts on the terrain's height there)
+        self.terrain = Terrain(scenario.terrain)
+        self.ground_start = self.terrain.heights(start)
+        self.landed = self.state[:, 2] <= self.ground_start + 1e-9
+        self.state[self.landed, 2] = self.ground_start[self.landed] - self.params.static_sag_m  # resting on its feet
+        if not self.terrain.flat:  # on a slope, tilted as the ground under it (its yaw as the scenario says)
+            self.state[self.landed, 3:5] = self.terrain.attitude_on(start[self.landed], self.state[self.landed, 5])
         self.starts_on_ground = self.landed.copy()  # what the vehicle knows: it is parked on the ground
         self.specific_force = np.zeros((n, 3))
         self.specific_force[:, 2] = self.params.gravity
@@ -160,8 +166,8 @@ class VehicleStack:
         self.sensors = {name: s for name, build in SENSOR_TABLE.items()
                         if (s := build(scenario, ids, self.origin, n, seeds)) is not None}
         # the scene (zuav.models.scene): what the referee judges, the downward sensors and the lidar see
-        self.scene = Obstacles(scenario.obstacles)
-        if len(self.scene):
+        self.scene = Obstacles(scenario.obstacles, self.terrain)
+        if len(self.scene) or not self.terrain.flat:
             self.sensors["range"].scene = self.sensors["flow"].scene = self.scene
         if any(v.lidar for v in vehicles):  # a 2-D lidar on the vehicles that have one (zuav.models.sensors.lidar)
             li = scenario.lidar
@@ -187,14 +193,18 @@ class VehicleStack:
         self.imu_selector = ImuSelector(redundant) if "imu2" in self.sensors else None
         # estimator, autopilot
         self.ekf = Ekf(ekf_params or self._ekf_params(), n, math.radians(scenario.sensors.mag_declination_deg))
-        self.autopilot = Autopilot(AutopilotParams(), start, self.state[:, 5].copy(), self.params.hover_thrust)
+        self.autopilot = Autopilot(AutopilotParams(), start, self.state[:, 5].copy(), self.params.hover_thrust,
+                                   terrain=self.terrain)
         # the steady airspeed a tilt holds against SIH's linear drag: g tan(tilt) m / KDV
         per_tan = self.params.gravity * self.params.mass / self.params.drag_linear
         self.autopilot.max_airspeed = per_tan * math.tan(math.radians(self.autopilot.params.planning_tilt_deg))
         self.autopilot.hold_airspeed = per_tan * math.tan(TrackingLimits().tilt_max_rad)
         for i, v in enumerate(vehicles):
             wps = np.array(v.mission, float).reshape(-1, 3)
-            alt = v.takeoff_alt_m if v.takeoff_alt_m is not None else (wps[0, 2] if len(wps) else 10.0)
+            # takeoff_alt_m is above the start (PX4's MIS_TAKEOFF_ALT, relative to home); a mission's first
+            # waypoint is ENU
+            alt = start[i, 2] + v.takeoff_alt_m if v.takeoff_alt_m is not None else (
+                wps[0, 2] if len(wps) else start[i, 2] + 10.0)
             self.autopilot.set_mission(i, wps, v.takeoff_time_s, alt, v.mission_end)
         self.wrench = np.zeros((n, 4))
         self.thrust_cmd = np.zeros((n, 4))
@@ -281,7 +291,8 @@ class VehicleStack:
             vel = ned_to_enu(g.vel_ned)
             if not ekf.initialised.all() and mag is not None and baro is not None:
                 ekf.initialise(has_fix & mag.present & baro.present, pos, self._imu_accel, mag.field_flu,
-                               baro.pressure_alt_m, g.eph_m, g.epv_m, t, on_ground=self.starts_on_ground)
+                               baro.pressure_alt_m, g.eph_m, g.epv_m, t, on_ground=self.starts_on_ground,
+                               ground_z=self.ground_start)
             ekf.fuse_gnss(pos, vel, g.eph_m, g.epv_m, g.sacc_m_s, has_fix, t)
             self.detectors.update_gnss(t, ekf, g, has_fix)
             self._detector_events()
@@ -292,9 +303,12 @@ class VehicleStack:
         if mag is not None:
             ekf.fuse_mag(mag.field_flu, self.field_enu, mag.present)
         if rng is not None:
-            ekf.fuse_range(rng.distance_m, rng.valid)
+            # the ground the rangefinder should see from the estimated pose, on the vehicle's terrain map
+            # (None: the plane z = 0)
+            ground = None if self.terrain.flat else self.terrain.ground_seen(ekf.pos, ekf.rot)
+            ekf.fuse_range(rng.distance_m, rng.valid, ground)
             self.detectors.update_range(t, self.dividers["range"] * self.dt, ekf, rng.distance_m, rng.valid,
-                                        ekf.params.range_max_height)
+                                        ekf.params.range_max_height, ground)
             self._detector_events()
         if flow is not None and rng is not None:
             ekf.fuse_flow(flow.flow_rad_s, flow.quality, rng.distance_m, rng.valid)
@@ -335,7 +349,12 @@ class VehicleStack:
             rot, force, bias = ekf.rot, self._imu_accel, ekf.accel_bias
         # the wind, from the accelerometer, attitude and the rotor thrusts last asked for (after the
         # mixer's saturation), fed forward below; held while the feet are on the ground (below 10 cm)
-        observe_wind(rot, force, bias, pos, vel, self.thrust_cmd, p.mass, p.drag_linear, ap.armed, 0.1,
+        if not self.terrain.flat:  # its feet on the ground: by the height above the terrain on its map
+            above = pos.copy()
+            above[:, 2] = ap.height(pos)
+        else:
+            above = pos
+        observe_wind(rot, force, bias, above, vel, self.thrust_cmd, p.mass, p.drag_linear, ap.armed, 0.1,
                      self.dt / self._wind_tau, self.wind_estimate)
         if self.k % self.div_autopilot == 0:
             if self._truth_view:
@@ -357,10 +376,11 @@ class VehicleStack:
             self.thrust_cmd[self.referee.crashed] = 0.0
 
     def advance(self) -> None:
-        if self.wind_field.varies:
-            self.wind = self.wind_field.step(self.state[:, 2], self.state[:, 6:9], self.dt)
+        if self.wind_field.varies:  # its profile by the height above the ground
+            height = self.state[:, 2] if self.terrain.flat else self.state[:, 2] - self.terrain.heights(self.state)
+            self.wind = self.wind_field.step(height, self.state[:, 6:9], self.dt)
         step_dynamics(self.state, self.motors, self.thrust_cmd, self.wind, self._p, self.dt, self.landed,
-                      self.specific_force, self.rot, self.mean_rates)
+                      self.specific_force, self.rot, self.mean_rates, self.terrain.grid, self.terrain.hdr)
         self.k += 1
 
     def step(self, effects: Effects | None = None, observe: Callable[["VehicleStack"], None] | None = None) -> None:

@@ -19,7 +19,7 @@ import numpy as np
 
 from zuav.models.effects import Effects
 from zuav.models.noise import NoiseBank
-from zuav.models.scene import Obstacles, cast
+from zuav.models.scene import Obstacles, cast, terrain_ranges
 from zuav.models.sensors.base import Truth
 
 RAYS_PER_BIN = 5  # [D]
@@ -86,11 +86,13 @@ class Lidar:
         rows = self._rows
         if rows.size:
             rot = truth.rotation[rows]
+            terrain = self.obstacles.terrain
             dirs = np.ascontiguousarray(np.einsum("nij,rj->nri", rot, self._body_dirs))
             hits = np.empty((rows.size, dirs.shape[1]))
             obs = self.obstacles
             cast(np.ascontiguousarray(truth.pos_enu[rows]), dirs, obs.kinds, obs.at(truth.t), obs.poly, obs.nverts,
-                 self.peers, self.peer_of[rows], self.peer_group, self.group[rows], p.range_m, True, hits)
+                 self.peers, self.peer_of[rows], self.peer_group, self.group[rows], p.range_m, True, hits,
+                 terrain.grid, terrain.hdr)
             nearest = hits.reshape(rows.size, p.bins, RAYS_PER_BIN).min(axis=2)
             seen = np.isfinite(nearest)
             ranges[rows] = np.where(seen, np.maximum(nearest + noise[rows] * p.noise_m, 0.0), np.inf)
@@ -104,7 +106,14 @@ class Lidar:
         ok = np.isfinite(ranges)
         dirs = np.stack([np.cos(a[ok]), np.sin(a[ok]), np.zeros(int(ok.sum()))], axis=1) @ rot.T
         r = ranges[ok]
-        down = -dirs[:, 2]
-        to_ground = np.where(down > 1e-3, max(float(pos[2]), 0.0) / np.maximum(down, 1e-3), np.inf)
+        terrain = self.obstacles.terrain
+        if terrain.flat:
+            down = -dirs[:, 2]
+            to_ground = np.where(down > 1e-3, max(float(pos[2]) - terrain.grid[0, 0], 0.0) / np.maximum(down, 1e-3),
+                                 np.inf)
+        else:  # the terrain is on the vehicle's map: where each beam would meet it from this pose
+            to_ground = np.empty(r.size)
+            terrain_ranges(terrain.grid, terrain.hdr, np.asarray(pos, float), np.ascontiguousarray(dirs),
+                           2.0 * self.params.range_m, to_ground)
         ground = np.abs(r - to_ground) < np.maximum(ground_tol_m, 0.05 * r)
         return pos[None, :] + dirs[~ground] * r[~ground, None]

@@ -25,8 +25,10 @@ from zuav.models.sensors.base import Truth
 
 def down_distance(scene, truth: Truth, cos_tilt: np.ndarray) -> np.ndarray:
     """(N,) true distance along the body -z axis: to the ground plane, or the first obstacle with a scene."""
-    flat = truth.pos_enu[:, 2] / np.where(cos_tilt > 1e-3, cos_tilt, 1e-3)
-    if scene is None or not len(scene):
+    height = truth.pos_enu[:, 2] if scene is None or scene.terrain.flat else \
+        truth.pos_enu[:, 2] - scene.terrain.heights(truth.pos_enu)
+    flat = height / np.where(cos_tilt > 1e-3, cos_tilt, 1e-3)  # the level ground under it, seen tilted
+    if scene is None or (not len(scene) and scene.terrain.flat):
         return flat
     hit = ray_down(scene, truth.t, truth.pos_enu, truth.rotation, 1e4)
     return np.where(np.isfinite(hit), hit, flat)
