@@ -19,8 +19,9 @@ Euler rates follow from the standard Z-Y-X kinematics) and PX4 SIH's angular dam
     p' = ((Iyy - Izz) q r + tau_x - kdw p) / Ixx     (and cyclically)
 
 Each of the four rotors has a first-order lag (PX4 SIH: u += dt/T_TAU (u_sp - u)) and thrust limits.
-Integration is fixed-step RK4 over the 12 states plus the 4 rotor thrusts; ground contact is applied
-after the step (flat ground at z = 0).
+Integration is fixed-step RK4 over the 12 states plus the 4 rotor thrusts; ground contact (the feet as
+spring-dampers with friction) is part of the derivative, on the plane z = 0 or a terrain
+(zuav.models.scene.terrain_at: along its normal under each foot).
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@
 * **Other vehicles.** Two vehicles closer than twice the airframe's radius. The check runs once per
   lockstep step on the positions at the step's ends, with the closest approach of the straight lines
   between them (exact for constant velocities, a few cm off in a 40 ms turn): both runtimes have exactly
-  these positions (the distributed UAV hears the others' truth, published at the end of each step), so
+  these positions (the distributed UAV gets the others' from the clock with each step request), so
   both judge alike. The same check gives each vehicle's minimum separation and its near misses (closer
   than ``near_miss_m``: one record per encounter, at its closest).
 * **Geofence.** The true position beyond the scenario's ``[geofence]`` (horizontal distance from the
