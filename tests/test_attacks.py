@@ -151,10 +151,12 @@ def test_acoustic_injection_at_resonance_downs_the_drone_and_off_resonance_does_
     t = series["t"]
     att_err = np.degrees(np.abs(series["truth_euler"][:, :, 0:2] - series["est_euler"][:, :, 0:2])).max(axis=2)
     assert att_err[t >= 20.0, 0].max() > 10.0 and att_err[t >= 20.0, 1].max() < 3.0
-    # the hit drone's estimate runs away until the gate rejects GNSS; 5 s later its position is invalid
-    # (EKF2_NOAID_TOUT) and the failsafe lands it, far off its path (before NOAID it flew on and crashed)
+    # the hit drone's estimate runs away and the gate rejects GNSS; 124 dB at the gyro (calibrated to the
+    # 40 m range of a 140 dB source, tests/test_acoustic_range.py) is a 12 rad/s tone: it falls within 5 s
+    # of the tone's start, before EKF2_NOAID_TOUT could land it (with the gyro 4.9 times less sensitive,
+    # before issue #19, the failsafe landed it far off its path)
     assert hit["alarms"] and hit["max_deviation_m"] > 20.0
-    assert any("NOAID" in f["detail"] for f in hit["failsafe"]), hit["failsafe"]
+    assert hit["crashed"] and hit["crash"]["cause"] == "ground_impact" and 20.0 < hit["crash"]["t_s"] < 25.0
     assert not spared["crashed"] and spared["alarms"] == [] and spared["max_deviation_m"] < 0.1
     voted = by_id[3]  # two IMUs of different makes, the same resonant tone beside it: the vote saves it
     assert not voted["crashed"] and voted["max_deviation_m"] < 10.0

@@ -146,6 +146,15 @@ class Buildings(msgspec.Struct, forbid_unknown_fields=True):
     id_property: str = "id"  # the property that names it (obstacle/<id>); default its index
 
 
+class AtmosphereSpec(msgspec.Struct, forbid_unknown_fields=True):
+    """``[atmosphere]``: the air sound crosses (zuav.models.propagation.Atmosphere; ISO 9613-1)."""
+
+    temperature_c: float = 20.0
+    humidity_pct: float = 50.0  # relative
+    pressure_kpa: float = 101.325
+    sound_absorption: bool = True  # false: spherical spreading alone
+
+
 class TerrainSpec(msgspec.Struct, forbid_unknown_fields=True):
     """``[terrain]``: the ground's height, a grid of posts (zuav.models.scene.Terrain): heights_m[j][i] is
     the height (ENU m) at x = x0 + i * spacing_m, y = y0 + j * spacing_m, rows from south to north;
@@ -448,6 +457,7 @@ class Scenario(msgspec.Struct, forbid_unknown_fields=True):
     obstacles: list[Obstacle] = []
     buildings: list[Buildings] = []
     terrain: TerrainSpec = msgspec.field(default_factory=TerrainSpec)
+    atmosphere: AtmosphereSpec = msgspec.field(default_factory=AtmosphereSpec)
     avoidance: AvoidanceSpec = msgspec.field(default_factory=AvoidanceSpec)
     lidar: LidarSpec = msgspec.field(default_factory=LidarSpec)
     net: NetSpec = msgspec.field(default_factory=NetSpec)
@@ -556,6 +566,13 @@ def _check(scn: Scenario, where: str) -> None:
         fail("duration_s", f"{len(scn.vehicles)} vehicles for {scn.duration_s:g} s at timing.log_hz = {t.log_hz} "
                            f"need about {need / 2**30:.1f} GiB (limit {MAX_MEMORY_BYTES / 2**30:.0f} GiB); "
                            "shorten the run, lower log_hz or split the vehicles")
+    a = scn.atmosphere
+    if not -20.0 <= a.temperature_c <= 50.0:  # where ISO 9613-1 states its equations hold
+        fail("atmosphere.temperature_c", f"{a.temperature_c} degC must be in [-20, 50] (ISO 9613-1)")
+    if not 0.0 <= a.humidity_pct <= 100.0:
+        fail("atmosphere.humidity_pct", f"{a.humidity_pct} % must be in [0, 100]")
+    if not 50.0 <= a.pressure_kpa <= 110.0:  # ISO 9613-1 states it up to 200 kPa; 50 kPa is ~5.5 km up
+        fail("atmosphere.pressure_kpa", f"{a.pressure_kpa} kPa must be in [50, 110]")
     ground = _check_terrain(scn, fail)
     seen: set[int] = set()
     for i, v in enumerate(scn.vehicles):

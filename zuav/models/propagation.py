@@ -104,11 +104,66 @@ def _db_sum(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def spl_at(e: Emission, pos_enu: np.ndarray) -> np.ndarray:
-    """Sound pressure level [dB] at each vehicle: spherical spreading, -20 log10(r / 1 m) (inverse square
-    law; atmospheric absorption, ~0.5-1 dB/m at 20-30 kHz per ISO 9613-1, is not modelled)."""
+@dataclass(frozen=True)
+class Atmosphere:
+    """The air sound crosses (``[atmosphere]``): ISO 9613-1's reference conditions by default."""
+
+    temperature_c: float = 20.0  # ISO 9613-1 reference air temperature, 293.15 K
+    humidity_pct: float = 50.0  # relative humidity
+    pressure_kpa: float = 101.325  # ISO 9613-1 reference atmospheric pressure
+    sound_absorption: bool = True  # False: spherical spreading alone (what the literature's range figures assume)
+
+
+ATMOSPHERE = Atmosphere()
+ISO9613_T0_K = 293.15  # reference temperature (ISO 9613-1 §3)
+ISO9613_T01_K = 273.16  # triple-point isotherm (ISO 9613-1 Annex B)
+ISO9613_PR_KPA = 101.325  # reference pressure
+
+
+def sound_absorption_db_m(freq_hz, atm: Atmosphere = ATMOSPHERE):
+    """Pure-tone atmospheric absorption [dB/m], ISO 9613-1:1993 eqs. (3)-(5) with the water vapour
+    concentration of Annex B: classical and rotational losses plus the vibrational relaxation of oxygen
+    and nitrogen. At 20 degC and 50 % RH: 0.52 dB/m at 20 kHz, 0.81 at 27 kHz, 0.94 at 30 kHz
+    (tests/test_acoustic_range.py checks it against ISO 9613-2's Table 2)."""
+    f = np.asarray(freq_hz, float)
+    t = atm.temperature_c + 273.15
+    pa = atm.pressure_kpa / ISO9613_PR_KPA
+    tr = t / ISO9613_T0_K
+    c = -6.8346 * (ISO9613_T01_K / t) ** 1.261 + 4.6151
+    h = atm.humidity_pct * 10.0 ** c / pa  # molar concentration of water vapour, %
+    fr_o = pa * (24.0 + 4.04e4 * h * (0.02 + h) / (0.391 + h))
+    fr_n = pa * tr ** -0.5 * (9.0 + 280.0 * h * math.exp(-4.170 * (tr ** (-1.0 / 3.0) - 1.0)))
+    return 8.686 * f * f * (1.84e-11 / pa * tr ** 0.5 + tr ** -2.5 * (
+        0.01275 * math.exp(-2239.1 / t) / (fr_o + f * f / fr_o)
+        + 0.1068 * math.exp(-3352.0 / t) / (fr_n + f * f / fr_n)))
+
+
+def spl_at(e: Emission, pos_enu: np.ndarray, atm: Atmosphere = ATMOSPHERE) -> np.ndarray:
+    """Sound pressure level [dB] at each vehicle: spherical spreading from 1 m, -20 log10(r / 1 m), and
+    the air's absorption over the path beyond it, alpha(f) (r - 1 m) (ISO 9613-1; ISO 9613-2 eq. (8))."""
     r = np.maximum(np.linalg.norm(pos_enu - np.asarray(e.pos_enu, float), axis=1), 1.0)
-    return e.spl_1m_db - 20.0 * np.log10(r)
+    spl = e.spl_1m_db - 20.0 * np.log10(r)
+    if atm.sound_absorption:
+        spl = spl - float(sound_absorption_db_m(e.freq_hz, atm)) * (r - 1.0)
+    return spl
+
+
+def sound_reach_m(spl_1m_db: float, freq_hz: float, level_db: float, atm: Atmosphere = ATMOSPHERE) -> float:
+    """The distance at which a source of spl_1m_db at freq_hz falls to level_db (spreading and absorption)."""
+    if not math.isfinite(spl_1m_db) or spl_1m_db <= level_db:
+        return 0.0 if not math.isfinite(spl_1m_db) else 1.0
+    spread_only = 10.0 ** ((spl_1m_db - level_db) / 20.0)
+    a = float(sound_absorption_db_m(freq_hz, atm)) if atm.sound_absorption else 0.0
+    if a <= 0.0:
+        return spread_only
+    lo, hi = 1.0, spread_only  # SPL falls monotonically with r: bisect
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if spl_1m_db - 20.0 * math.log10(mid) - a * (mid - 1.0) > level_db:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
 
 
 def laser_irradiance_w_m2(e: Emission, pos_enu: np.ndarray) -> np.ndarray:
@@ -138,7 +193,7 @@ def tracking_loss_js_db(q: float, cn0_dbhz: float = 45.0, threshold_dbhz: float 
     return 10.0 * math.log10(q * CA_CHIP_RATE * (10.0 ** (-threshold_dbhz / 10.0) - 10.0 ** (-cn0_dbhz / 10.0)))
 
 
-def effect_radius_m(e: Emission) -> float:
+def effect_radius_m(e: Emission, atm: Atmosphere = ATMOSPHERE) -> float:
     """How far an emission does what it is for, in free space (the sphere a recording draws around it):
     a jammer breaks GNSS tracking, a spoofer captures receivers, a sound source reaches REACH_SPL_DB, a
     pattern covers its radius; 0 for what does not act on GNSS out of band, and for lasers (aimed)."""
@@ -148,12 +203,12 @@ def effect_radius_m(e: Emission) -> float:
         js = tracking_loss_js_db(e.waveform_q) if e.kind == "noise_jammer" else SPOOF_CAPTURE_RATIO_DB
         return jamming_radius_m(e.eirp_dbm, GNSS_ANTENNA_GAIN_DBI, js)
     if e.medium == "acoustic":
-        return 10.0 ** ((e.spl_1m_db - REACH_SPL_DB) / 20.0) if math.isfinite(e.spl_1m_db) else 0.0
+        return sound_reach_m(e.spl_1m_db, e.freq_hz, REACH_SPL_DB, atm)
     return e.radius_m if e.kind == "pattern" else 0.0
 
 
 def effects_at(emissions: list[Emission], pos_enu: np.ndarray, base: Effects | None = None,
-               ids: list[int] | np.ndarray | None = None) -> Effects:
+               ids: list[int] | np.ndarray | None = None, atm: Atmosphere = ATMOSPHERE) -> Effects:
     """The effects of every active emission at vehicles at pos_enu (N, 3) with vehicle ids ``ids``.
 
     Jammers add up as power (each scaled to the broadband-equivalent power by its waveform's Q); the
@@ -201,7 +256,7 @@ def effects_at(emissions: list[Emission], pos_enu: np.ndarray, base: Effects | N
                 eff.gnss_spoof_time_offset_s[stronger] = e.spoof_time_offset_s
                 reached = stronger & (p - GPS_L1_CA_MIN_POWER_DBM >= SPOOF_CAPTURE_RATIO_DB)
         elif e.medium == "acoustic":
-            spl = spl_at(e, pos_enu)
+            spl = spl_at(e, pos_enu, atm)
             louder = spl > best_spl
             eff.imu_acoustic_freq_hz = np.where(louder, e.freq_hz, eff.imu_acoustic_freq_hz)
             eff.imu_acoustic_keying = np.where(louder, e.keying, eff.imu_acoustic_keying)

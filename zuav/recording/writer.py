@@ -17,6 +17,7 @@ import json
 import math
 import queue
 import threading
+import tomllib
 from pathlib import Path
 
 import msgspec
@@ -28,7 +29,7 @@ from mcap.writer import CompressionType, Writer
 from zuav import __version__
 from zuav.bus import codec, keys
 from zuav.bus import messages as m
-from zuav.models.propagation import effect_radius_m
+from zuav.models.propagation import ATMOSPHERE, Atmosphere, effect_radius_m
 
 _STOP = object()
 
@@ -68,6 +69,14 @@ class McapBusWriter:
         self._all_schemas = codec.all_schemas()
         self._last_t_ns = 0
         self._drawn: dict[str, tuple] = {}  # emitter key -> (active, position) last drawn
+        self._atmosphere = ATMOSPHERE  # the scenario's, for how far its sound sources reach
+        if scenario_text:
+            try:
+                a = tomllib.loads(scenario_text).get("atmosphere", {})
+                self._atmosphere = Atmosphere(float(a.get("temperature_c", 20.0)), float(a.get("humidity_pct", 50.0)),
+                                              float(a.get("pressure_kpa", 101.325)), bool(a.get("sound_absorption", True)))
+            except (tomllib.TOMLDecodeError, TypeError, ValueError, AttributeError):
+                pass  # the scenario was checked where it was loaded; the drawing keeps ISO's reference air
         self.count = 0
         self.by_key: dict[str, int] = {}
         self._q: queue.Queue = queue.Queue()
@@ -135,7 +144,7 @@ class McapBusWriter:
         if msg.active:
             p = m.Pose(position=m.Vector3(x=e.pos_enu[0], y=e.pos_enu[1], z=e.pos_enu[2]),
                        orientation=m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
-            d = 2.0 * effect_radius_m(e)
+            d = 2.0 * effect_radius_m(e, self._atmosphere)
             color = _EMITTER_COLORS.get(e.kind, _LABEL)
             reach = m.Color(r=color.r, g=color.g, b=color.b, a=0.15)
             update = m.SceneUpdate(entities=[m.SceneEntity(

@@ -17,7 +17,7 @@ import numpy as np
 from zuav.attacks.attackers import Attacker, scenario_attackers
 from zuav.attacks.emitters import ScheduledEmitter
 from zuav.models.effects import Effects
-from zuav.models.propagation import Emission, effects_at
+from zuav.models.propagation import Atmosphere, Emission, effects_at
 from zuav.models.swarm import Forged
 from zuav.scenario import Emitter, Scenario
 
@@ -54,6 +54,11 @@ def fault_effects(scn: Scenario, ids: list[int], t: float) -> Effects:
     return eff
 
 
+def atmosphere_of(scn: Scenario) -> Atmosphere:
+    a = scn.atmosphere
+    return Atmosphere(a.temperature_c, a.humidity_pct, a.pressure_kpa, a.sound_absorption)
+
+
 def vehicle_effects(scn: Scenario, ids: list[int], t: float, pos_enu: np.ndarray,
                     emissions: list[Emission]) -> Effects | None:
     """Everything that reaches the vehicles in the step starting at t: last step's emissions at their
@@ -61,7 +66,7 @@ def vehicle_effects(scn: Scenario, ids: list[int], t: float, pos_enu: np.ndarray
     base = fault_effects(scn, ids, t) if scn.faults else None
     if not emissions:
         return base
-    return effects_at(emissions, pos_enu, base, ids)
+    return effects_at(emissions, pos_enu, base, ids, atmosphere_of(scn))
 
 
 def observed_truth(stack) -> dict[int, tuple[np.ndarray, np.ndarray]]:

@@ -55,8 +55,12 @@ class ImuParams:
     # frequencies", typ. 33 / 30 / 27 kHz (../shared/reference/attacks-remoteid.md §2.1)
     gyro_resonance_hz: tuple[float, float, float] = (33.0e3, 30.0e3, 27.0e3)
     gyro_resonance_bandwidth_hz: float = 200.0  # [D] -3 dB width; Son et al. found resonances by scanning in ~100 Hz steps
-    gyro_acoustic_rad_s_per_pa: float = 0.08  # [D] at resonance: Son et al. report a resonant output std "dozens of
-    #   times" the normal one (~0.014 rad/s here) at ~110 dB SPL (6.3 Pa), i.e. ~0.5 rad/s
+    # [D] at resonance, calibrated to the range reported for Son et al.'s attack: a 140 dB source downs the
+    #   drone out to 40 m with spherical spreading alone (the level at the gyro ~108 dB, where this gives a
+    #   2 rad/s tone: what zuav's rate loop no longer holds, seeds 1-5 of scenarios/acoustic-range.toml).
+    #   Son et al.'s lab figure, a resonant output std "dozens of times" the normal one (~0.014 rad/s here)
+    #   at ~110 dB (6.3 Pa), would be ~0.5 rad/s, 4.9 times less: the residual, stated in docs/architecture.md
+    gyro_acoustic_rad_s_per_pa: float = 0.39
     internal_sample_hz: float = 819.2  # ADIS16448 datasheet internal sample rate (aliases the injected tone)
 
     @staticmethod
