@@ -70,6 +70,36 @@ class GnssParams:
         return GnssParams(sigma_h_m=0.0, sigma_v_m=0.0, sigma_vel_m_s=0.0)
 
 
+def nominal_cn0_dbhz(params: GnssParams, sky: tuple = DEFAULT_SKY) -> np.ndarray:
+    """(S,) each satellite's C/N0 without interference: linear in the sine of its elevation from the
+    horizon value at 5 degrees to the zenith value."""
+    el = np.radians([s[1] for s in sky])
+    sin_min = math.sin(math.radians(5.0))
+    frac = (np.sin(el) - sin_min) / (1.0 - sin_min)
+    return params.cn0_horizon_dbhz + (params.cn0_zenith_dbhz - params.cn0_horizon_dbhz) * frac
+
+
+def fix_loss_jam_to_noise_dbhz(q: float, params: GnssParams | None = None, sky: tuple = DEFAULT_SKY) -> float:
+    """J/N0 [dB-Hz] of a jammer of spectral separation q at which this receiver loses its 3-D fix: the
+    fourth-strongest satellite's C/N0 falls below the tracking threshold (effective_cn0_dbhz inverted)."""
+    p = params or GnssParams()
+    fourth = float(np.sort(nominal_cn0_dbhz(p, sky))[::-1][3])
+    loss_db = fourth - p.track_threshold_dbhz
+    return 10.0 * math.log10(q * CHIP_RATE * (10.0 ** (loss_db / 10.0) - 1.0))
+
+
+def fix_loss_radius_m(eirp_dbm: float, q: float, params: GnssParams | None = None, rx_gain_dbi: float = 0.0,
+                      sky: tuple = DEFAULT_SKY) -> float:
+    """The free-space distance inside which a jammer of eirp_dbm takes this receiver's fix away (what a
+    recording draws around it): where its received power reaches fix_loss_jam_to_noise_dbhz + N0."""
+    from zuav.models.propagation import GPS_L1_HZ, free_space_path_loss_db
+
+    p = params or GnssParams()
+    j_dbm = fix_loss_jam_to_noise_dbhz(q, p, sky) + p.noise_density_dbm_hz
+    fspl_1m = float(free_space_path_loss_db(1.0, GPS_L1_HZ))
+    return 10.0 ** ((eirp_dbm + rx_gain_dbi - j_dbm - fspl_1m) / 20.0)
+
+
 def code_noise_m(cn0_dbhz: np.ndarray) -> np.ndarray:
     """DLL thermal pseudorange noise [m] (Kaplan eq. 5.23 with B_n = 1 Hz, d = 0.5, T = 20 ms)."""
     cn0 = 10.0 ** (np.asarray(cn0_dbhz) / 10.0)
@@ -137,9 +167,7 @@ class GnssReceiver:
         az = np.radians([s[0] for s in sky])
         el = np.radians([s[1] for s in sky])
         self.los_enu = np.stack([np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)], axis=1)
-        sin_min = math.sin(math.radians(5.0))
-        frac = (np.sin(el) - sin_min) / (1.0 - sin_min)
-        self.cn0_nominal = params.cn0_horizon_dbhz + (params.cn0_zenith_dbhz - params.cn0_horizon_dbhz) * frac
+        self.cn0_nominal = nominal_cn0_dbhz(params, sky)
         self.tracked = np.ones((n, len(sky)), dtype=bool)
         all_tracked = np.ones((1, len(sky)), dtype=bool)
         self.hdop_nominal, self.vdop_nominal = (float(x[0]) for x in dops(self.los_enu, all_tracked))
