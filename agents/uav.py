@@ -193,7 +193,7 @@ class UavAgent(BusAgent):
             self._rid_checks = v.rid_checks
             self.subscribe(keys.air_all(w, "rid"), self._on_rid)
         self.subscribe(keys.cmd(w, i), self._on_cmd)
-        for medium in ("rf", "acoustic", "optical"):
+        for medium in ("rf", "acoustic", "optical", "magnetic"):
             self.subscribe(keys.air_all(w, medium), self._on_air)
         self.start()
 
@@ -534,6 +534,8 @@ class UavAgent(BusAgent):
             return e.eirp_dbm - spread
         if e.medium == "acoustic":
             return e.spl_1m_db - spread
+        if e.medium == "magnetic":  # a dipole's field falls as 1 / r^3
+            return 20.0 * math.log10(max(float(np.linalg.norm(e.moment_am2)), 1e-30)) - 3.0 * spread
         return 10.0 * math.log10(max(e.power_w, 1e-30)) - spread
 
     def _on_air(self, rx) -> None:

@@ -29,7 +29,7 @@ from zuav.scenario import ATTACKER_MEDIUM, BAND_HZ
 from zuav.scenario import Attacker as AttackerSpec
 
 KIND_EMISSION = {"jammer": "noise_jammer", "gnss-spoof": "gnss_spoofer", "acoustic": "tone",
-                 "optical-pattern": "pattern", "laser": "laser"}
+                 "optical-pattern": "pattern", "laser": "laser", "mag-spoof": "coil"}
 
 Observed = dict[int, tuple[np.ndarray, np.ndarray]]  # vehicle id -> true (pos ENU, vel ENU) at the step's start
 
@@ -145,6 +145,8 @@ class Attacker:
             return Emission(**base, spl_1m_db=s.spl_1m_db, freq_hz=s.freq_hz, keying=keying)
         if s.kind == "laser":
             return Emission(**base, power_w=s.power_w, divergence_rad=s.divergence_rad)
+        if s.kind == "mag-spoof":
+            return Emission(**base, moment_am2=tuple(float(x) for x in s.moment_am2))
         return Emission(**base, pattern_vel_enu=tuple(s.pattern_vel_enu), radius_m=s.radius_m)
 
     def _spoof(self, t, base, on, onset, ids, pos, vel) -> Emission:

@@ -32,3 +32,33 @@ def test_the_jammers_drawn_radius_is_where_the_receiver_loses_its_fix(waveform, 
     assert not inside and outside, (waveform, eirp_dbm, r)
     if eirp_dbm == 10.0 and waveform == "broadband":
         assert r == pytest.approx(1628.0, abs=1.0)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_coil_beside_a_drone_turns_its_heading_and_a_reversing_one_is_gated(seed, tmp_path):
+    """scenarios/mag-spoof.toml: a 400 A m^2 coil 2 m east adds 10 uT east to the Earth's ~21 uT horizontal
+    field: the yaw estimate follows it to atan(10 / 21) ~ 25-30 degrees off while the drone holds its
+    position; a 1500 A m^2 coil reversing the horizontal field is so far from the filter's heading that
+    the gate rejects its heading axis and the yaw holds. (No detector tells the turned heading apart: over
+    seeds 1-8 the turned drone raises an alarm in 6, the held one in 3; docs/architecture.md.)"""
+    from zuav.runtime.batch import run_batch
+    from zuav.scenario import load_scenario
+
+    from pathlib import Path
+
+    scn = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "mag-spoof.toml")
+    scn.seed = seed
+    summary = run_batch(scn, str(tmp_path), quiet=True, record=True, progress=False)
+    ts = np.load(tmp_path / "timeseries.npz")
+    t = ts["t"]
+    yaw_err = np.degrees(np.abs(np.angle(np.exp(1j * (ts["est_euler"][:, :, 2] - ts["truth_euler"][:, :, 2])))))
+    before, late = (t >= 10.0) & (t < 20.0), t >= 40.0
+    turned, held = {v["id"]: v for v in summary["vehicles"]}[1], {v["id"]: v for v in summary["vehicles"]}[2]
+    assert yaw_err[before].max() < 5.0
+    assert 20.0 < yaw_err[late, 0].mean() < 35.0, yaw_err[late, 0].mean()
+    assert {a["attacker"] for a in turned["attacks"]} == {"coil-east"} and turned["max_deviation_m"] < 2.0
+    # the reversed field does not turn the estimate: it drifts on the gyros alone (a few degrees in 40 s)
+    assert yaw_err[t >= 20.0, 1].max() < 10.0 and yaw_err[late, 1].mean() < 0.4 * yaw_err[late, 0].mean()
+    j = list(ts["innovation_names"]).index("mag_y")
+    assert np.mean(ts["test_ratio"][t >= 21.0, 1, j] > 1.0) > 0.9  # its heading axis gated out
+    assert {a["attacker"] for a in held["attacks"]} == {"coil-reversed"} and held["max_deviation_m"] < 1.0

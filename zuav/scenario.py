@@ -317,7 +317,8 @@ class Attacker(msgspec.Struct, forbid_unknown_fields=True):
     """An attacker in the world (``[[attackers]]``): an emitter plus a strategy (zuav.attacks)."""
 
     id: str
-    kind: Literal["jammer", "gnss-spoof", "acoustic", "optical-pattern", "laser", "rid-spoof", "mavlink", "net-inject"]
+    kind: Literal["jammer", "gnss-spoof", "acoustic", "optical-pattern", "laser", "rid-spoof", "mavlink", "net-inject",
+                  "mag-spoof"]
     pos: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])  # ENU m
     path: list[list[float]] = []  # moving: [[t_s, x, y, z], ...], linear in between, held at the ends
     activation: Activation = msgspec.field(default_factory=Activation)
@@ -352,6 +353,9 @@ class Attacker(msgspec.Struct, forbid_unknown_fields=True):
     freq_hz: float = 27_000.0
     acoustic_mode: Literal["dos", "switching", "side-swing"] = "dos"  # Son et al. 2015; Tu et al. 2018
     swing_asymmetry: float = 0.5  # side-swing: the negative half-cycles' relative amplitude
+    # mag-spoof: a coil (an electromagnet) beside the vehicles' way, its dipole moment ENU A m^2
+    # (zuav.models.propagation.dipole_field_t: the field falls as 1 / r^3)
+    moment_am2: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
     # optical
     power_w: float = 0.005  # laser
     divergence_rad: float = 1e-3
@@ -381,7 +385,8 @@ class Attacker(msgspec.Struct, forbid_unknown_fields=True):
 
 
 ATTACKER_MEDIUM = {"jammer": "rf", "gnss-spoof": "rf", "acoustic": "acoustic", "optical-pattern": "optical",
-                   "laser": "optical", "rid-spoof": "rid", "mavlink": "link", "net-inject": "net"}
+                   "laser": "optical", "rid-spoof": "rid", "mavlink": "link", "net-inject": "net",
+                   "mag-spoof": "magnetic"}
 BAND_HZ = {"gnss-l1": (1575.42e6, 2.046e6), "2.4ghz": (2.44e9, 80e6), "900mhz": (915e6, 26e6)}
 
 
@@ -983,6 +988,7 @@ def _check_attacker(a: Attacker, here: str, names: set[str], ids: set[int], dura
     for fld in ("offset_enu", "target_enu"):
         _vec(a, fld, 3, here, fail, 1e7)
     _vec(a, "pattern_vel_enu", 3, here, fail, 100.0)
+    _vec(a, "moment_am2", 3, here, fail, 1e4)  # the bound the air message carries (a large electromagnet)
     last_t = -math.inf
     for j, p in enumerate(a.path):
         if len(p) != 4:

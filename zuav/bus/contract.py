@@ -49,6 +49,7 @@ ROWS: tuple[KeyRow, ...] = (
     KeyRow("air/rf/*", m.RfEmission, "any", doc="RF emitters: jammers, spoofers"),
     KeyRow("air/acoustic/*", m.AcousticEmission, "any", doc="sound sources"),
     KeyRow("air/optical/*", m.OpticalEmission, "any", doc="lasers and projected patterns"),
+    KeyRow("air/magnetic/*", m.MagneticEmission, "any", doc="coils: magnetometer spoofers"),
     KeyRow("attack/*/control", m.AttackControl, "any", doc="switch an attacker on or off (user-controlled activation)"),
     KeyRow("air/rid/*", m.RidBroadcast, "any", doc="Remote ID broadcasts: F3411 messages or packs, with the physical layer"),
     KeyRow("rid/*/track", m.RidTrack, "rid-observer", doc="an observer's tracks of the UAS it hears"),

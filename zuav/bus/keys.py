@@ -103,7 +103,7 @@ def foxglove(w, vid, leaf: str) -> str:
     return uav(w, vid, f"foxglove/{leaf}")
 
 
-AIR_MEDIA = ("rf", "acoustic", "optical", "rid")
+AIR_MEDIA = ("rf", "acoustic", "optical", "magnetic", "rid")
 
 
 def air(w: str, medium: str, emitter: str) -> str:

@@ -400,6 +400,18 @@ class AcousticEmission(Message):
     keying: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 1.0  # 1 tone, 0 switching, between side-swing
 
 
+class MagneticEmission(Message):
+    """A coil's magnetic field during the step at t (a magnetometer spoofer): a dipole at pos_enu."""
+
+    t: Seconds
+    emitter: EmitterName
+    active: bool
+    pos_enu: Position
+    # ENU A m^2; 1e4 is a large electromagnet (1000 turns of 10 A over 1 m^2)
+    moment_am2: Annotated[list[Annotated[float, msgspec.Meta(ge=-1e4, le=1e4)]], msgspec.Meta(min_length=3, max_length=3)]
+    kind: Literal["coil"] = "coil"
+
+
 class OpticalEmission(Message):
     """A laser pointed at the vehicles, or a pattern projected on the ground, during the step at t."""
 

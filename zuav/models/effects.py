@@ -86,6 +86,8 @@ class Effects:
     imu_acoustic_keying: np.ndarray  # (N,) negative half-cycles relative to positive (1: a plain tone)
     flow_laser_irradiance_w_m2: np.ndarray  # (N,) laser irradiance at the flow camera's aperture
     flow_pattern_vel_enu: np.ndarray  # (N, 3) m/s, velocity of a pattern projected on the ground below
+    # (N, 3) T, ENU: the magnetic field of coils at the magnetometer, added to the Earth's (a dipole's field)
+    mag_field_enu_t: np.ndarray = None  # type: ignore[assignment]
     faults: dict[str, SensorFault] = field(default_factory=dict)
     # (emitter, kind, reached (N,) bool) for every emission that reached a vehicle (metrics, not physics)
     sources: list[tuple[str, str, np.ndarray]] = field(default_factory=list)
@@ -118,6 +120,7 @@ class Effects:
             imu_acoustic_keying=np.ones(n),
             flow_laser_irradiance_w_m2=np.zeros(n),
             flow_pattern_vel_enu=np.zeros((n, 3)),
+            mag_field_enu_t=np.zeros((n, 3)),
         )
 
     def fault(self, sensor: str) -> SensorFault | None:
@@ -148,8 +151,8 @@ class Effects:
                        self.gnss_spoof_absolute[idx], self.gnss_spoof_pos_enu[idx], self.gnss_spoof_vel_enu[idx],
                        self.gnss_spoof_eph_m[idx], self.gnss_spoof_time_offset_s[idx], self.imu_acoustic_spl_db[idx], self.imu_acoustic_freq_hz[idx],
                        self.imu_acoustic_keying[idx],
-                       self.flow_laser_irradiance_w_m2[idx], self.flow_pattern_vel_enu[idx], faults,
-                       [(name, kind, reached[idx]) for name, kind, reached in self.sources])
+                       self.flow_laser_irradiance_w_m2[idx], self.flow_pattern_vel_enu[idx], self.mag_field_enu_t[idx],
+                       faults, [(name, kind, reached[idx]) for name, kind, reached in self.sources])
 
     @staticmethod
     def concat(parts: list["Effects"]) -> "Effects":
@@ -189,11 +192,15 @@ class Effects:
     def optical(self) -> bool:
         return bool((self.flow_laser_irradiance_w_m2 > 0).any() or self.flow_pattern_vel_enu.any())
 
+    @property
+    def magnetic(self) -> bool:
+        return bool(self.mag_field_enu_t.any())
+
 
 class _Clean(Effects):
     """No effect reaches any sensor (see Effects.clean); set_fault is refused."""
 
-    gnss_jammed = gnss_spoofed = acoustic = optical = False
+    gnss_jammed = gnss_spoofed = acoustic = optical = magnetic = False
 
     def fault(self, sensor: str) -> None:
         return None

@@ -44,8 +44,8 @@ class Emission:
     """One emitter's state during one step. Which fields matter depends on ``medium`` and ``kind``."""
 
     emitter: str
-    medium: str  # "rf" | "acoustic" | "optical"
-    kind: str  # rf: noise_jammer | gnss_spoofer; acoustic: tone; optical: laser | pattern
+    medium: str  # "rf" | "acoustic" | "optical" | "magnetic"
+    kind: str  # rf: noise_jammer | gnss_spoofer; acoustic: tone; optical: laser | pattern; magnetic: coil
     pos_enu: tuple[float, float, float]
     active: bool = True
     eirp_dbm: float = NO_POWER_DBM  # rf: transmitted power plus antenna gain
@@ -76,6 +76,7 @@ class Emission:
     divergence_rad: float = 1e-3  # optical laser: full-angle beam divergence
     pattern_vel_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)  # optical pattern: its ground speed
     radius_m: float = 0.0  # optical pattern: radius of the projected area around pos_enu (on the ground)
+    moment_am2: tuple[float, float, float] = (0.0, 0.0, 0.0)  # magnetic coil: its dipole moment, ENU A m^2
     extra: dict = field(default_factory=dict, compare=False)
 
 
@@ -166,6 +167,22 @@ def sound_reach_m(spl_1m_db: float, freq_hz: float, level_db: float, atm: Atmosp
     return 0.5 * (lo + hi)
 
 
+MU0_OVER_4PI = 1e-7  # T m / A (the magnetic constant over 4 pi, SI)
+# [D] a coil "reaches" a magnetometer where its field is 10 % of the Earth's (~5 uT of ~50 uT, WMM): a
+# heading error of several degrees
+REACH_MAG_FIELD_T = 5e-6
+
+
+def dipole_field_t(e: Emission, pos_enu: np.ndarray) -> np.ndarray:
+    """(N, 3) T ENU: a coil's field as a magnetic dipole, B = mu0 / (4 pi r^3) (3 (m . r) r - m) with r the
+    unit vector from it (the far field of a loop, good from a few coil radii; r floored at 0.1 m)."""
+    d = pos_enu - np.asarray(e.pos_enu, float)
+    r = np.maximum(np.linalg.norm(d, axis=1), 0.1)
+    u = d / r[:, None]
+    m = np.asarray(e.moment_am2, float)
+    return MU0_OVER_4PI / r[:, None] ** 3 * (3.0 * (u @ m)[:, None] * u - m[None, :])
+
+
 def laser_irradiance_w_m2(e: Emission, pos_enu: np.ndarray) -> np.ndarray:
     """Irradiance [W/m^2] of a laser pointed at each vehicle: the power over the beam's spot,
     pi (r theta / 2)^2 for full divergence theta at range r (the aperture sits inside the spot)."""
@@ -208,6 +225,9 @@ def effect_radius_m(e: Emission, atm: Atmosphere = ATMOSPHERE) -> float:
         return jamming_radius_m(e.eirp_dbm, GNSS_ANTENNA_GAIN_DBI, SPOOF_CAPTURE_RATIO_DB)
     if e.medium == "acoustic":
         return sound_reach_m(e.spl_1m_db, e.freq_hz, REACH_SPL_DB, atm)
+    if e.medium == "magnetic":  # on the dipole's axis, where it is strongest: 2 mu0 m / (4 pi r^3)
+        m = float(np.linalg.norm(e.moment_am2))
+        return (2.0 * MU0_OVER_4PI * m / REACH_MAG_FIELD_T) ** (1.0 / 3.0) if m > 0 else 0.0
     return e.radius_m if e.kind == "pattern" else 0.0
 
 
@@ -278,6 +298,10 @@ def effects_at(emissions: list[Emission], pos_enu: np.ndarray, base: Effects | N
                                    < np.linalg.norm(e.pattern_vel_enu))
                 eff.flow_pattern_vel_enu[faster] = e.pattern_vel_enu
                 reached = inside
+        elif e.medium == "magnetic":
+            b = dipole_field_t(e, pos_enu)
+            eff.mag_field_enu_t = eff.mag_field_enu_t + b
+            reached = np.linalg.norm(b, axis=1) >= REACH_MAG_FIELD_T
         if reached is not None and reached.any():
             eff.sources.append((e.emitter, e.kind, reached))
     return eff

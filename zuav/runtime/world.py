@@ -129,7 +129,8 @@ def forged_packets(injectors, t: float, seen) -> list:
 def _air_messages() -> dict[str, type]:
     from zuav.bus import messages as m
 
-    return {"rf": m.RfEmission, "acoustic": m.AcousticEmission, "optical": m.OpticalEmission}
+    return {"rf": m.RfEmission, "acoustic": m.AcousticEmission, "optical": m.OpticalEmission,
+            "magnetic": m.MagneticEmission}
 
 
 def emissions_before(air: dict, t: float, ttl_s: float) -> list[Emission]:

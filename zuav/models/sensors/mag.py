@@ -50,6 +50,8 @@ class Magnetometer:
     def measure(self, truth: Truth, effects: Effects) -> MagReading:
         """Body-frame field [T] (N, 3) for the body-to-world rotations."""
         body = np.einsum("nji,j->ni", truth.rotation, self.field_enu)
+        if effects.magnetic:  # a coil's field adds to the Earth's where the sensor is
+            body = body + np.einsum("nji,nj->ni", truth.rotation, effects.mag_field_enu_t)
         field_flu = body + self.noise.draw() * np.asarray(self.params.noise_t)
         present = np.ones(body.shape[0], dtype=bool)
         fault = effects.fault("mag")
