@@ -24,6 +24,14 @@ def test_schemas_directory_matches_the_message_types():
         assert on_disk[name] == text, f"schemas/{name} is stale: run `python -m zuav.bus.schemas`"
 
 
+def test_every_type_the_contract_names_has_a_schema():
+    """A key's message type without a schema would be recorded without one (Foxglove could not read it)."""
+    from zuav.bus.contract import ROWS
+
+    named = {row.type for row in ROWS if row.type is not None}
+    assert named <= set(m.BUS_TYPES) | set(m.FOXGLOVE_TYPES.values()), named - set(m.BUS_TYPES)
+
+
 def test_schemas_are_self_contained_objects_as_foxglove_reads_them():
     for name, schema in codec.all_schemas().items():
         assert schema["type"] == "object" and "$ref" not in json.dumps(schema), name

@@ -598,7 +598,8 @@ class SceneUpdate(msgspec.Struct, kw_only=True):
 BUS_TYPES: tuple[type, ...] = (
     UavTruth, UavEstimate, UavDetectors, UavSetpoint, UavPlan, ImuSample, GnssSample, BaroSample, MagSample, RangeSample,
     FlowSample, Command, Event, UavSummary, StepRequest, StepReply, ClockStatus, RfEmission, AcousticEmission,
-    OpticalEmission, AgentState, AttackControl, RidBroadcast, RidTrack, RidObserverSummary, LidarScan, NetState,
+    OpticalEmission, MagneticEmission, AgentState, AttackControl, RidBroadcast, RidTrack, RidObserverSummary, LidarScan,
+    NetState,
 )
 FOXGLOVE_TYPES: dict[str, type] = {"foxglove.PoseInFrame": PoseInFrame, "foxglove.LocationFix": LocationFix,
                                    "foxglove.SceneUpdate": SceneUpdate}
