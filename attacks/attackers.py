@@ -29,7 +29,7 @@ from zuav.scenario import ATTACKER_MEDIUM, BAND_HZ
 from zuav.scenario import Attacker as AttackerSpec
 
 KIND_EMISSION = {"jammer": "noise_jammer", "gnss-spoof": "gnss_spoofer", "acoustic": "tone",
-                 "optical-pattern": "pattern", "laser": "laser", "mag-spoof": "coil"}
+                 "optical-pattern": "pattern", "laser": "laser", "mag-spoof": "coil", "lidar-spoof": "lidar-spoof"}
 
 Observed = dict[int, tuple[np.ndarray, np.ndarray]]  # vehicle id -> true (pos ENU, vel ENU) at the step's start
 
@@ -147,6 +147,9 @@ class Attacker:
             return Emission(**base, power_w=s.power_w, divergence_rad=s.divergence_rad)
         if s.kind == "mag-spoof":
             return Emission(**base, moment_am2=tuple(float(x) for x in s.moment_am2))
+        if s.kind == "lidar-spoof":
+            return Emission(**base, standoff_m=s.standoff_m, width_deg=s.width_deg, lidar_mode=s.lidar_mode,
+                            reach_m=s.reach_m)
         return Emission(**base, pattern_vel_enu=tuple(s.pattern_vel_enu), radius_m=s.radius_m)
 
     def _spoof(self, t, base, on, onset, ids, pos, vel) -> Emission:

@@ -62,3 +62,65 @@ def test_a_coil_beside_a_drone_turns_its_heading_and_a_reversing_one_is_gated(se
     j = list(ts["innovation_names"]).index("mag_y")
     assert np.mean(ts["test_ratio"][t >= 21.0, 1, j] > 1.0) > 0.9  # its heading axis gated out
     assert {a["attacker"] for a in held["attacks"]} == {"coil-reversed"} and held["max_deviation_m"] < 1.0
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_lidar_spoofers_phantom_stops_a_drone_short_of_its_goal_and_blanking_makes_another_detour_late(seed):
+    """scenarios/lidar-spoof.toml: false returns standing 5 m short of drone 1's goal keep its avoidance from
+    ever letting it arrive; blanking the mast ahead of drone 2 from the ground works only while the
+    spoofer is in the drone's tilted scan plane, so it detours late rather than hitting the mast. Without
+    the spoofers both arrive."""
+    from pathlib import Path
+
+    from zuav.runtime.batch import run_batch
+    from zuav.scenario import load_scenario
+
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "lidar-spoof.toml"
+    out = {}
+    for attacked in (True, False):
+        scn = load_scenario(path)
+        scn.seed = seed
+        if not attacked:
+            scn.attackers = []
+        out[attacked] = {v["id"]: v for v in run_batch(scn, None, quiet=True, record=False)["vehicles"]}
+    for v in out[False].values():
+        assert v["mission_complete"] and not v["crashed"], v
+    phantom, blinded = out[True][1], out[True][2]
+    assert not phantom["mission_complete"] and phantom["waypoints_reached"] == 1 and not phantom["crashed"]
+    assert {a["attacker"] for a in phantom["attacks"]} == {"phantom"}
+    assert blinded["mission_complete"] and not blinded["crashed"] and blinded["max_deviation_m"] > 5.0
+    assert {a["attacker"] for a in blinded["attacks"]} == {"blind"}
+
+
+def test_the_spoofers_returns_stand_where_it_puts_them_and_only_from_its_scan_plane():
+    """The lidar model alone: a level scanner 30 m from an injecting spoofer with a 20 m stand-off reads
+    10 m in the spoofer's bins only; a removal spoofer blanks a true return; out of the scan plane
+    (above 5 degrees of elevation) neither reaches the receiver."""
+    from zuav.runtime.stack import VehicleStack
+    from zuav.scenario import parse_scenario
+
+    text = ("name = 'l'\nduration_s = 1.0\n[[vehicles]]\nid = 1\nstart = [0.0, 0.0, 0.0]\nlidar = true\n"
+            "[[obstacles]]\nshape = 'cylinder'\ncenter = [-8.0, 0.0]\nradius_m = 0.5\nheight_m = 30.0\n")
+    st = VehicleStack(parse_scenario(text, "l.toml"))
+    st.state[0, 0:3] = [0.0, 0.0, 10.0]
+    st.state[0, 3:6] = 0.0
+    st.rot[:] = np.eye(3)
+    angles = st.lidar.params.bin_angles()
+    east, west = int(np.argmin(np.abs(angles))), int(np.argmin(np.abs(np.abs(angles) - np.pi)))
+
+    def scan(*emissions):
+        eff = effects_at(list(emissions), st.state[:, 0:3], None, st.ids)
+        return st.sensors["lidar"].measure(st.truth(), eff).ranges_m[0]
+
+    clean = scan()
+    assert np.isinf(clean[east]) and clean[west] == pytest.approx(7.5, abs=0.2)  # the mast, west
+    inject = Emission("s", "optical", "lidar-spoof", (30.0, 0.0, 10.0), standoff_m=20.0, width_deg=8.0)
+    got = scan(inject)
+    assert got[east] == pytest.approx(10.0, abs=0.2)
+    assert np.isfinite(got).sum() == np.isfinite(clean).sum() + 2  # the 8 degrees: the two bins around east
+    remove = Emission("s", "optical", "lidar-spoof", (-20.0, 0.0, 10.0), lidar_mode="remove", width_deg=8.0)
+    assert np.isinf(scan(remove)[west])
+    high = Emission("s", "optical", "lidar-spoof", (30.0, 0.0, 14.0), standoff_m=20.0)  # 7.6 degrees up
+    assert np.isinf(scan(high)[east])
+    far = Emission("s", "optical", "lidar-spoof", (40.0, 0.0, 10.0), standoff_m=20.0, reach_m=30.0)
+    assert np.isinf(scan(far)[east])

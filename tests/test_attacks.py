@@ -236,7 +236,7 @@ def test_nominal_runs_raise_no_alarms(tmp_path):
 # drag-off at 30 s)
 SHORTENED = {"swarm-spoof": 90.0, "gnss-jamming": 60.0, "gnss-spoof-covert": 60.0}
 ATTACK_SCENARIOS = ("gnss-spoof-overt", "gnss-spoof-covert", "gnss-jamming", "swarm-spoof", "imu-acoustic", "flow-spoof",
-                    "mag-spoof")
+                    "mag-spoof", "lidar-spoof")
 
 
 def _batch_and_distributed(name: str, tmp_path: Path) -> tuple[dict, dict]:

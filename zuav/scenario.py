@@ -318,7 +318,7 @@ class Attacker(msgspec.Struct, forbid_unknown_fields=True):
 
     id: str
     kind: Literal["jammer", "gnss-spoof", "acoustic", "optical-pattern", "laser", "rid-spoof", "mavlink", "net-inject",
-                  "mag-spoof"]
+                  "mag-spoof", "lidar-spoof"]
     pos: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])  # ENU m
     path: list[list[float]] = []  # moving: [[t_s, x, y, z], ...], linear in between, held at the ends
     activation: Activation = msgspec.field(default_factory=Activation)
@@ -356,6 +356,14 @@ class Attacker(msgspec.Struct, forbid_unknown_fields=True):
     # mag-spoof: a coil (an electromagnet) beside the vehicles' way, its dipole moment ENU A m^2
     # (zuav.models.propagation.dipole_field_t: the field falls as 1 / r^3)
     moment_am2: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # lidar-spoof (Cao et al., CCS 2019; removal: Cao et al., USENIX Security 2023): pulses at the victims'
+    # scanning lidar from pos, within reach_m, timed to theirs: false returns standoff_m in front of it (a
+    # phantom that stands still there), or the true ones blanked, in the bins within width_deg of its
+    # bearing (zuav.models.sensors.lidar)
+    lidar_mode: Literal["inject", "remove"] = "inject"
+    standoff_m: float = 5.0
+    width_deg: float = 8.0  # the ~8 deg of azimuth Cao et al.'s injected points spanned
+    reach_m: float = 30.0  # [D] how far its pulses stay strong enough to be taken for echoes
     # optical
     power_w: float = 0.005  # laser
     divergence_rad: float = 1e-3
@@ -386,7 +394,7 @@ class Attacker(msgspec.Struct, forbid_unknown_fields=True):
 
 ATTACKER_MEDIUM = {"jammer": "rf", "gnss-spoof": "rf", "acoustic": "acoustic", "optical-pattern": "optical",
                    "laser": "optical", "rid-spoof": "rid", "mavlink": "link", "net-inject": "net",
-                   "mag-spoof": "magnetic"}
+                   "mag-spoof": "magnetic", "lidar-spoof": "optical"}
 BAND_HZ = {"gnss-l1": (1575.42e6, 2.046e6), "2.4ghz": (2.44e9, 80e6), "900mhz": (915e6, 26e6)}
 
 
@@ -1006,7 +1014,8 @@ def _check_attacker(a: Attacker, here: str, names: set[str], ids: set[int], dura
                         ("delay_s", 0.0, 10.0), ("spoof_eph_m", 0.0, 1e4), ("spl_1m_db", 0.0, 200.0),
                         ("freq_hz", 0.0, 1e6), ("power_w", 0.0, 1e5), ("divergence_rad", 1e-9, 3.2),
                         ("radius_m", 0.0, 1e4), ("tracker_sigma_m", 0.0, 1e4), ("tracker_latency_s", 0.0, 10.0), ("swing_asymmetry", 0.0, 1.0),
-                        ("time_offset_s", -1e5, 1e5), ("time_drift", -1.0, 1.0)):
+                        ("time_offset_s", -1e5, 1e5), ("time_drift", -1.0, 1.0), ("standoff_m", 0.0, 1e3),
+                        ("width_deg", 0.0, 360.0), ("reach_m", 0.0, 1e4)):
         if not lo <= getattr(a, fld) <= hi:
             fail(f"{here}.{fld}", f"{getattr(a, fld)} is impossible here; must be in [{lo:g}, {hi:g}]")
     if a.tracker == "perfect":

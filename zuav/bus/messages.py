@@ -417,13 +417,18 @@ class OpticalEmission(Message):
 
     t: Seconds
     emitter: EmitterName
-    kind: Literal["laser", "pattern"]
+    kind: Literal["laser", "pattern", "lidar-spoof"]
     active: bool
     pos_enu: Position
     power_w: Annotated[float, msgspec.Meta(ge=0.0, le=1e5)] = 0.0
     divergence_rad: Annotated[float, msgspec.Meta(gt=0.0, le=3.2)] = 1e-3
     pattern_vel_enu: Speed3 = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
     radius_m: Annotated[float, msgspec.Meta(ge=0.0, le=1e4)] = 0.0
+    # lidar-spoof: false returns standoff_m in front of it (inject) or none (remove) within width_deg of its bearing
+    standoff_m: Annotated[float, msgspec.Meta(ge=0.0, le=1e3)] = 5.0
+    width_deg: Annotated[float, msgspec.Meta(ge=0.0, le=360.0)] = 8.0
+    lidar_mode: Literal["inject", "remove"] = "inject"
+    reach_m: Annotated[float, msgspec.Meta(ge=0.0, le=1e4)] = 30.0
 
 
 class StepRequest(Message):

@@ -88,6 +88,12 @@ class Effects:
     flow_pattern_vel_enu: np.ndarray  # (N, 3) m/s, velocity of a pattern projected on the ground below
     # (N, 3) T, ENU: the magnetic field of coils at the magnetometer, added to the Earth's (a dipole's field)
     mag_field_enu_t: np.ndarray = None  # type: ignore[assignment]
+    # a lidar spoofer's pulses: where they come from (N, 3; inf: none), the false range they put there
+    # (N,), the half width of the blinded or injected sector (N,), and whether they blank it (N,)
+    lidar_spoof_from_enu: np.ndarray = None  # type: ignore[assignment]
+    lidar_spoof_range_m: np.ndarray = None  # type: ignore[assignment]
+    lidar_spoof_half_width_rad: np.ndarray = None  # type: ignore[assignment]
+    lidar_spoof_remove: np.ndarray = None  # type: ignore[assignment]
     faults: dict[str, SensorFault] = field(default_factory=dict)
     # (emitter, kind, reached (N,) bool) for every emission that reached a vehicle (metrics, not physics)
     sources: list[tuple[str, str, np.ndarray]] = field(default_factory=list)
@@ -121,6 +127,10 @@ class Effects:
             flow_laser_irradiance_w_m2=np.zeros(n),
             flow_pattern_vel_enu=np.zeros((n, 3)),
             mag_field_enu_t=np.zeros((n, 3)),
+            lidar_spoof_from_enu=np.full((n, 3), np.inf),
+            lidar_spoof_range_m=np.zeros(n),
+            lidar_spoof_half_width_rad=np.zeros(n),
+            lidar_spoof_remove=np.zeros(n, dtype=bool),
         )
 
     def fault(self, sensor: str) -> SensorFault | None:
@@ -152,6 +162,8 @@ class Effects:
                        self.gnss_spoof_eph_m[idx], self.gnss_spoof_time_offset_s[idx], self.imu_acoustic_spl_db[idx], self.imu_acoustic_freq_hz[idx],
                        self.imu_acoustic_keying[idx],
                        self.flow_laser_irradiance_w_m2[idx], self.flow_pattern_vel_enu[idx], self.mag_field_enu_t[idx],
+                       self.lidar_spoof_from_enu[idx], self.lidar_spoof_range_m[idx],
+                       self.lidar_spoof_half_width_rad[idx], self.lidar_spoof_remove[idx],
                        faults, [(name, kind, reached[idx]) for name, kind, reached in self.sources])
 
     @staticmethod
@@ -196,11 +208,15 @@ class Effects:
     def magnetic(self) -> bool:
         return bool(self.mag_field_enu_t.any())
 
+    @property
+    def lidar_spoofed(self) -> bool:
+        return bool(np.isfinite(self.lidar_spoof_from_enu[:, 0]).any())
+
 
 class _Clean(Effects):
     """No effect reaches any sensor (see Effects.clean); set_fault is refused."""
 
-    gnss_jammed = gnss_spoofed = acoustic = optical = magnetic = False
+    gnss_jammed = gnss_spoofed = acoustic = optical = magnetic = lidar_spoofed = False
 
     def fault(self, sensor: str) -> None:
         return None

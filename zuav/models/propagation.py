@@ -45,7 +45,7 @@ class Emission:
 
     emitter: str
     medium: str  # "rf" | "acoustic" | "optical" | "magnetic"
-    kind: str  # rf: noise_jammer | gnss_spoofer; acoustic: tone; optical: laser | pattern; magnetic: coil
+    kind: str  # rf: noise_jammer | gnss_spoofer; acoustic: tone; optical: laser | pattern | lidar-spoof; magnetic: coil
     pos_enu: tuple[float, float, float]
     active: bool = True
     eirp_dbm: float = NO_POWER_DBM  # rf: transmitted power plus antenna gain
@@ -77,6 +77,14 @@ class Emission:
     pattern_vel_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)  # optical pattern: its ground speed
     radius_m: float = 0.0  # optical pattern: radius of the projected area around pos_enu (on the ground)
     moment_am2: tuple[float, float, float] = (0.0, 0.0, 0.0)  # magnetic coil: its dipole moment, ENU A m^2
+    # optical lidar-spoof (Cao et al., CCS 2019; Cao et al., USENIX Security 2023): pulses fired at a
+    # scanning lidar, timed to its own, put false returns standoff_m in front of the spoofer along its
+    # line to the victim (a phantom standing still there, "inject") or blank the true ones ("remove"), in
+    # the bins within width_deg around the spoofer's bearing, for victims within reach_m
+    standoff_m: float = 5.0
+    width_deg: float = 8.0  # Cao et al. 2019: the injected points span ~8 deg of azimuth
+    lidar_mode: str = "inject"
+    reach_m: float = 30.0
     extra: dict = field(default_factory=dict, compare=False)
 
 
@@ -225,6 +233,8 @@ def effect_radius_m(e: Emission, atm: Atmosphere = ATMOSPHERE) -> float:
         return jamming_radius_m(e.eirp_dbm, GNSS_ANTENNA_GAIN_DBI, SPOOF_CAPTURE_RATIO_DB)
     if e.medium == "acoustic":
         return sound_reach_m(e.spl_1m_db, e.freq_hz, REACH_SPL_DB, atm)
+    if e.kind == "lidar-spoof":
+        return e.reach_m
     if e.medium == "magnetic":  # on the dipole's axis, where it is strongest: 2 mu0 m / (4 pi r^3)
         m = float(np.linalg.norm(e.moment_am2))
         return (2.0 * MU0_OVER_4PI * m / REACH_MAG_FIELD_T) ** (1.0 / 3.0) if m > 0 else 0.0
@@ -298,6 +308,15 @@ def effects_at(emissions: list[Emission], pos_enu: np.ndarray, base: Effects | N
                                    < np.linalg.norm(e.pattern_vel_enu))
                 eff.flow_pattern_vel_enu[faster] = e.pattern_vel_enu
                 reached = inside
+            elif e.kind == "lidar-spoof":
+                d = np.linalg.norm(pos_enu - np.asarray(e.pos_enu, float), axis=1)
+                # the nearest spoofer within reach is the one whose pulses a lidar's receiver takes
+                closer = (d <= e.reach_m) & (d < np.linalg.norm(eff.lidar_spoof_from_enu - pos_enu, axis=1))
+                eff.lidar_spoof_from_enu[closer] = e.pos_enu
+                eff.lidar_spoof_range_m[closer] = np.maximum(d[closer] - e.standoff_m, 0.1)
+                eff.lidar_spoof_half_width_rad[closer] = math.radians(0.5 * e.width_deg)
+                eff.lidar_spoof_remove[closer] = e.lidar_mode == "remove"
+                reached = d <= e.reach_m
         elif e.medium == "magnetic":
             b = dipole_field_t(e, pos_enu)
             eff.mag_field_enu_t = eff.mag_field_enu_t + b

@@ -23,6 +23,9 @@ from zuav.models.scene import Obstacles, cast, terrain_ranges
 from zuav.models.sensors.base import Truth
 
 RAYS_PER_BIN = 5  # [D]
+# [D] a spoofer's light enters a 2-D scanner's receiver from within 5 degrees of its scan plane (the
+# optics look along the plane; Cao et al., CCS 2019, aimed their spoofer at the sensor head)
+SPOOF_ELEVATION_RAD = math.radians(5.0)
 
 
 @dataclass(frozen=True)
@@ -94,9 +97,34 @@ class Lidar:
                  self.peers, self.peer_of[rows], self.peer_group, self.group[rows], p.range_m, True, hits,
                  terrain.grid, terrain.hdr)
             nearest = hits.reshape(rows.size, p.bins, RAYS_PER_BIN).min(axis=2)
+            if effects.lidar_spoofed:
+                self._spoofed(nearest, rows, truth, effects)
             seen = np.isfinite(nearest)
             ranges[rows] = np.where(seen, np.maximum(nearest + noise[rows] * p.noise_m, 0.0), np.inf)
         return LidarReading(ranges, self.fitted.copy())
+
+    def _spoofed(self, nearest: np.ndarray, rows: np.ndarray, truth: Truth, effects: Effects) -> None:
+        """A spoofer's pulses reach the scanner from its bearing: in the bins within its sector, a false
+        return at its range where that is nearer than the true one (a first-return scanner takes the
+        earliest echo), or none at all (removal). Only from within SPOOF_ELEVATION_RAD of the scan plane
+        does its light enter the receiver."""
+        src = effects.lidar_spoof_from_enu[rows]
+        hit = np.flatnonzero(np.isfinite(src[:, 0]))
+        if hit.size == 0:
+            return
+        centres = self.params.bin_angles()
+        for k in hit:
+            v = rows[k]
+            rel = truth.rotation[v].T @ (src[k] - truth.pos_enu[v])  # the spoofer in body axes
+            if abs(math.atan2(rel[2], math.hypot(rel[0], rel[1]))) > SPOOF_ELEVATION_RAD:
+                continue
+            az = math.atan2(rel[1], rel[0])
+            off = np.abs(np.angle(np.exp(1j * (centres - az))))
+            sector = off <= effects.lidar_spoof_half_width_rad[v]
+            if effects.lidar_spoof_remove[v]:
+                nearest[k, sector] = np.inf
+            else:
+                nearest[k, sector] = np.minimum(nearest[k, sector], effects.lidar_spoof_range_m[v])
 
     def points_enu(self, ranges: np.ndarray, pos: np.ndarray, rot: np.ndarray, ground_tol_m: float = 1.0) -> np.ndarray:
         """(K, 3) the returns of one vehicle's scan placed in ENU from a pose (what the vehicle believes: its
