@@ -170,7 +170,92 @@ def euler_to_quat(roll, pitch, yaw, q):
 
 
 @numba.njit(cache=True)
-def _derivative(x, m, tcmd, wind, p, dx, dm, rot, tgrid, thdr):
+def _derivative(x, m, tcmd, wind, p, dx, dm, rot):
+    """Time derivative of the integration state x (13: position, quaternion [w x y z], velocity,
+    body rates) and rotor thrusts m (4) for one vehicle, with ground contact at the feet on the plane
+    z = 0 (_derivative_terrain: on a terrain; the same terms with the normal (0, 0, 1)). rot (3, 3) is
+    scratch space."""
+    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+    quat_to_rotation(x[3:7], rot)
+    f = 0.0
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
+    for i in range(4):
+        f += p[P_ALLOC + i] * m[i]
+        tx += p[P_ALLOC + 4 + i] * m[i]
+        ty += p[P_ALLOC + 8 + i] * m[i]
+        tz += p[P_ALLOC + 12 + i] * m[i]
+    mass = p[P_MASS]
+    kdv = p[P_KDV]
+    pr, qr, rr = x[10], x[11], x[12]
+    # aerodynamic drag on airspeed (PX4 SIH: F = -SIH_KDV v_apparent)
+    fx = f * rot[0, 2] - kdv * (x[7] - wind[0])
+    fy = f * rot[1, 2] - kdv * (x[8] - wind[1])
+    fz = f * rot[2, 2] - kdv * (x[9] - wind[2]) - mass * p[P_G]
+    # ground contact: a spring-damper with friction at each foot (flat ground z = 0); no impulses
+    z = x[2]
+    if z < p[P_FOOT_REACH]:
+        wx = rot[0, 0] * pr + rot[0, 1] * qr + rot[0, 2] * rr  # body rates in world axes
+        wy = rot[1, 0] * pr + rot[1, 1] * qr + rot[1, 2] * rr
+        wz = rot[2, 0] * pr + rot[2, 1] * qr + rot[2, 2] * rr
+        k, c, ramp, mu, v_eps = p[P_K_FOOT], p[P_C_FOOT], p[P_RAMP], p[P_MU], p[P_V_EPS]
+        twx = 0.0
+        twy = 0.0
+        twz = 0.0
+        for i in range(4):
+            bx = p[P_FEET + 2 * i]
+            by = p[P_FEET + 2 * i + 1]
+            rx = rot[0, 0] * bx + rot[0, 1] * by  # foot relative to the centre of mass, world axes
+            ry = rot[1, 0] * bx + rot[1, 1] * by
+            rz = rot[2, 0] * bx + rot[2, 1] * by
+            depth = -(z + rz)
+            if depth <= 0.0:
+                continue
+            vfx = x[7] + wy * rz - wz * ry  # foot velocity v + w x r
+            vfy = x[8] + wz * rx - wx * rz
+            vfz = x[9] + wx * ry - wy * rx
+            damp = c * (depth / ramp if depth < ramp else 1.0)
+            fn = k * depth - damp * vfz
+            if fn <= 0.0:
+                continue
+            vt = math.sqrt(vfx * vfx + vfy * vfy)
+            ft = 0.0
+            if vt > 1e-9:
+                ft = mu * fn * math.tanh(vt / v_eps) / vt
+            cfx = -ft * vfx
+            cfy = -ft * vfy
+            fx += cfx
+            fy += cfy
+            fz += fn
+            twx += ry * fn - rz * cfy
+            twy += rz * cfx - rx * fn
+            twz += rx * cfy - ry * cfx
+        tx += rot[0, 0] * twx + rot[1, 0] * twy + rot[2, 0] * twz  # into body axes
+        ty += rot[0, 1] * twx + rot[1, 1] * twy + rot[2, 1] * twz
+        tz += rot[0, 2] * twx + rot[1, 2] * twy + rot[2, 2] * twz
+    dx[0] = x[7]
+    dx[1] = x[8]
+    dx[2] = x[9]
+    dx[7] = fx / mass
+    dx[8] = fy / mass
+    dx[9] = fz / mass
+    # quaternion kinematics q' = q (x) [0, w] / 2: valid through any orientation
+    dx[3] = 0.5 * (-qx * pr - qy * qr - qz * rr)
+    dx[4] = 0.5 * (qw * pr + qy * rr - qz * qr)
+    dx[5] = 0.5 * (qw * qr + qz * pr - qx * rr)
+    dx[6] = 0.5 * (qw * rr + qx * qr - qy * pr)
+    ixx, iyy, izz = p[P_IXX], p[P_IYY], p[P_IZZ]
+    dx[10] = ((iyy - izz) * qr * rr + tx - p[P_KDW] * pr) / ixx
+    dx[11] = ((izz - ixx) * pr * rr + ty - p[P_KDW + 1] * qr) / iyy
+    dx[12] = ((ixx - iyy) * pr * qr + tz - p[P_KDW + 2] * rr) / izz
+    tau = p[P_TAU]
+    for i in range(4):
+        dm[i] = (tcmd[i] - m[i]) / tau
+
+
+@numba.njit(cache=True)
+def _derivative_terrain(x, m, tcmd, wind, p, dx, dm, rot, tgrid, thdr):
     """Time derivative of the integration state x (13: position, quaternion [w x y z], velocity,
     body rates) and rotor thrusts m (4) for one vehicle, with ground contact at the feet on the terrain
     (tgrid, thdr: zuav.models.scene.terrain_at). rot (3, 3) is scratch space."""
@@ -196,9 +281,8 @@ def _derivative(x, m, tcmd, wind, p, dx, dm, rot, tgrid, thdr):
     # foot (the plane z = 0 without a terrain: normal straight up); no impulses. The reach test allows
     # for a foot over higher ground on a slope (TERRAIN_REACH_MARGIN_M).
     z = x[2]
-    flat = tgrid.shape[0] == 1 and tgrid.shape[1] == 1
-    hc = tgrid[0, 0] if flat else terrain_at(tgrid, thdr, x[0], x[1])[0]
-    if z - hc < p[P_FOOT_REACH] + (0.0 if flat else TERRAIN_REACH_MARGIN_M):
+    hc = terrain_at(tgrid, thdr, x[0], x[1])[0]
+    if z - hc < p[P_FOOT_REACH] + TERRAIN_REACH_MARGIN_M:
         wx = rot[0, 0] * pr + rot[0, 1] * qr + rot[0, 2] * rr  # body rates in world axes
         wy = rot[1, 0] * pr + rot[1, 1] * qr + rot[1, 2] * rr
         wz = rot[2, 0] * pr + rot[2, 1] * qr + rot[2, 2] * rr
@@ -212,12 +296,9 @@ def _derivative(x, m, tcmd, wind, p, dx, dm, rot, tgrid, thdr):
             rx = rot[0, 0] * bx + rot[0, 1] * by  # foot relative to the centre of mass, world axes
             ry = rot[1, 0] * bx + rot[1, 1] * by
             rz = rot[2, 0] * bx + rot[2, 1] * by
-            if flat:
-                h, nx, ny, nz = hc, 0.0, 0.0, 1.0
-            else:
-                h, gx, gy = terrain_at(tgrid, thdr, x[0] + rx, x[1] + ry)
-                norm = math.sqrt(gx * gx + gy * gy + 1.0)
-                nx, ny, nz = -gx / norm, -gy / norm, 1.0 / norm
+            h, gx, gy = terrain_at(tgrid, thdr, x[0] + rx, x[1] + ry)
+            norm = math.sqrt(gx * gx + gy * gy + 1.0)
+            nx, ny, nz = -gx / norm, -gy / norm, 1.0 / norm
             depth = (h - (z + rz)) * nz  # into the ground, along its normal (the tangent plane's distance)
             if depth <= 0.0:
                 continue
@@ -302,6 +383,7 @@ def _step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific
     tcmd = np.empty(4)
     tmax = params[P_TMAX]
     g = params[P_G]
+    flat = tgrid.shape[0] == 1 and tgrid.shape[1] == 1  # the plane z = 0: the flat derivative
     for v in range(n):
         s = state[v]
         m = motors[v]
@@ -314,22 +396,34 @@ def _step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific
         for i in range(4):
             c = thrust_cmd[v, i]
             tcmd[i] = 0.0 if c < 0.0 else (tmax if c > tmax else c)
-        _derivative(x, m, tcmd, w, params, k1, m1, rot, tgrid, thdr)
+        if flat:
+            _derivative(x, m, tcmd, w, params, k1, m1, rot)
+        else:
+            _derivative_terrain(x, m, tcmd, w, params, k1, m1, rot, tgrid, thdr)
         for i in range(nx):
             xt[i] = x[i] + 0.5 * dt * k1[i]
         for i in range(4):
             mt[i] = m[i] + 0.5 * dt * m1[i]
-        _derivative(xt, mt, tcmd, w, params, k2, m2, rot, tgrid, thdr)
+        if flat:
+            _derivative(xt, mt, tcmd, w, params, k2, m2, rot)
+        else:
+            _derivative_terrain(xt, mt, tcmd, w, params, k2, m2, rot, tgrid, thdr)
         for i in range(nx):
             xt[i] = x[i] + 0.5 * dt * k2[i]
         for i in range(4):
             mt[i] = m[i] + 0.5 * dt * m2[i]
-        _derivative(xt, mt, tcmd, w, params, k3, m3, rot, tgrid, thdr)
+        if flat:
+            _derivative(xt, mt, tcmd, w, params, k3, m3, rot)
+        else:
+            _derivative_terrain(xt, mt, tcmd, w, params, k3, m3, rot, tgrid, thdr)
         for i in range(nx):
             xt[i] = x[i] + dt * k3[i]
         for i in range(4):
             mt[i] = m[i] + dt * m3[i]
-        _derivative(xt, mt, tcmd, w, params, k4, m4, rot, tgrid, thdr)
+        if flat:
+            _derivative(xt, mt, tcmd, w, params, k4, m4, rot)
+        else:
+            _derivative_terrain(xt, mt, tcmd, w, params, k4, m4, rot, tgrid, thdr)
         for i in range(nx):
             x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         for i in range(4):
@@ -357,7 +451,7 @@ def _step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific
             for j in range(3):
                 rotation[v, i, j] = rot[i, j]
         # on its feet on the ground (in wind stronger than mu m g / KDV ~ 10 m/s it may slide along)
-        if tgrid.shape[0] == 1 and tgrid.shape[1] == 1:
+        if flat:
             landed[v] = s[2] - tgrid[0, 0] < 0.01 and abs(x[9]) < 0.1 and rot[2, 2] > 0.9
         else:  # on a slope: its feet on the ground, its z axis within 26 degrees of the ground's normal
             h, gx, gy = terrain_at(tgrid, thdr, s[0], s[1])
