@@ -169,13 +169,10 @@ def euler_to_quat(roll, pitch, yaw, q):
     q[3] = sy * cp * cr - cy * sp * sr
 
 
-@numba.njit(cache=True)
-def _derivative(x, m, tcmd, wind, p, dx, dm, rot):
-    """Time derivative of the integration state x (13: position, quaternion [w x y z], velocity,
-    body rates) and rotor thrusts m (4) for one vehicle, with ground contact at the feet on the plane
-    z = 0 (_derivative_terrain: on a terrain; the same terms with the normal (0, 0, 1)). rot (3, 3) is
-    scratch space."""
-    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+@numba.njit(cache=True, inline="always")
+def _airframe(x, m, wind, p, rot):
+    """Thrust, drag and gravity (world axes, N) and the rotors' torque (body axes, N m) of one vehicle;
+    writes its rotation into rot."""
     quat_to_rotation(x[3:7], rot)
     f = 0.0
     tx = 0.0
@@ -186,19 +183,59 @@ def _derivative(x, m, tcmd, wind, p, dx, dm, rot):
         tx += p[P_ALLOC + 4 + i] * m[i]
         ty += p[P_ALLOC + 8 + i] * m[i]
         tz += p[P_ALLOC + 12 + i] * m[i]
-    mass = p[P_MASS]
     kdv = p[P_KDV]
-    pr, qr, rr = x[10], x[11], x[12]
     # aerodynamic drag on airspeed (PX4 SIH: F = -SIH_KDV v_apparent)
     fx = f * rot[0, 2] - kdv * (x[7] - wind[0])
     fy = f * rot[1, 2] - kdv * (x[8] - wind[1])
-    fz = f * rot[2, 2] - kdv * (x[9] - wind[2]) - mass * p[P_G]
+    fz = f * rot[2, 2] - kdv * (x[9] - wind[2]) - p[P_MASS] * p[P_G]
+    return fx, fy, fz, tx, ty, tz
+
+
+@numba.njit(cache=True, inline="always")
+def _world_rates(x, rot):
+    """The body rates in world axes."""
+    pr, qr, rr = x[10], x[11], x[12]
+    return (rot[0, 0] * pr + rot[0, 1] * qr + rot[0, 2] * rr, rot[1, 0] * pr + rot[1, 1] * qr + rot[1, 2] * rr,
+            rot[2, 0] * pr + rot[2, 1] * qr + rot[2, 2] * rr)
+
+
+@numba.njit(cache=True, inline="always")
+def _rates_of(x, m, tcmd, p, dx, dm, fx, fy, fz, tx, ty, tz):
+    """dx, dm from the total force (world) and torque (body) on one vehicle."""
+    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+    pr, qr, rr = x[10], x[11], x[12]
+    mass = p[P_MASS]
+    dx[0] = x[7]
+    dx[1] = x[8]
+    dx[2] = x[9]
+    dx[7] = fx / mass
+    dx[8] = fy / mass
+    dx[9] = fz / mass
+    # quaternion kinematics q' = q (x) [0, w] / 2: valid through any orientation
+    dx[3] = 0.5 * (-qx * pr - qy * qr - qz * rr)
+    dx[4] = 0.5 * (qw * pr + qy * rr - qz * qr)
+    dx[5] = 0.5 * (qw * qr + qz * pr - qx * rr)
+    dx[6] = 0.5 * (qw * rr + qx * qr - qy * pr)
+    ixx, iyy, izz = p[P_IXX], p[P_IYY], p[P_IZZ]
+    dx[10] = ((iyy - izz) * qr * rr + tx - p[P_KDW] * pr) / ixx
+    dx[11] = ((izz - ixx) * pr * rr + ty - p[P_KDW + 1] * qr) / iyy
+    dx[12] = ((ixx - iyy) * pr * qr + tz - p[P_KDW + 2] * rr) / izz
+    tau = p[P_TAU]
+    for i in range(4):
+        dm[i] = (tcmd[i] - m[i]) / tau
+
+
+@numba.njit(cache=True)
+def _derivative(x, m, tcmd, wind, p, dx, dm, rot):
+    """Time derivative of the integration state x (13: position, quaternion [w x y z], velocity,
+    body rates) and rotor thrusts m (4) for one vehicle, with ground contact at the feet on the plane
+    z = 0 (_derivative_terrain: on a terrain; the same terms with the normal (0, 0, 1)). rot (3, 3) is
+    scratch space."""
+    fx, fy, fz, tx, ty, tz = _airframe(x, m, wind, p, rot)
     # ground contact: a spring-damper with friction at each foot (flat ground z = 0); no impulses
     z = x[2]
     if z < p[P_FOOT_REACH]:
-        wx = rot[0, 0] * pr + rot[0, 1] * qr + rot[0, 2] * rr  # body rates in world axes
-        wy = rot[1, 0] * pr + rot[1, 1] * qr + rot[1, 2] * rr
-        wz = rot[2, 0] * pr + rot[2, 1] * qr + rot[2, 2] * rr
+        wx, wy, wz = _world_rates(x, rot)
         k, c, ramp, mu, v_eps = p[P_K_FOOT], p[P_C_FOOT], p[P_RAMP], p[P_MU], p[P_V_EPS]
         twx = 0.0
         twy = 0.0
@@ -234,58 +271,19 @@ def _derivative(x, m, tcmd, wind, p, dx, dm, rot):
         tx += rot[0, 0] * twx + rot[1, 0] * twy + rot[2, 0] * twz  # into body axes
         ty += rot[0, 1] * twx + rot[1, 1] * twy + rot[2, 1] * twz
         tz += rot[0, 2] * twx + rot[1, 2] * twy + rot[2, 2] * twz
-    dx[0] = x[7]
-    dx[1] = x[8]
-    dx[2] = x[9]
-    dx[7] = fx / mass
-    dx[8] = fy / mass
-    dx[9] = fz / mass
-    # quaternion kinematics q' = q (x) [0, w] / 2: valid through any orientation
-    dx[3] = 0.5 * (-qx * pr - qy * qr - qz * rr)
-    dx[4] = 0.5 * (qw * pr + qy * rr - qz * qr)
-    dx[5] = 0.5 * (qw * qr + qz * pr - qx * rr)
-    dx[6] = 0.5 * (qw * rr + qx * qr - qy * pr)
-    ixx, iyy, izz = p[P_IXX], p[P_IYY], p[P_IZZ]
-    dx[10] = ((iyy - izz) * qr * rr + tx - p[P_KDW] * pr) / ixx
-    dx[11] = ((izz - ixx) * pr * rr + ty - p[P_KDW + 1] * qr) / iyy
-    dx[12] = ((ixx - iyy) * pr * qr + tz - p[P_KDW + 2] * rr) / izz
-    tau = p[P_TAU]
-    for i in range(4):
-        dm[i] = (tcmd[i] - m[i]) / tau
+    _rates_of(x, m, tcmd, p, dx, dm, fx, fy, fz, tx, ty, tz)
 
 
 @numba.njit(cache=True)
 def _derivative_terrain(x, m, tcmd, wind, p, dx, dm, rot, tgrid, thdr):
-    """Time derivative of the integration state x (13: position, quaternion [w x y z], velocity,
-    body rates) and rotor thrusts m (4) for one vehicle, with ground contact at the feet on the terrain
-    (tgrid, thdr: zuav.models.scene.terrain_at). rot (3, 3) is scratch space."""
-    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
-    quat_to_rotation(x[3:7], rot)
-    f = 0.0
-    tx = 0.0
-    ty = 0.0
-    tz = 0.0
-    for i in range(4):
-        f += p[P_ALLOC + i] * m[i]
-        tx += p[P_ALLOC + 4 + i] * m[i]
-        ty += p[P_ALLOC + 8 + i] * m[i]
-        tz += p[P_ALLOC + 12 + i] * m[i]
-    mass = p[P_MASS]
-    kdv = p[P_KDV]
-    pr, qr, rr = x[10], x[11], x[12]
-    # aerodynamic drag on airspeed (PX4 SIH: F = -SIH_KDV v_apparent)
-    fx = f * rot[0, 2] - kdv * (x[7] - wind[0])
-    fy = f * rot[1, 2] - kdv * (x[8] - wind[1])
-    fz = f * rot[2, 2] - kdv * (x[9] - wind[2]) - mass * p[P_G]
-    # ground contact: a spring-damper with friction at each foot, along the terrain's normal under the
-    # foot (the plane z = 0 without a terrain: normal straight up); no impulses. The reach test allows
-    # for a foot over higher ground on a slope (TERRAIN_REACH_MARGIN_M).
+    """_derivative with the feet on the terrain (tgrid, thdr: zuav.models.scene.terrain_at): each foot's
+    contact along the ground's normal under it, friction in its tangent plane. rot (3, 3) is scratch."""
+    fx, fy, fz, tx, ty, tz = _airframe(x, m, wind, p, rot)
+    # the reach test allows for a foot over higher ground on a slope (TERRAIN_REACH_MARGIN_M)
     z = x[2]
     hc = terrain_at(tgrid, thdr, x[0], x[1])[0]
     if z - hc < p[P_FOOT_REACH] + TERRAIN_REACH_MARGIN_M:
-        wx = rot[0, 0] * pr + rot[0, 1] * qr + rot[0, 2] * rr  # body rates in world axes
-        wy = rot[1, 0] * pr + rot[1, 1] * qr + rot[1, 2] * rr
-        wz = rot[2, 0] * pr + rot[2, 1] * qr + rot[2, 2] * rr
+        wx, wy, wz = _world_rates(x, rot)
         k, c, ramp, mu, v_eps = p[P_K_FOOT], p[P_C_FOOT], p[P_RAMP], p[P_MU], p[P_V_EPS]
         twx = 0.0
         twy = 0.0
@@ -327,24 +325,7 @@ def _derivative_terrain(x, m, tcmd, wind, p, dx, dm, rot, tgrid, thdr):
         tx += rot[0, 0] * twx + rot[1, 0] * twy + rot[2, 0] * twz  # into body axes
         ty += rot[0, 1] * twx + rot[1, 1] * twy + rot[2, 1] * twz
         tz += rot[0, 2] * twx + rot[1, 2] * twy + rot[2, 2] * twz
-    dx[0] = x[7]
-    dx[1] = x[8]
-    dx[2] = x[9]
-    dx[7] = fx / mass
-    dx[8] = fy / mass
-    dx[9] = fz / mass
-    # quaternion kinematics q' = q (x) [0, w] / 2: valid through any orientation
-    dx[3] = 0.5 * (-qx * pr - qy * qr - qz * rr)
-    dx[4] = 0.5 * (qw * pr + qy * rr - qz * qr)
-    dx[5] = 0.5 * (qw * qr + qz * pr - qx * rr)
-    dx[6] = 0.5 * (qw * rr + qx * qr - qy * pr)
-    ixx, iyy, izz = p[P_IXX], p[P_IYY], p[P_IZZ]
-    dx[10] = ((iyy - izz) * qr * rr + tx - p[P_KDW] * pr) / ixx
-    dx[11] = ((izz - ixx) * pr * rr + ty - p[P_KDW + 1] * qr) / iyy
-    dx[12] = ((ixx - iyy) * pr * qr + tz - p[P_KDW + 2] * rr) / izz
-    tau = p[P_TAU]
-    for i in range(4):
-        dm[i] = (tcmd[i] - m[i]) / tau
+    _rates_of(x, m, tcmd, p, dx, dm, fx, fy, fz, tx, ty, tz)
 
 
 def step_dynamics(state, motors, thrust_cmd, wind, params, dt, landed, specific_force, rotation, mean_rates,
