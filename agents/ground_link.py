@@ -74,8 +74,15 @@ class _Port:
                 try:
                     c.sendall(frame)
                 except OSError:
+                    # the client is gone (reset, or too slow to keep up): stop sending to it, and shut it down
+                    # so the socket reader sees the end and closes it. Closing it here, while the reader's
+                    # selector still holds it, freed its descriptor for the next connection to reuse, whose
+                    # registration then failed and ended the reader: every uplink of the world went dead
                     self.tcp_clients.remove(c)
-                    c.close()
+                    try:
+                        c.shutdown(socket.SHUT_RDWR)
+                    except OSError:
+                        pass
 
     def close(self) -> None:
         for s in [self.udp_api, self.udp_gcs, self.tcp, *self.tcp_clients]:
@@ -181,32 +188,50 @@ class GroundLinkAgent(BusAgent):
             except (OSError, ValueError):
                 return
             for key, _ in events:
-                port, what = key.data
                 try:
-                    if what == "accept":
-                        conn, _ = key.fileobj.accept()
-                        conn.setblocking(False)
-                        with port.lock:
-                            port.tcp_clients.append(conn)
-                        # TCP is a stream: each connection has its framer (zuav.mavlink.wire.StreamFramer)
-                        self._sel.register(conn, selectors.EVENT_READ, (port, StreamFramer(frame_is_valid)))
-                    elif what == "udp":
-                        data, _addr = key.fileobj.recvfrom(MAX_DATAGRAM)
-                        self._up_in.append((port.vid, data))
-                    else:
-                        data = key.fileobj.recv(MAX_DATAGRAM)
-                        if not data:
-                            raise OSError("closed")
-                        frames = what.feed(data)
-                        if frames:
-                            self._up_in.append((port.vid, b"".join(frames)))
-                except OSError:
-                    if isinstance(what, StreamFramer):
-                        self._sel.unregister(key.fileobj)
-                        with port.lock:
-                            if key.fileobj in port.tcp_clients:
-                                port.tcp_clients.remove(key.fileobj)
-                        key.fileobj.close()
+                    self._read_one(key)
+                except Exception as e:  # noqa: BLE001 - one client's failure must not end every vehicle's uplink
+                    import sys
+
+                    print(f"ground-link: reading {key.fileobj!r} failed ({type(e).__name__}: {e}); "
+                          "that client is dropped, the others go on", file=sys.stderr, flush=True)
+                    self._drop(key)
+
+    def _drop(self, key) -> None:
+        port, what = key.data
+        if not isinstance(what, StreamFramer):
+            return  # a UDP socket or the listener: kept, it serves every client
+        try:
+            self._sel.unregister(key.fileobj)
+        except (KeyError, ValueError):
+            pass
+        with port.lock:
+            if key.fileobj in port.tcp_clients:
+                port.tcp_clients.remove(key.fileobj)
+        key.fileobj.close()
+
+    def _read_one(self, key) -> None:
+        port, what = key.data
+        try:
+            if what == "accept":
+                conn, _ = key.fileobj.accept()
+                conn.setblocking(False)
+                # TCP is a stream: each connection has its framer (zuav.mavlink.wire.StreamFramer)
+                self._sel.register(conn, selectors.EVENT_READ, (port, StreamFramer(frame_is_valid)))
+                with port.lock:
+                    port.tcp_clients.append(conn)
+            elif what == "udp":
+                data, _addr = key.fileobj.recvfrom(MAX_DATAGRAM)
+                self._up_in.append((port.vid, data))
+            else:
+                data = key.fileobj.recv(MAX_DATAGRAM)
+                if not data:
+                    raise OSError("closed")
+                frames = what.feed(data)
+                if frames:
+                    self._up_in.append((port.vid, b"".join(frames)))
+        except OSError:
+            self._drop(key)
 
     def _take(self, queue: collections.deque, ready) -> list:
         """The queued items that are ready, in their order; the others stay queued."""

@@ -120,8 +120,12 @@ def test_a_pymavlink_ground_station_connects_as_qgroundcontrol_does_and_sets_the
 def test_the_tcp_port_speaks_mavlink_too_and_garbage_does_not_break_the_link(world):
     c = _gcs(f"tcp:127.0.0.1:{world['tcp']}")
     try:
-        c.write(os.urandom(300) + b"\xfd\x09\x00\x00\x07\xff\xbe\x4c\x00")  # random bytes, a truncated frame
-        c.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 242, 0, 0, 0, 0, 0, 0)
+        for _ in range(3):  # three rounds of noise, each answered at once (HOME_POSITION also streams: the ACK
+            # is what shows the command got through; a start marker in the noise used to hold it back)
+            c.write(os.urandom(300) + b"\xfd\x09\x00\x00\x07\xff\xbe\x4c\x00")  # random bytes, a truncated frame
+            c.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 242, 0, 0, 0, 0, 0, 0)
+            ack = _recv(c, "COMMAND_ACK", 5, cond=lambda a: a.command == mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE)
+            assert ack.result == 0
         assert _recv(c, "HOME_POSITION", 5).latitude != 0
     finally:
         c.close()
@@ -144,7 +148,9 @@ def test_a_command_sent_byte_by_byte_over_tcp_is_answered(world):
             time.sleep(0.002)
         framer, deadline = StreamFramer(), time.monotonic() + 10
         got = []
-        while time.monotonic() < deadline and not any(m.get_type() == "HOME_POSITION" for m in got):
+        acked = lambda: any(m.get_type() == "COMMAND_ACK" and m.command == mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE  # noqa: E731
+                            for m in got)
+        while time.monotonic() < deadline and not (acked() and any(m.get_type() == "HOME_POSITION" for m in got)):
             try:
                 data = sock.recv(4096)
             except socket.timeout:

@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mavsim import Sim
 from zuav.bus.messages import Command
@@ -159,6 +161,26 @@ def test_a_stream_framer_cuts_whole_frames_however_the_bytes_arrive(split):
     else:
         got = f.feed(stream)
     assert got == frames and f.skipped == 5 and not f.buf
+
+
+@settings(max_examples=300, deadline=None)
+@given(junk=st.binary(max_size=400), cuts=st.lists(st.integers(1, 60), max_size=20))
+def test_a_valid_frame_after_any_noise_is_cut_out_as_soon_as_its_last_byte_arrives(junk, cuts):
+    """Noise may hold a start marker claiming up to 280 bytes: the framer used to wait for them all, so a
+    command sent after noise went unanswered until more traffic came (about half of the live test's
+    300-byte noise draws did so). Now a whole frame that checks is taken at once, however the bytes split."""
+    from zuav.mavlink.wire import frame_is_valid
+
+    frame = Wire(255, 190).encode(M.MAVLink_command_long_message(1, 1, 512, 0, 242, 0, 0, 0, 0, 0, 0))
+    stream = junk + frame
+    f = StreamFramer(frame_is_valid)
+    got, i = [], 0
+    for n in cuts + [len(stream)]:
+        got += f.feed(stream[i:i + n])
+        i += n
+        if i >= len(stream):
+            break
+    assert frame in got
 
 
 @pytest.mark.parametrize("policy, accepted", [("off", True), ("strict", False)])

@@ -112,7 +112,16 @@ class StreamFramer:
                 continue
             n = self._length(self.buf)
             if n is None or len(self.buf) < n:
-                break
+                # a candidate waiting for its rest: a start marker in junk claims up to 280 bytes, and would
+                # hold a whole valid frame that follows it until that many more bytes came. A complete frame
+                # whose CRC checks further on shows the candidate was junk (PX4's parser only resyncs once
+                # the claimed length has arrived; this answers a command sent after noise at once)
+                later = self._next_valid(1)
+                if later is None:
+                    break
+                self.skipped += later
+                del self.buf[:later]
+                continue
             frame = bytes(self.buf[:n])
             if self.check is not None and not self.check(frame):
                 del self.buf[:1]
@@ -121,6 +130,22 @@ class StreamFramer:
             out.append(frame)
             del self.buf[:n]
         return out
+
+    def _next_valid(self, start: int) -> int | None:
+        """The offset of the first whole frame at or after start that passes the check, None if none."""
+        if self.check is None:
+            return None
+        buf = self.buf
+        i = start
+        while True:
+            hits = [j for j in (buf.find(b"\xfd", i), buf.find(b"\xfe", i)) if j >= 0]
+            if not hits:
+                return None
+            i = min(hits)
+            n = self._length(buf[i:])
+            if n is not None and len(buf) - i >= n and self.check(bytes(buf[i:i + n])):
+                return i
+            i += 1
 
 
 _checker: "Wire | None" = None
