@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
-from benchmarks import batch, bus, campaign
+from benchmarks import batch, bus, campaign, learning
 
 
 def emit(name: str, value: float, unit: str, baseline: float | None = None, **extra) -> None:
@@ -40,6 +40,16 @@ def main(argv: list[str]) -> int:
          baseline_name="same_closed_form_python_loop")
     emit("planner_primitives_with_feasibility", rates["generate_and_feasibility"], "primitives/s",
          rates["baseline_python_loop"], baseline_name="same_closed_form_python_loop_without_feasibility")
+    try:
+        import gymnasium  # noqa: F401  (the gym extra)
+    except ImportError:
+        gymnasium = None
+    if gymnasium is not None:
+        for n in (1, 1000):
+            rate, base = learning.env_steps(n)
+            emit(f"gym_env_steps_per_s_n{n}", rate, "env-steps/s", base, baseline_name="bare_batch_loop_same_world",
+                 note=("WaypointEnv" if n == 1 else f"WaypointVectorEnv({n})") + ", one step = one 40-ms lockstep "
+                      "step of the full vehicle, random actions; ratio: what observation, action and reward cost")
     if "--batch-only" in argv:
         return 0
     step, raw = bus.clock_overhead()

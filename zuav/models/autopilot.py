@@ -330,6 +330,23 @@ class Autopilot:
         self.events.append(Event(t, i, "crashed", detail))
         self._set_mode(i, ON_GROUND, t, "crashed")
 
+    def respawn(self, i: int, t: float, pos: np.ndarray, yaw: float) -> None:
+        """The simulator puts vehicle i back in the air, holding at pos (a learning environment's restart of
+        one vehicle of a stack, zuav.gym): armed, in hold, every task, failsafe and timer cleared."""
+        p = np.asarray(pos, float).reshape(3)
+        self.armed[i], self.ready[i], self.takeoff_time[i] = True, False, np.inf
+        self.failsafe[i] = self.touchdown[i] = self.steered[i] = self.stop_next[i] = False
+        self.leg_active[i] = self.mission_active[i] = False
+        self.land_timer[i] = self.saturated_for[i] = 0.0
+        self.queue[i] = []
+        self.post_vel[i] = 0.0
+        self.p_ref[i], self.v_ref[i], self.a_ref[i], self.yaw_ref[i] = p, 0.0, 0.0, yaw
+        prim = planner.generate(p, np.zeros(3), np.zeros(3), p, 0.0, 0.0, self.params.min_leg_s, fix_pos=False)
+        self._install(i, t, prim, 0)
+        self.target[i] = p
+        self.events.append(Event(t, i, "respawn", f"put back in the air at {np.round(p, 1).tolist()}"))
+        self._set_mode(i, HOLD, t, "respawn")
+
     def _cmd_speed(self, i, t, speed=None, **_):
         self.set_params(cruise_speed=float(speed))
         self.events.append(Event(t, i, "speed", f"cruise speed {float(speed):.1f} m/s"))

@@ -229,6 +229,32 @@ class Ekf:
         self.initialised[idx] = True
         self._euler_stale = True
 
+    def restart(self, rows, pos_enu: np.ndarray, vel_enu: np.ndarray, rot: np.ndarray, t: float) -> None:
+        """Start the filter of the vehicles in ``rows`` again on the given state (the truth, when the
+        simulator puts a vehicle back in the air: zuav.runtime.stack.VehicleStack.respawn), its biases
+        at zero and its covariance at its initial values, as if it had just aligned there."""
+        idx = np.asarray(rows, dtype=np.int64).reshape(-1)
+        if idx.size == 0:
+            return
+        q = self.q
+        self.pos[idx], self.vel[idx], self.rot[idx] = pos_enu, vel_enu, rot
+        self.gyro_bias[idx] = 0.0
+        self.accel_bias[idx] = 0.0
+        sig = np.concatenate([
+            np.repeat(q.gps_pos_noise[idx, None], 3, axis=1),
+            np.repeat(q.init_vel_sigma[idx, None], 3, axis=1),
+            np.repeat(q.init_tilt_sigma[idx, None], 3, axis=1),
+            np.repeat(q.init_gyro_bias_sigma[idx, None], 3, axis=1),
+            np.repeat(q.init_accel_bias_sigma[idx, None], 3, axis=1),
+        ], axis=1)
+        self.cov[idx] = np.einsum("ni,ij->nij", sig ** 2, np.eye(k.NX))
+        for a in (self.innov, self.innov_var, self.test_ratio):
+            a[idx] = 0.0
+        self.accepted[idx] = False
+        self.last_gnss_pos_fused_t[idx] = self.last_gnss_vel_fused_t[idx] = self.last_aiding_t[idx] = t
+        self.initialised[idx] = True
+        self._euler_stale = True
+
     def _alignment_jacobians(self, accel: np.ndarray, mag: np.ndarray, rot: np.ndarray):
         """d(attitude)/d(accel) and d(attitude)/d(mag) of the alignment, (m, 3, 3) each, by differences."""
         out = []

@@ -157,6 +157,13 @@ class Referee:
         self._cos_tilt = math.cos(math.radians(CRASH_TILT_DEG))
         self.new_crashes: list[tuple[int, str]] = []  # (vehicle index, detail) since last read
 
+    def revive(self, i: int) -> None:
+        """Vehicle i is flying again (the simulator put it back in the air: zuav.gym): not crashed, in
+        contact with nothing. What it met before stays on its record."""
+        self.crashed[i] = False
+        self._touching[i] = set()
+        self._hit_kind[i] = 0
+
     # -- every physics step -----------------------------------------------------------------------
     def check(self, t: float, state: np.ndarray, mode: np.ndarray, armed: np.ndarray) -> None:
         obs = self.obstacles

@@ -6,6 +6,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -119,6 +120,38 @@ class Progress:
             sys.stderr.write("\n")
 
 
+class BatchLoop:
+    """The batch runtime's lockstep loop over a scenario: its vehicle stack, its world (emitters,
+    attackers, faults) and, when something reaches the sensors, the nominal twin, advanced one lockstep
+    step at a time, in the order the distributed runtime takes them. run_batch drives it to the end;
+    zuav.gym steps it between an agent's actions."""
+
+    def __init__(self, scenario: Scenario, observe: Callable[[VehicleStack], None] | None = None,
+                 twin: bool | None = None, seeds: list[int] | None = None) -> None:
+        self.scenario = scenario
+        self.stack = st = VehicleStack(scenario, seeds=seeds)  # seeds: per vehicle (default: the scenario's)
+        self.world = BatchWorld(scenario, st)
+        # something reaches the sensors: fly the nominal twin too (twin=False: a caller that needs no deviation)
+        self.twin = NominalTwin(st) if (self.world.active if twin is None else twin) else None
+        self.steps = int(round(scenario.duration_s * scenario.timing.physics_hz))
+        self.observe = observe
+
+    @property
+    def done(self) -> bool:
+        return self.stack.k >= self.steps
+
+    def step(self) -> None:
+        """One lockstep step (the autopilot's period, or what is left of the run)."""
+        st, world, twin = self.stack, self.world, self.twin
+        st.judge_vehicles()  # the referee, vehicle against vehicle, over the step that ended
+        world.update(st)
+        # lidar peers, the inter-UAV net (and forged broadcasts on it)
+        st.exchange(lambda g: world.in_effect, twin.stack if twin is not None else None, lambda g: world.injected_before)
+        st.run(min(st.div_autopilot, self.steps - st.k), observe=self.observe)
+        if twin is not None:
+            twin.advance(st)
+
+
 def run_batch(scenario: Scenario, out_dir: str | Path | None = None, *, progress: bool | None = None,
               record: bool = True, quiet: bool = False) -> dict:
     """Run a scenario to its end in this process; write summary.json and timeseries.npz into out_dir."""
@@ -136,29 +169,22 @@ def run_batch(scenario: Scenario, out_dir: str | Path | None = None, *, progress
         if cache_is_cold():  # say what the first run spends its time on
             warm_up(announce=lambda text: print(text, file=sys.stderr, flush=True))
     t_wall0 = time.perf_counter()
-    st = VehicleStack(scenario)
-    steps = int(round(scenario.duration_s * scenario.timing.physics_hz))
     log_div = scenario.timing.physics_hz // scenario.timing.log_hz
-    series = TimeSeries(steps // log_div + 1, st.n) if record else None
-    world = BatchWorld(scenario, st)
-    twin = NominalTwin(st) if world.active else None  # something reaches the sensors: fly the nominal twin too
+    series: TimeSeries | None = None
 
     def observe(stack: VehicleStack) -> None:
         if series is not None and stack.k % log_div == 0:
             series.append(stack)
 
+    loop = BatchLoop(scenario, observe=observe)
+    st, world, twin, steps = loop.stack, loop.world, loop.twin, loop.steps
+    series = TimeSeries(steps // log_div + 1, st.n) if record else None
     bar = Progress(scenario.duration_s, sys.stderr.isatty() if progress is None else progress)
     t_step0 = time.perf_counter()
-    div = st.div_autopilot
-    for k0 in range(0, steps, div):  # lockstep steps, as the distributed runtime takes them
-        st.judge_vehicles()  # the referee, vehicle against vehicle, over the step that ended
-        world.update(st)
-        # lidar peers, the inter-UAV net (and forged broadcasts on it)
-        st.exchange(lambda g: world.in_effect, twin.stack if twin is not None else None, lambda g: world.injected_before)
-        st.run(min(div, steps - k0), observe=observe)
-        if twin is not None:
-            twin.advance(st)
-        if k0 % 250 < div:
+    while not loop.done:  # lockstep steps, as the distributed runtime takes them
+        k0 = st.k
+        loop.step()
+        if k0 % 250 < st.div_autopilot:
             bar.update(st.t)
     st.judge_vehicles()
     bar.update(st.t, force=True)

@@ -35,7 +35,7 @@ from zuav.models.sensors.mag import MagParams, Magnetometer, earth_field_enu
 from zuav.models.sensors.base import Truth
 from zuav.models.sensors.rangefinder import FlowParams, OpticalFlow, Rangefinder, RangefinderParams
 from zuav.models import planner
-from zuav.models.autopilot import MISSION
+from zuav.models.autopilot import HOLD, MISSION
 from zuav.models.avoidance import Avoidance, track_returns
 from zuav.models.referee import Referee
 from zuav.models.scene import Obstacles, Terrain
@@ -518,6 +518,63 @@ class VehicleStack:
             ap.steered[i] = True
             ap.leg_active[i] = True
             ap.target[i] = ap.queue[i][0]
+
+    def steer(self, rows, velocity: np.ndarray) -> np.ndarray:
+        """Velocity setpoints from outside the mission logic (PX4's offboard velocity setpoints; zuav.gym's
+        actions): each vehicle in ``rows`` holding in the air flies a primitive from its current setpoint
+        to ``velocity`` (ENU m/s, one row per vehicle) over FLOCK_LEG_S with a free end position, as the
+        flock's are flown, and keeps that velocity until the next call. Climb and descent are capped at
+        the autopilot's climb and descent speeds, the horizontal speed at its hold airspeed. A vehicle
+        taking off, landing, returning or in a failsafe is not steered (PX4 leaves offboard for them).
+        Returns the mask of the rows steered."""
+        ap = self.autopilot
+        rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+        vel = np.array(velocity, float).reshape(-1, 3)
+        ok = ap.armed[rows] & (ap.mode[rows] == HOLD) & ~ap.touchdown[rows] & ~ap.failsafe[rows] \
+            & ~self.referee.crashed[rows] & np.isfinite(vel).all(axis=1)
+        if not ok.any():
+            return ok
+        idx, vf = rows[ok], vel[ok]
+        p = ap.params
+        h = np.linalg.norm(vf[:, 0:2], axis=1)
+        cap = min(float(ap.hold_airspeed), 1e9)
+        vf[:, 0:2] *= np.minimum(1.0, cap / np.maximum(h, 1e-9))[:, None]
+        vf[:, 2] = np.clip(vf[:, 2], -p.descent_speed, p.climb_speed)
+        t = self.t
+        prim = planner.generate(ap.p_ref[idx], ap.v_ref[idx], ap.a_ref[idx], ap.p_ref[idx], vf, 0.0, FLOCK_LEG_S,
+                                fix_pos=False)
+        for row, i in enumerate(idx):
+            ap._install(int(i), t, prim, row)
+            ap.post_vel[i] = vf[row]
+            ap.steered[i] = True
+            ap.leg_active[i] = True
+            ap.target[i] = prim.position(prim.duration)[row]
+        return ok
+
+    def respawn(self, rows, pos: np.ndarray) -> None:
+        """Put the vehicles in ``rows`` back in the air at ``pos`` (ENU m, one row each), at rest and level
+        with their yaw, rotors at hover, holding there; their filters start again on the truth and the
+        referee takes them as flying. A learning environment's restart of one vehicle of a stack
+        (zuav.gym.vector), not physics: the sensors keep their biases and their random streams."""
+        rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+        pos = np.asarray(pos, float).reshape(-1, 3)
+        if rows.size == 0:
+            return
+        p = self.params
+        t = self.t
+        for row, i in enumerate(rows):
+            yaw = float(self.state[i, 5])
+            self.state[i] = 0.0
+            self.state[i, 0:3] = pos[row]
+            self.state[i, 5] = yaw
+            self.motors[i] = self.thrust_cmd[i] = p.hover_thrust / 4.0
+            self.landed[i] = self.saturated[i] = False
+            self.specific_force[i] = (0.0, 0.0, p.gravity)
+            self.mean_rates[i] = self.integral[i] = self.wind_estimate[i] = 0.0
+            self.referee.revive(int(i))
+            self.autopilot.respawn(int(i), t, pos[row], yaw)
+        self.rot[rows] = rotation_matrices(self.state[rows, 3:6])
+        self.ekf.restart(rows, self.state[rows, 0:3], self.state[rows, 6:9], self.rot[rows], t)
 
     def apply_crashes(self) -> None:
         """The referee's new crashes: the motors stop and stay stopped (zuav.models.referee)."""
