@@ -624,7 +624,7 @@ class UavAgent(BusAgent):
         if c.kind == "disarm" and not c.force and not bool(self.stack.landed[0]):
             return "disarm in the air drops the vehicle: it needs force = true"
         return check_command(c.kind, c.target_enu, c.altitude, c.waypoints, self.fence_centre,
-                             self.geofence, speed=c.speed_m_s)
+                             self.geofence, speed=c.speed_m_s, velocity=c.velocity_enu)
 
     def apply_command(self, c: m.Command) -> str | None:
         """Check one command and hand it to the autopilot (and the nominal twin); the reason it was
@@ -634,7 +634,7 @@ class UavAgent(BusAgent):
         if reason is not None:
             return reason
         kw = dict(target=c.target_enu, altitude=c.altitude, waypoints=c.waypoints, speed=c.speed_m_s,
-                  mission_end=c.mission_end)
+                  mission_end=c.mission_end, velocity=c.velocity_enu)
         try:
             ap.command(0, t, c.kind, **kw)
             if self.twin is not None and self._from_ground:  # the twin gets the operator's commands
@@ -702,7 +702,7 @@ class UavAgent(BusAgent):
         self.publish(self.k_truth, m.UavTruth(
             t=t, id=i, pos_enu=_l(s[0:3]), vel_enu=_l(s[6:9]), roll_pitch_yaw=_l(s[3:6]), rates_flu=_l(s[9:12]),
             lat_deg=float(lat[0]), lon_deg=float(lon[0]), alt_m=float(alt[0]), landed=bool(st.landed[0]),
-            rotor_thrust=_l(st.motors[0])), t)
+            rotor_thrust=_l(st.motors[0]), crashed=bool(st.referee.crashed[0])), t)
         innov = {name: m.Innovation(value=float(e.innov[0, j]), variance=float(e.innov_var[0, j]),
                                     test_ratio=float(e.test_ratio[0, j]), accepted=bool(e.accepted[0, j]))
                  for j, name in enumerate(INNOVATION_NAMES)}
@@ -711,7 +711,7 @@ class UavAgent(BusAgent):
             roll_pitch_yaw=_l(e.euler[0]), gyro_bias=_l(e.gyro_bias[0]), accel_bias=_l(e.accel_bias[0]),
             pos_sigma_h=float(e.pos_sigma_h[0]), pos_sigma_v=float(e.pos_sigma_v[0]),
             gnss_pos_resets=int(e.gnss_pos_resets[0]), gnss_vel_resets=int(e.gnss_vel_resets[0]),
-            innovations=innov), t)
+            innovations=innov, rates_flu=_l(e.rates[0])), t)
         values = st.detectors.stats.value  # every step, as the estimate
         self.publish(self.k_det, m.UavDetectors(
             t=t, id=i, statistics={k: float(v[0]) for k, v in values.items() if np.isfinite(v[0])},

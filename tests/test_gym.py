@@ -223,3 +223,26 @@ def test_the_example_learns_a_policy_that_reaches_the_goals_random_actions_miss(
     got = {m.group(1): int(m.group(2)) for m in re.finditer(r"(random|learned) policy in WaypointEnv: reached (\d)/5",
                                                             r.stdout)}
     assert got["learned"] >= 4 and got["random"] <= 1, r.stdout
+
+
+def test_the_bus_environment_gives_the_batch_environments_observations_to_the_bit_and_cleans_up():
+    """BusWaypointEnv: a router and a UAV process on 127.0.0.1, this test's environment their lockstep clock;
+    the same seed and random actions as WaypointEnv give the same observations and rewards for 100 steps."""
+    from zuav.gym.bus import BusWaypointEnv
+
+    bus, batch = BusWaypointEnv(), WaypointEnv()
+    try:
+        ob, _ = bus.reset(seed=7)
+        procs = list(bus._world["sup"].procs.values())
+        assert [p.poll() for p in procs] == [None, None]  # the router and the vehicle, running
+        oa, _ = batch.reset(seed=7)
+        assert np.array_equal(oa, ob)
+        rng = np.random.default_rng(0)
+        for k in range(100):
+            a = rng.uniform(-1.0, 1.0, 3)
+            ra, rb = batch.step(a), bus.step(a)
+            assert np.array_equal(ra[0], rb[0]) and ra[1] == rb[1] and ra[2:4] == rb[2:4], k
+        assert rb[4]["distance_m"] == ra[4]["distance_m"] and not rb[4]["crashed"]
+    finally:
+        bus.close()
+    assert all(p.poll() is not None for p in procs)  # close() stopped what reset() started

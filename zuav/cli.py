@@ -185,6 +185,10 @@ def _command_of(args: argparse.Namespace):
         if len(xyz) != 1:
             raise ValueError("speed needs one value: the cruise speed in m/s")
         kw["speed_m_s"] = xyz[0]
+    elif args.kind == "velocity":
+        if len(xyz) != 3:
+            raise ValueError("velocity needs VE VN VU: the velocity setpoint in m/s ENU (flown while holding)")
+        kw["velocity_enu"] = xyz
     elif args.kind == "mission":
         if len(xyz) % 3:
             raise ValueError("mission takes waypoints as X Y Z X Y Z ... (metres ENU)")
@@ -456,7 +460,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p.add_argument("kind", choices=COMMAND_KINDS)
     p.add_argument("xyz", nargs="*", type=float, metavar="VALUE",
-                   help="goto: X Y Z; takeoff: [ALT]; speed: M_S; mission: X Y Z X Y Z ... (metres ENU)")
+                   help="goto: X Y Z; takeoff: [ALT]; speed: M_S; velocity: VE VN VU (m/s); mission: X Y Z X Y Z ... (metres ENU)")
     p.add_argument("--world", required=True)
     p.add_argument("--id", type=int, required=True, help="the vehicle")
     p.add_argument("--then", choices=("land", "rtl", "hold"), help="mission: what follows its last waypoint")

@@ -37,6 +37,7 @@ class UavTruth(Message):
     alt_m: float
     landed: bool
     rotor_thrust: Vec4
+    crashed: bool = False  # the referee judged it crashed (zuav.models.referee): it stays down
 
 
 class Innovation(Message):
@@ -62,6 +63,7 @@ class UavEstimate(Message):
     gnss_pos_resets: int
     gnss_vel_resets: int
     innovations: dict[str, Innovation]
+    rates_flu: Vec3 | None = None  # the body rates the controller uses: the last gyro sample less its bias
 
 
 class UavDetectors(Message):
@@ -198,6 +200,7 @@ class Command(Message):
     waypoints: list[Vec3] | None = None
     speed_m_s: float | None = None  # speed: the new cruise speed
     mission_end: Literal["land", "rtl", "hold"] | None = None  # mission: what follows its last waypoint
+    velocity_enu: Vec3 | None = None  # velocity: the setpoint, ENU m/s (flown while holding in the air)
     force: bool = False  # terminate, and disarm in the air: they drop the vehicle and need this set
 
 

@@ -62,7 +62,7 @@ class StackVehicle:
         if self._check is not None:
             return self._check(cmd)
         return check_command(cmd.kind, cmd.target_enu, cmd.altitude, cmd.waypoints, self.fence_centre, self.fence,
-                             speed=cmd.speed_m_s)
+                             speed=cmd.speed_m_s, velocity=cmd.velocity_enu)
 
     def check_home(self, p) -> str | None:
         """Why a home position would be refused: home must lie inside the geofence."""

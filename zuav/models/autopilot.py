@@ -28,6 +28,9 @@ from zuav.models.modes import (COMMAND_KINDS, END_ACTIONS, GROUND_COMMANDS, HOLD
                                ON_GROUND, RTL, TAKEOFF, THEN_HOLD, THEN_LAND, THEN_MISSION, THEN_RTL)
 
 COMMANDS = COMMAND_KINDS
+# [D] a velocity setpoint is reached over this (smooth at MPC_ACC_HOR for the speeds asked; the flock's
+# FLOCK_LEG_S in zuav.runtime.stack is the same choice)
+OFFBOARD_LEG_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -251,17 +254,21 @@ class Autopilot:
             self.mode[i] = mode
 
     def command(self, i: int, t: float, kind: str, target=None, altitude: float | None = None,
-                waypoints=None, speed: float | None = None, mission_end: str | None = None) -> None:
+                waypoints=None, speed: float | None = None, mission_end: str | None = None,
+                velocity=None) -> None:
         """High-level commands (what the bus 'cmd' key and ground stations send), dispatched through
         the table below; their arguments are checked before this (zuav.models.commands)."""
         handler = _COMMAND_TABLE.get(kind)
         if handler is None:
             raise ValueError(f"unknown command {kind!r}; expected one of {', '.join(COMMAND_KINDS)}")
+        if kind == "velocity":  # a stream of setpoints: flown while holding in the air, else ignored (PX4)
+            self.steer([i], t, np.asarray(velocity, float).reshape(1, 3))
+            return
         if not self.armed[i] and kind not in GROUND_COMMANDS:
             self.events.append(Event(t, i, "command_rejected", f"{kind}: vehicle is on the ground"))
             return
         handler(self, i, t, target=target, altitude=altitude, waypoints=waypoints, speed=speed,
-                mission_end=mission_end)
+                mission_end=mission_end, velocity=velocity)
         self._plan_pending(t)
 
     def ground(self, pos: np.ndarray) -> np.ndarray:
@@ -329,6 +336,39 @@ class Autopilot:
         self.steered[i] = False
         self.events.append(Event(t, i, "crashed", detail))
         self._set_mode(i, ON_GROUND, t, "crashed")
+
+    def steer(self, rows, t: float, velocity) -> np.ndarray:
+        """Velocity setpoints from outside the mission logic (PX4's offboard velocity setpoints: the
+        ``velocity`` command, zuav.gym's actions): each vehicle in ``rows`` holding in the air flies a
+        primitive from its current setpoint to ``velocity`` (ENU m/s, one row per vehicle) over
+        OFFBOARD_LEG_S with a free end position, as the flock's legs are flown, and keeps that velocity
+        until the next one. The horizontal speed is capped at the hold airspeed, climb and descent at
+        MPC_Z_VEL_MAX_UP / _DN. A vehicle taking off, landing, returning, in a failsafe or down is not
+        steered (PX4 leaves offboard for them). Returns the mask of the rows steered."""
+        rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+        vel = np.array(velocity, float).reshape(-1, 3)
+        ok = self.armed[rows] & (self.mode[rows] == HOLD) & ~self.touchdown[rows] & ~self.failsafe[rows] \
+            & np.isfinite(vel).all(axis=1)
+        if not ok.any():
+            return ok
+        idx, vf = rows[ok], vel[ok]
+        p = self.params
+        h = np.linalg.norm(vf[:, 0:2], axis=1)
+        vf[:, 0:2] *= np.minimum(1.0, min(float(self.hold_airspeed), 1e9) / np.maximum(h, 1e-9))[:, None]
+        vf[:, 2] = np.clip(vf[:, 2], -p.descent_speed, p.climb_speed)
+        prim = planner.generate(self.p_ref[idx], self.v_ref[idx], self.a_ref[idx], self.p_ref[idx], vf, 0.0,
+                                OFFBOARD_LEG_S, fix_pos=False)
+        end = prim.position(prim.duration)
+        for row, i in enumerate(idx):
+            self._install(int(i), t, prim, row)
+            self.post_vel[i] = vf[row]
+            self.steered[i] = True
+            self.leg_active[i] = True
+            self.target[i] = end[row]
+        return ok
+
+    def _cmd_velocity(self, i, t, velocity=None, **_):
+        self.steer([i], t, np.asarray(velocity, float).reshape(1, 3))
 
     def respawn(self, i: int, t: float, pos: np.ndarray, yaw: float) -> None:
         """The simulator puts vehicle i back in the air, holding at pos (a learning environment's restart of
@@ -784,6 +824,6 @@ class Autopilot:
 _COMMAND_TABLE = {"takeoff": Autopilot._cmd_takeoff, "goto": Autopilot._cmd_goto, "mission": Autopilot._cmd_mission,
                   "hold": Autopilot._cmd_hold, "land": Autopilot._cmd_land, "rtl": Autopilot._cmd_rtl,
                   "arm": Autopilot._cmd_arm, "disarm": Autopilot._cmd_disarm, "terminate": Autopilot._cmd_terminate,
-                  "speed": Autopilot._cmd_speed}
+                  "speed": Autopilot._cmd_speed, "velocity": Autopilot._cmd_velocity}
 _END_ACTION_TABLE = {THEN_HOLD: Autopilot._then_hold, THEN_LAND: Autopilot._then_land,
                      THEN_MISSION: Autopilot._then_mission, THEN_RTL: Autopilot._then_rtl}

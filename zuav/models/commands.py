@@ -26,6 +26,7 @@ class Geofence:
 
 MIN_SPEED_M_S = 0.5  # [D] slower legs take minutes
 MAX_SPEED_M_S = 12.0  # m/s, PX4 MPC_XY_VEL_MAX default
+MAX_CLIMB_M_S = 3.0  # m/s, PX4 MPC_Z_VEL_MAX_UP default (the autopilot caps descent at MPC_Z_VEL_MAX_DN, 1.5)
 
 
 def _point_problem(p, home: np.ndarray, fence: Geofence, what: str) -> str | None:
@@ -46,7 +47,7 @@ def _point_problem(p, home: np.ndarray, fence: Geofence, what: str) -> str | Non
 
 
 def check_command(kind: str, target, altitude, waypoints, home: np.ndarray, fence: Geofence,
-                  speed: float | None = None) -> str | None:
+                  speed: float | None = None, velocity=None) -> str | None:
     """The reason to reject a command, or None if the autopilot may take it."""
     if kind in ("land", "rtl", "hold", "arm", "disarm", "terminate"):
         return None
@@ -56,6 +57,16 @@ def check_command(kind: str, target, altitude, waypoints, home: np.ndarray, fenc
         return None
     if kind == "goto":
         return _point_problem(target, home, fence, "goto target")
+    if kind == "velocity":
+        if velocity is None:
+            return "velocity is missing"
+        v = np.asarray(velocity, float)
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            return "velocity must be [east, north, up] in m/s, finite"
+        if math.hypot(v[0], v[1]) > MAX_SPEED_M_S or abs(v[2]) > MAX_CLIMB_M_S:
+            return (f"velocity {np.round(v, 1).tolist()} m/s: at most {MAX_SPEED_M_S:.0f} m/s horizontally and "
+                    f"{MAX_CLIMB_M_S:.0f} m/s vertically")
+        return None
     if kind == "takeoff":
         if altitude is None:
             return None  # the vehicle's configured take-off altitude

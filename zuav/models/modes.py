@@ -12,11 +12,13 @@ MODE_NAMES = ("on_ground", "takeoff", "hold", "mission", "land", "rtl")
 ON_GROUND, TAKEOFF, HOLD, MISSION, LAND, RTL = range(len(MODE_NAMES))
 
 # Commands a vehicle accepts, in the order the autopilot's dispatch table lists them
-COMMAND_KINDS = ("takeoff", "goto", "mission", "hold", "land", "rtl", "arm", "disarm", "terminate", "speed")
+COMMAND_KINDS = ("takeoff", "goto", "mission", "hold", "land", "rtl", "arm", "disarm", "terminate", "speed",
+                 "velocity")
 # Commands a vehicle on the ground may take (the others need it airborne). ``arm`` arms it on the ground
 # (it takes off on ``takeoff`` or ``mission``, or disarms itself after COM_DISARM_PRFLT); ``disarm`` is
 # refused in the air; ``terminate`` stops the motors wherever the vehicle is (PX4's forced disarm and
-# flight termination: in the air it falls); ``speed`` sets the cruise speed (MPC_XY_CRUISE).
+# flight termination: in the air it falls); ``speed`` sets the cruise speed (MPC_XY_CRUISE). ``velocity`` is a
+# velocity setpoint (PX4's offboard velocity control): flown by a vehicle holding in the air, ignored otherwise.
 GROUND_COMMANDS = ("takeoff", "mission", "arm", "disarm", "terminate", "speed")
 
 # What a task does when its last target is reached; a mission's end is one of the first three names

@@ -520,36 +520,9 @@ class VehicleStack:
             ap.target[i] = ap.queue[i][0]
 
     def steer(self, rows, velocity: np.ndarray) -> np.ndarray:
-        """Velocity setpoints from outside the mission logic (PX4's offboard velocity setpoints; zuav.gym's
-        actions): each vehicle in ``rows`` holding in the air flies a primitive from its current setpoint
-        to ``velocity`` (ENU m/s, one row per vehicle) over FLOCK_LEG_S with a free end position, as the
-        flock's are flown, and keeps that velocity until the next call. Climb and descent are capped at
-        the autopilot's climb and descent speeds, the horizontal speed at its hold airspeed. A vehicle
-        taking off, landing, returning or in a failsafe is not steered (PX4 leaves offboard for them).
-        Returns the mask of the rows steered."""
-        ap = self.autopilot
-        rows = np.asarray(rows, dtype=np.int64).reshape(-1)
-        vel = np.array(velocity, float).reshape(-1, 3)
-        ok = ap.armed[rows] & (ap.mode[rows] == HOLD) & ~ap.touchdown[rows] & ~ap.failsafe[rows] \
-            & ~self.referee.crashed[rows] & np.isfinite(vel).all(axis=1)
-        if not ok.any():
-            return ok
-        idx, vf = rows[ok], vel[ok]
-        p = ap.params
-        h = np.linalg.norm(vf[:, 0:2], axis=1)
-        cap = min(float(ap.hold_airspeed), 1e9)
-        vf[:, 0:2] *= np.minimum(1.0, cap / np.maximum(h, 1e-9))[:, None]
-        vf[:, 2] = np.clip(vf[:, 2], -p.descent_speed, p.climb_speed)
-        t = self.t
-        prim = planner.generate(ap.p_ref[idx], ap.v_ref[idx], ap.a_ref[idx], ap.p_ref[idx], vf, 0.0, FLOCK_LEG_S,
-                                fix_pos=False)
-        for row, i in enumerate(idx):
-            ap._install(int(i), t, prim, row)
-            ap.post_vel[i] = vf[row]
-            ap.steered[i] = True
-            ap.leg_active[i] = True
-            ap.target[i] = prim.position(prim.duration)[row]
-        return ok
+        """Velocity setpoints for the vehicles in ``rows`` now (zuav.models.autopilot.Autopilot.steer): what
+        the ``velocity`` command does, for many vehicles at once."""
+        return self.autopilot.steer(rows, self.t, velocity)
 
     def respawn(self, rows, pos: np.ndarray) -> None:
         """Put the vehicles in ``rows`` back in the air at ``pos`` (ENU m, one row each), at rest and level
