@@ -110,7 +110,7 @@ class RidObserverAgent(BusAgent):
             self.publish(self.k_track, m.RidTrack(
                 t=t, observer=self.observer.name, emitter=em, uas_id=tr.uas_id, pos_enu=pos.tolist(),
                 vel_enu=vel.tolist(), operator_enu=tr.operator_enu.tolist() if tr.operator_enu is not None else None,
-                rssi_dbm=tr.best_rssi), t)
+                rssi_dbm=tr.best_rssi, flags=sorted(tr.checks.flags)), t)
 
 
 def run(args) -> int:

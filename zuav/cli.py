@@ -66,8 +66,12 @@ def cmd_up(args: argparse.Namespace) -> int:
         mv = scn.mavlink
         print(f"zuav up: MAVLink: vehicle i on udp {mv.host}:{mv.api_port}+i (MAVSDK), {mv.host}:{mv.gcs_port} "
               f"(QGroundControl, MAVProxy)" + (f", tcp {mv.host}:{mv.tcp_port}+i" if mv.tcp_port else ""), flush=True)
+    view = None if args.no_view else args.view_port
+    if view is not None:
+        print(f"zuav up: live view on ws://127.0.0.1:{view} (Foxglove: Open connection > Foxglove WebSocket; "
+              "--no-view turns it off)", flush=True)
     code, _ = run_distributed(scn, args.scenario, out, ideal=args.ideal, seed=args.seed, realtime=True,
-                              listen=args.listen, record=not args.no_record, mavlink=args.mavlink)
+                              listen=args.listen, record=not args.no_record, mavlink=args.mavlink, view_port=view)
     return EXIT_OK if code in (EXIT_OK, EXIT_INCOMPLETE, EXIT_INTERRUPTED) else code
 
 
@@ -417,6 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR")
     p.add_argument("--no-record", action="store_true")
     p.add_argument("--no-mavlink", action="store_true", help="do not expose the vehicles over MAVLink")
+    p.add_argument("--no-view", action="store_true", help="no live view (Foxglove WebSocket server)")
+    p.add_argument("--view-port", type=int, default=8765, metavar="PORT",
+                   help="the live view's port on 127.0.0.1 (default 8765, Foxglove's)")
     p.add_argument("--ideal", action="store_true")
     p.add_argument("--seed", type=int)
     p.set_defaults(func=cmd_up)

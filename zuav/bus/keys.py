@@ -96,10 +96,14 @@ def mavlink(w, vid, direction: str) -> str:
     return uav(w, vid, f"mavlink/{direction}")
 
 
+FOXGLOVE_LEAVES = ("pose", "location", "scene", "estimate_pose", "estimate_location", "gnss_location", "path", "plan")
+
+
 def foxglove(w, vid, leaf: str) -> str:
-    """Recording-only topics derived from a vehicle's truth (Foxglove well-known schemas)."""
-    if leaf not in ("pose", "location", "scene"):
-        raise ValueError("Foxglove topics are 'pose', 'location' and 'scene'")
+    """Topics derived from a vehicle's messages for Foxglove (well-known schemas: zuav.recording.foxglove),
+    in recordings and the live view, never on the bus."""
+    if leaf not in FOXGLOVE_LEAVES:
+        raise ValueError(f"Foxglove topics are {', '.join(FOXGLOVE_LEAVES)}")
     return uav(w, vid, f"foxglove/{leaf}")
 
 

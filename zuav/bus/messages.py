@@ -228,6 +228,7 @@ class RidTrack(Message):
     vel_enu: Vec3
     rssi_dbm: float
     operator_enu: Vec3 | None = None
+    flags: list[str] = []  # the observer's checks that have flagged it so far (zuav.remoteid.detect): a ghost
 
 
 class RidObserverSummary(Message):
@@ -571,6 +572,34 @@ class SpherePrimitive(msgspec.Struct, kw_only=True):
     color: Color
 
 
+class Point3(msgspec.Struct, kw_only=True):
+    x: float
+    y: float
+    z: float
+
+
+class LinePrimitive(msgspec.Struct, kw_only=True):
+    type: int  # 0 LINE_STRIP, 1 LINE_LOOP, 2 LINE_LIST
+    pose: Pose
+    thickness: float
+    scale_invariant: bool
+    points: list[Point3]
+    color: Color
+    colors: list[Color] = []
+    indices: list[int] = []
+
+
+class Log(msgspec.Struct, kw_only=True):
+    """foxglove.Log (Foxglove well-known schema): what Foxglove's Log panel shows."""
+
+    timestamp: Time
+    level: int  # 1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL
+    message: str
+    name: str
+    file: str
+    line: int
+
+
 class SceneEntityDeletion(msgspec.Struct, kw_only=True):
     timestamp: Time
     type: int  # 0 MATCHING_ID, 1 ALL
@@ -590,7 +619,7 @@ class SceneEntity(msgspec.Struct, kw_only=True):
     cubes: list[CubePrimitive]
     spheres: list[SpherePrimitive] = []
     cylinders: list[dict] = []
-    lines: list[dict] = []
+    lines: list[LinePrimitive] = []
     triangles: list[dict] = []
     texts: list[TextPrimitive] = []
     models: list[dict] = []
@@ -610,7 +639,7 @@ BUS_TYPES: tuple[type, ...] = (
     NetState,
 )
 FOXGLOVE_TYPES: dict[str, type] = {"foxglove.PoseInFrame": PoseInFrame, "foxglove.LocationFix": LocationFix,
-                                   "foxglove.SceneUpdate": SceneUpdate}
+                                   "foxglove.SceneUpdate": SceneUpdate, "foxglove.Log": Log}
 SENSOR_TYPES = {"imu": ImuSample, "gnss": GnssSample, "baro": BaroSample, "mag": MagSample, "range": RangeSample,
                 "flow": FlowSample, "imu2": ImuSample, "lidar": LidarScan}
 

@@ -226,6 +226,15 @@ def _clock_options(p):
     bus_options(p)
 
 
+def _view_options(p):
+    scenario_options(p)
+    p.add_argument("--host", default="127.0.0.1", help="where the Foxglove WebSocket server listens")
+    p.add_argument("--port", type=int, default=8765, help="its port (0: any free one)")
+    p.add_argument("--no-control", action="store_true",
+                   help="clients may only watch (no commands or attack switches through the view)")
+    bus_options(p)
+
+
 def _router_options(p):
     p.add_argument("--listen", action="append", metavar="ENDPOINT", help=f"(repeatable; default {DEFAULT_ENDPOINT})")
     bus_options(p)
@@ -252,6 +261,7 @@ AGENT_KINDS: dict[str, AgentKind] = {
     "ground-link": AgentKind("the ground end of every vehicle's MAVLink radio link, on PX4 SITL's UDP/TCP ports",
                              _ground_link_options, "zuav.agents.ground_link"),
     "record": AgentKind("record every key of a world to MCAP", _recorder_options, "zuav.agents.recorder"),
+    "view": AgentKind("a live view of a world for Foxglove (its WebSocket protocol)", _view_options, "zuav.agents.view"),
     "clock": AgentKind("the lockstep (or real-time) clock of a world", _clock_options, "zuav.agents.clock"),
 }
 

@@ -85,7 +85,7 @@ def observer_summaries(path: Path) -> list[dict]:
 def world_agents(scn: Scenario, scn_path: str, ep: str, *, ideal: bool = False, seed: int | None = None,
                  policy: str = "abort", step_timeout_s: float = 10.0, record: bool = True, realtime: bool = False,
                  mcap_path: Path | None = None, result_path: Path | None = None,
-                 mavlink: bool = False) -> list[AgentSpec]:
+                 mavlink: bool = False, view_port: int | None = None) -> list[AgentSpec]:
     """Every agent of a scenario's world, in start order: router, recorder, the scenario's own agents
     (a UAV per vehicle, an emitter per [[emitters]] entry), the clock last."""
     common = {"scenario": scn_path, "ideal": ideal, "seed": seed, "mavlink": mavlink}
@@ -99,6 +99,8 @@ def world_agents(scn: Scenario, scn_path: str, ep: str, *, ideal: bool = False, 
     specs += [AgentSpec("rid-observer", o.id, w, (ep,), common) for o in scn.observers]
     if scn.mavlink.enabled or mavlink:
         specs.append(AgentSpec("ground-link", "0", w, (ep,), common))
+    if view_port is not None:  # the live view (zuav.live): it only listens, the clock never waits for it
+        specs.append(AgentSpec("view", "0", w, (ep,), {"scenario": scn_path, "port": view_port}))
     clock = {**common, "policy": policy, "step_timeout": step_timeout_s, "result": result_path,
              "expect": ["recorder/0"] if record else None, "realtime": realtime, "forever": realtime}
     specs.append(AgentSpec("clock", "0", w, (ep,), clock))
@@ -113,7 +115,7 @@ def _label(spec: AgentSpec) -> str:
 def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool = False, seed: int | None = None,
                     policy: str = "abort", realtime: bool = False, listen: str | None = None,
                     record: bool = True, step_timeout_s: float = 10.0, out=None,
-                    progress: bool = True, mavlink: bool = False) -> tuple[int, dict]:
+                    progress: bool = True, mavlink: bool = False, view_port: int | None = None) -> tuple[int, dict]:
     """Run a scenario as separate processes. Returns (exit code, summary)."""
     out = out or sys.stdout
     t_wall0 = time.perf_counter()
@@ -146,7 +148,7 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
     interrupted = False
     specs = world_agents(scn, scn_path, ep, ideal=ideal, seed=seed, policy=policy, step_timeout_s=step_timeout_s,
                          record=record, realtime=realtime, mcap_path=mcap_path, result_path=result_path,
-                         mavlink=mavlink)
+                         mavlink=mavlink, view_port=view_port)
     # stopped in reverse: the clock first, the router last (so the recorder gets everything)
     order = [_label(s) for s in reversed(specs)]
     session = None
@@ -177,6 +179,11 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
                     failure = "; ".join([*crashed, reason])
                 break
             crashed = [n for n in done if n != "clock"]
+            if "view/0" in crashed:  # the live view is for people: the world goes on without it
+                if "view/0" not in lost:
+                    lost.add("view/0")
+                    sup.say(f"[zuav] the live view {describe_exit(done['view/0'])}; the world goes on without it")
+                crashed.remove("view/0")
             if policy == "drop":  # a vehicle or emitter that dies is the clock's to drop; the run goes on
                 for n in crashed:
                     if n not in lost and n.startswith(("uav/", "emitter/", "attacker/", "jammer/")):
