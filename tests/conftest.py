@@ -1,16 +1,49 @@
+import fcntl
+import os
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
+LOCKS = ROOT / ".test-locks"  # shared by the pytest-xdist workers of a run in this checkout
+
+
+def _flock(name: str, mode: int):
+    LOCKS.mkdir(exist_ok=True)
+    f = open(LOCKS / name, "a+")
+    fcntl.flock(f, mode)
+    return f
 
 
 def pytest_sessionstart(session):
     """Compile (or load from numba's cache) every kernel once, before any test starts agent processes
-    that would otherwise all compile at once on a fresh checkout and miss their start-up time-outs."""
+    that would otherwise all compile at once on a fresh checkout and miss their start-up time-outs. With
+    several workers, one compiles while the others wait, then load what it cached."""
     from zuav.runtime.warmup import warm_up
 
-    warm_up()
+    with _flock("warm-up", fcntl.LOCK_EX):
+        warm_up()
+
+
+@pytest.fixture(autouse=True)
+def _share_the_machine(request):
+    """With pytest-xdist's workers (`-n`), a test marked ``exclusive`` (real time, wall-clock rhythm,
+    `zuav up`) runs alone: the others share the machine. A reader-writer lock on files: a test waiting to
+    run alone holds the turnstile, so no new test starts before it does."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        yield
+        return
+    if request.node.get_closest_marker("exclusive") is not None:
+        gate = _flock("turnstile", fcntl.LOCK_EX)
+        main = _flock("machine", fcntl.LOCK_EX)
+        gate.close()
+    else:
+        _flock("turnstile", fcntl.LOCK_EX).close()
+        main = _flock("machine", fcntl.LOCK_SH)
+    try:
+        yield
+    finally:
+        main.close()
 
 
 @pytest.fixture

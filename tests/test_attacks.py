@@ -297,6 +297,24 @@ def test_batch_and_distributed_agree_under_attack(tmp_path):
         assert main(["report", str(run_dir)]) == 0
         png = run_dir / "report-uav1.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    # the distributed report has the detector panel too: each statistic read from the recording crosses its
+    # threshold when the batch time series' does (within its 0.1-s log period: the bus carries every step)
+    from zuav.report import _series_from_recording
+
+    ts = dict(np.load(tmp_path / "b" / "timeseries.npz"))
+    rec = _series_from_recording(tmp_path / "d" / "run.mcap", [1])
+    assert list(rec["statistic_names"]) == list(ts["statistic_names"])
+    assert np.array_equal(rec["statistic_thresholds"], ts["statistic_thresholds"])
+    crossed = 0
+    for c, name in enumerate(ts["statistic_names"]):
+        th = ts["statistic_thresholds"][c]
+        over_b = np.flatnonzero(np.nan_to_num(ts["detector_stats"][:, 0, c], nan=-np.inf) > th)
+        over_d = np.flatnonzero(np.nan_to_num(rec["detector_stats"][:, 0, c], nan=-np.inf) > th)
+        assert bool(over_b.size) == bool(over_d.size), name
+        if over_b.size:
+            crossed += 1
+            assert abs(ts["t"][over_b[0]] - rec["t"][over_d[0]]) <= 0.1 + 1e-9, name
+    assert crossed >= 2
 
 
 def test_report_of_a_directory_without_a_run_says_what_is_missing(tmp_path, capsys):

@@ -134,6 +134,7 @@ def _killed_uav_checks(p, lines, scn, out):
     assert p.survivors == []
 
 
+@pytest.mark.exclusive  # its rhythm is wall-clock time
 def test_replay_gives_a_subscriber_the_same_payloads_in_order_at_the_recorded_rhythm(procs, tmp_path, demo_runs):
     import zenoh
 
@@ -220,3 +221,21 @@ def test_ctrl_c_works_even_when_sigint_was_inherited_as_ignored(tmp_path):
         assert p.wait(60) == 130
     finally:
         stop_orchestrator(p, scn)
+
+
+def test_a_recordings_foxglove_messages_are_the_official_ones(demo_runs):
+    """The recording writer derives the live view's messages (zuav.recording.foxglove): every one of the
+    demo's is checked against the official Foxglove schemas (tests/foxglove_check.py)."""
+    from mcap.reader import make_reader
+
+    from foxglove_check import check_foxglove
+
+    _, out = demo_runs[0]
+    n = {}
+    with open(out / "run.mcap", "rb") as f:
+        for schema, channel, msg in make_reader(f).iter_messages():
+            if schema is not None and schema.name.startswith("foxglove."):
+                check_foxglove(schema.name, msg.data)
+                n[schema.name] = n.get(schema.name, 0) + 1
+    assert set(n) >= {"foxglove.PoseInFrame", "foxglove.LocationFix", "foxglove.SceneUpdate", "foxglove.Log"}, n
+    assert n["foxglove.PoseInFrame"] > 1000

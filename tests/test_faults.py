@@ -9,6 +9,8 @@ import sys
 import threading
 import time
 
+import pytest
+
 from conftest import start_zuav_run, stop_orchestrator, wait_for_recording
 from procs import ProcessTree, small_scenario, unique_world
 from zuav.bus.session import free_tcp_port, wait_for_tcp
@@ -42,6 +44,7 @@ def test_sigkilled_zuav_run_leaves_no_process_behind(tmp_path):
         assert make_reader(f).get_summary().statistics.message_count > 0
 
 
+@pytest.mark.exclusive  # zuav up on the default MAVLink ports
 def test_sigkilled_zuav_up_leaves_no_process_behind(tmp_path):
     scn = small_scenario(tmp_path / "u.toml", unique_world("orphup"), vehicles=1, duration=9999.0)
     port = free_tcp_port()

@@ -24,6 +24,8 @@ hypothesis_jsonschema = pytest.importorskip("hypothesis_jsonschema")
 from zuav.bus import codec, keys  # noqa: E402
 from zuav.bus import messages as m  # noqa: E402
 
+pytestmark = pytest.mark.exclusive  # a live UAV in a real-time world (zuav up, default MAVLink ports)
+
 FUZZED = {"cmd": m.Command, "air/rf/fuzz": m.RfEmission, "air/acoustic/fuzz": m.AcousticEmission,
           "air/optical/fuzz": m.OpticalEmission}
 

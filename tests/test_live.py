@@ -20,49 +20,12 @@ import time
 import pytest
 
 websockets = pytest.importorskip("websockets")
-fm = pytest.importorskip("foxglove.messages")
+pytest.importorskip("foxglove.messages")
 
 from conftest import stop_orchestrator  # noqa: E402
+from foxglove_check import check_foxglove  # noqa: E402
 from procs import ProcessTree, unique_world  # noqa: E402
 from zuav.bus.session import free_tcp_port  # noqa: E402
-
-# -- Foxglove's message classes from a message's JSON: the check against the official schemas -----------
-_NESTED = {"timestamp": "Timestamp", "lifetime": "Duration", "pose": "Pose", "position": "Vector3",
-           "orientation": "Quaternion", "size": "Vector3", "color": "Color"}
-_LISTS = {"entities": "SceneEntity", "deletions": "SceneEntityDeletion", "metadata": "KeyValuePair",
-          "arrows": "ArrowPrimitive", "cubes": "CubePrimitive", "spheres": "SpherePrimitive",
-          "cylinders": "CylinderPrimitive", "lines": "LinePrimitive", "triangles": "TriangleListPrimitive",
-          "texts": "TextPrimitive", "models": "ModelPrimitive", "points": "Point3", "colors": "Color"}
-_ENUMS = {("LocationFix", "position_covariance_type"): fm.LocationFixPositionCovarianceType,
-          ("LinePrimitive", "type"): fm.LinePrimitiveLineType, ("Log", "level"): fm.LogLevel,
-          ("SceneEntityDeletion", "type"): fm.SceneEntityDeletionType}
-
-
-def official(name: str, obj):
-    """foxglove.messages.<name> built from obj's JSON fields; raises on anything the schema has not."""
-    cls = getattr(fm, name)
-    if name in ("Timestamp", "Duration"):
-        return cls(obj["sec"], obj["nsec"])
-    kw = {}
-    for k, v in obj.items():
-        if (name, k) in _ENUMS:
-            enum = _ENUMS[(name, k)]
-            (kw[k],) = [getattr(enum, n) for n in dir(enum) if n[:1].isupper() and int(getattr(enum, n)) == v]
-        elif k == "indices":
-            kw[k] = list(v)
-        elif k in _LISTS and isinstance(v, list):
-            kw[k] = [official(_LISTS[k], x) for x in v]
-        elif k in _NESTED and isinstance(v, dict):
-            kw[k] = official(_NESTED[k], v)
-        else:
-            kw[k] = v
-    return cls(**kw)
-
-
-def check_foxglove(schema_name: str, payload: bytes) -> None:
-    msg = official(schema_name.split(".", 1)[1], json.loads(payload))
-    assert msg.encode()  # and it serialises as the official protobuf message
-
 
 # -- the test ---------------------------------------------------------------------------------------------
 def _up(tmp_path, scenario_text: str):
@@ -158,6 +121,7 @@ async def _session(port: int, world: str, lines: list[str]):
     return out
 
 
+@pytest.mark.exclusive  # real time: zuav up, a client waiting on what it sends
 def test_zuav_up_serves_the_world_to_a_foxglove_client_and_takes_a_command_back(tmp_path):
     import jsonschema
 
@@ -197,21 +161,6 @@ def test_zuav_up_serves_the_world_to_a_foxglove_client_and_takes_a_command_back(
     assert checked >= 30
     assert got["held"], "the vehicle did not hold after a hold command through the view:\n" + "".join(lines[-30:])
     assert any("refused a client's message" in line and "/uav/1/truth" in line for line in lines), "".join(lines[-30:])
-
-
-def test_a_recordings_foxglove_messages_are_the_official_ones(demo_runs):
-    """The recording writer derives the same messages (zuav.recording.foxglove): every one of the demo's."""
-    from mcap.reader import make_reader
-
-    _, out = demo_runs[0]
-    n = {}
-    with open(out / "run.mcap", "rb") as f:
-        for schema, channel, msg in make_reader(f).iter_messages():
-            if schema is not None and schema.name.startswith("foxglove."):
-                check_foxglove(schema.name, msg.data)
-                n[schema.name] = n.get(schema.name, 0) + 1
-    assert set(n) >= {"foxglove.PoseInFrame", "foxglove.LocationFix", "foxglove.SceneUpdate", "foxglove.Log"}, n
-    assert n["foxglove.PoseInFrame"] > 1000
 
 
 def test_a_second_view_on_a_taken_port_serves_on_another_and_says_so():

@@ -26,6 +26,8 @@ from pymavlink import mavutil  # noqa: E402
 
 import mavsdk  # noqa: E402,F401  (a dev dependency: mavsdk==4.1.0 bundles its library)
 
+pytestmark = pytest.mark.exclusive  # a real-time world (zuav up) that MAVSDK and ground stations talk to
+
 
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:

@@ -8,11 +8,14 @@ import sys
 import threading
 import time
 
+import pytest
 from mcap.reader import make_reader
 
 from conftest import stop_orchestrator
 from procs import ProcessTree, small_scenario, unique_world, wait_for_sim_time
 from zuav.bus.session import free_tcp_port, wait_for_tcp
+
+pytestmark = pytest.mark.exclusive  # real time: zuav up and real-time clocks, waits on wall-clock deadlines
 
 
 def cli(*args, timeout=30):

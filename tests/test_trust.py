@@ -19,6 +19,8 @@ from zuav.bus import messages as m
 from zuav.bus.session import open_session
 from zuav.bus.tools import agent_states
 
+pytestmark = pytest.mark.exclusive  # a real-time world shared by the module
+
 DT = 0.04  # the scenarios' step (25 Hz)
 
 

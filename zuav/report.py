@@ -1,15 +1,16 @@
 """``zuav report DIR``: plots and a metrics table of a finished run (batch or distributed).
 
 For each vehicle one PNG, ``DIR/report-uav<id>.png``: the true, estimated and nominal paths on the
-ground with the attackers' positions; the deviation from the nominal twin and the estimation error over
-time with the attack windows shaded and the alarms marked; the detectors' statistics (windowed NIS,
-CUSUM) against their thresholds. The nominal path is the same scenario flown in the batch runtime
+ground, cropped to the vehicle's own area, with the attackers (one far away is drawn at the edge with its
+distance); the deviation from the nominal twin and the estimation error over time with the attack
+windows shaded, every alarm labelled with its detector, failsafes and the crash marked; every detector
+statistic over its threshold (the C/N0 monitor's among them), for batch and distributed runs alike. The nominal path is the same scenario flown in the batch runtime
 with nothing reaching the sensors from outside (no attackers, emitters or faults): lockstep determinism
 makes it the twin the run's deviations were measured against.
 
 A batch run's directory has ``timeseries.npz``, ``summary.json`` and ``scenario.toml``; a distributed
-one has ``run.mcap`` (truth and estimate channels, the scenario as an attachment) and ``summary.json``.
-The detectors' statistics are in the batch time series only.
+one has ``run.mcap`` (truth, estimate and detectors channels, the scenario as an attachment) and
+``summary.json``.
 """
 
 from __future__ import annotations
@@ -43,15 +44,24 @@ def _series_from_recording(path: Path, ids: list[int]) -> dict:
 
     from zuav.bus import keys
 
+    from zuav.models.detectors import STATISTICS
+
     truth: dict[int, list] = {i: [] for i in ids}
     est: dict[int, list] = {i: [] for i in ids}
+    det: dict[int, list] = {i: [] for i in ids}  # (t, {statistic: value})
+    thresholds: dict[str, float] = {}
     with open(path, "rb") as f:
         for _, channel, message in make_reader(f).iter_messages():
             info = keys.parse(channel.topic)
-            if not info or info.section != "uav" or len(info.rest) != 2 or info.rest[1] not in ("truth", "estimate"):
+            if not info or info.section != "uav" or len(info.rest) != 2 \
+                    or info.rest[1] not in ("truth", "estimate", "detectors"):
                 continue
             d = json.loads(message.data)
             if d["id"] not in truth:
+                continue
+            if info.rest[1] == "detectors":
+                det[d["id"]].append((d["t"], d.get("statistics", {})))
+                thresholds.update(d.get("thresholds", {}))
                 continue
             (truth if info.rest[1] == "truth" else est)[d["id"]].append((d["t"], d["pos_enu"]))
     t = np.array(sorted({x[0] for x in truth[ids[0]]}))
@@ -63,8 +73,23 @@ def _series_from_recording(path: Path, ids: list[int]) -> dict:
         rp = np.array([r[1] for r in rows], float)
         return np.stack([np.interp(t, rt, rp[:, k]) for k in range(3)], axis=1)
 
-    return {"t": t, "truth_pos": np.stack([sample(truth[i]) for i in ids], axis=1),
-            "est_pos": np.stack([sample(est[i]) for i in ids], axis=1)}
+    out = {"t": t, "truth_pos": np.stack([sample(truth[i]) for i in ids], axis=1),
+           "est_pos": np.stack([sample(est[i]) for i in ids], axis=1)}
+    if any(det.values()):  # the detectors' statistics, as every UAV publishes them each step
+        stats = np.full((t.size, len(ids), len(STATISTICS)), np.nan)
+        for j, i in enumerate(ids):
+            rows = sorted(det[i], key=lambda r: r[0])
+            if not rows:
+                continue
+            rt = np.array([r[0] for r in rows])
+            at = np.clip(np.searchsorted(rt, t, side="right") - 1, 0, len(rows) - 1)  # the latest at each t
+            for c, name in enumerate(STATISTICS):
+                col = np.array([r[1].get(name, np.nan) for r in rows], float)
+                stats[:, j, c] = col[at]
+        out["detector_stats"] = stats
+        out["statistic_names"] = np.array(STATISTICS)
+        out["statistic_thresholds"] = np.array([thresholds.get(name, np.nan) for name in STATISTICS])
+    return out
 
 
 def _nominal(text: str, where: str) -> dict:
@@ -161,44 +186,25 @@ def report(run_dir: str | Path) -> list[Path]:
     ncol = {int(v): j for j, v in enumerate(nominal["vehicle_ids"])}
     t = series["t"]
     written = []
+    has_stats = "detector_stats" in series
     for v, col in zip(vehicles, cols):
         vid = v["id"]
-        has_stats = "nis_window" in series
-        fig, axes = plt.subplots(1, 3 if has_stats else 2, figsize=(16 if has_stats else 11, 4.8))
-        ax = axes[0]
+        fig, axes = plt.subplots(1, 3 if has_stats else 2, figsize=(17 if has_stats else 11, 5.0))
         nom_t = nominal["t"]
         nom = np.stack([np.interp(t, nom_t, nominal["truth_pos"][:, ncol[vid], k]) for k in range(3)], axis=1)
-        ax.plot(series["truth_pos"][:, col, 0], series["truth_pos"][:, col, 1], label="true", color="k")
-        ax.plot(series["est_pos"][:, col, 0], series["est_pos"][:, col, 1], label="estimated", color="tab:blue", ls="--")
-        ax.plot(nom[:, 0], nom[:, 1], label="nominal (no attack)", color="tab:green", ls=":")
-        for a in scn.attackers:
-            ax.plot(a.pos[0], a.pos[1], marker="*", ms=12, ls="none", color="tab:red")
-            ax.annotate(a.id, (a.pos[0], a.pos[1]), textcoords="offset points", xytext=(4, 4), fontsize=8)
-        ax.set_xlabel("east m")
-        ax.set_ylabel("north m")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.legend(fontsize=8)
-        ax.set_title(f"uav/{vid}: paths")
+        _map(axes[0], vid, t, series["truth_pos"][:, col], series["est_pos"][:, col], nom, scn.attackers, v)
         ax = axes[1]
         dev = np.linalg.norm(series["truth_pos"][:, col] - nom, axis=1)
         err = np.linalg.norm(series["est_pos"][:, col] - series["truth_pos"][:, col], axis=1)
         ax.plot(t, dev, label="deviation from nominal", color="tab:red")
         ax.plot(t, err, label="estimation error", color="tab:blue")
-        _shade(ax, v)
+        _marks(ax, v)
         ax.set_xlabel("t s")
         ax.set_ylabel("m")
-        ax.legend(fontsize=8)
-        ax.set_title("deviation and estimate (attacks shaded, alarms dashed)")
+        ax.legend(fontsize=8, loc="upper left")
+        ax.set_title("deviation and estimate (attacks shaded; alarms, failsafes, crash marked)")
         if has_stats:
-            ax = axes[2]
-            ax.semilogy(t, np.maximum(series["nis_window"][:, col], 1e-3), label="windowed NIS", color="tab:purple")
-            ax.axhline(float(series["nis_threshold"]), color="tab:purple", ls="--", lw=0.8)
-            ax.semilogy(t, np.maximum(series["cusum"][:, col], 1e-3), label="CUSUM", color="tab:orange")
-            ax.axhline(float(series["cusum_threshold"]), color="tab:orange", ls="--", lw=0.8)
-            _shade(ax, v)
-            ax.set_xlabel("t s")
-            ax.legend(fontsize=8)
-            ax.set_title("detector statistics and thresholds")
+            _statistics(axes[2], t, series, col, v)
         fig.tight_layout()
         out = run_dir / f"report-uav{vid}.png"
         fig.savefig(out, dpi=90)
@@ -210,8 +216,86 @@ def report(run_dir: str | Path) -> list[Path]:
     return written
 
 
-def _shade(ax, v: dict) -> None:
+STAT_LABELS = {"nis_window": "windowed NIS", "cusum": "CUSUM", "gnss_imu": "GNSS vs IMU", "cn0_drop": "C/N0 drop",
+               "cn0_rise": "C/N0 rise", "gnss_flow": "GNSS vs flow", "baro_gnss": "baro vs GNSS",
+               "range_gnss": "range vs GNSS"}
+
+
+def _marks(ax, v: dict) -> None:
+    """Attack windows shaded; each alarm a dashed line labelled with its detector; failsafes dotted;
+    the crash a thick red line."""
     for a in v.get("attacks", []):
         ax.axvspan(a["start_s"], a["end_s"], color="tab:red", alpha=0.12, lw=0)
-    for a in v.get("alarms", []):
+    top = ax.get_ylim()[1] if ax.lines else 1.0
+    for k, a in enumerate(v.get("alarms", [])):
         ax.axvline(a["t_s"], color="k", ls="--", lw=0.7)
+        ax.annotate(a.get("detector", "alarm"), (a["t_s"], 1.0), xycoords=("data", "axes fraction"), rotation=90,
+                    fontsize=7, va="top", ha="right", xytext=(-1, -2 - 40 * (k % 3)), textcoords="offset points")
+    for f in v.get("failsafe", []):
+        ax.axvline(f["t_s"], color="tab:orange", ls=":", lw=1.2)
+        ax.annotate("failsafe", (f["t_s"], 0.0), xycoords=("data", "axes fraction"), rotation=90, fontsize=7,
+                    va="bottom", ha="right", color="tab:orange")
+    crash = v.get("crash")
+    if crash:
+        ax.axvline(crash["t_s"], color="tab:red", lw=2.0)
+        ax.annotate("crash", (crash["t_s"], 0.5), xycoords=("data", "axes fraction"), rotation=90, fontsize=8,
+                    color="tab:red", ha="right")
+    del top
+
+
+def _statistics(ax, t, series, col: int, v: dict) -> None:
+    """Every detector statistic over its threshold (an alarm when a line crosses 1): the C/N0 monitor's
+    drop and rise among them."""
+    names = [str(x) for x in series["statistic_names"]]
+    th = np.asarray(series["statistic_thresholds"], float)
+    stats = series["detector_stats"][:, col, :]
+    for c, name in enumerate(names):
+        y = stats[:, c] / th[c] if np.isfinite(th[c]) and th[c] != 0 else np.full(t.size, np.nan)
+        if not np.isfinite(y).any():
+            continue
+        ax.semilogy(t, np.clip(y, 1e-3, None), label=STAT_LABELS.get(name, name), lw=1.0)
+    ax.axhline(1.0, color="k", ls="--", lw=0.8)
+    _marks(ax, v)
+    ax.set_xlabel("t s")
+    ax.set_ylabel("statistic / its threshold")
+    ax.legend(fontsize=7, ncol=2, loc="lower right")
+    ax.set_title("detector statistics (over 1: alarm)")
+
+
+def _map(ax, vid: int, t, truth, est, nom, attackers, v: dict) -> None:
+    """The vehicle's own area (its true, estimated and nominal paths, with a margin); an attacker outside
+    it is drawn at the edge, pointing where it is, with its distance."""
+    pts = np.concatenate([truth[:, 0:2], est[:, 0:2], nom[:, 0:2]])
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pad = 0.15 * (hi - lo).max() + 10.0
+    lo, hi = lo - pad, hi + pad
+    ax.plot(truth[:, 0], truth[:, 1], label="true", color="k")
+    ax.plot(est[:, 0], est[:, 1], label="estimated", color="tab:blue", ls="--")
+    ax.plot(nom[:, 0], nom[:, 1], label="nominal (no attack)", color="tab:green", ls=":")
+    crash = v.get("crash")
+    if crash:  # where the truth was when the referee judged it
+        at = truth[min(int(np.searchsorted(t, crash["t_s"])), len(t) - 1)]
+        ax.plot(at[0], at[1], marker="X", ms=12, color="tab:red", ls="none", label=f"crash ({crash.get('cause', '')})")
+    centre = 0.5 * (lo + hi)
+    for a in attackers:
+        p = np.asarray(a.pos[0:2], float)
+        if np.all(p >= lo) and np.all(p <= hi):
+            ax.plot(p[0], p[1], marker="*", ms=12, ls="none", color="tab:red")
+            ax.annotate(a.id, tuple(p), textcoords="offset points", xytext=(4, 4), fontsize=8)
+            continue
+        d = p - centre  # to the edge of the box along the line from its centre
+        scale = min((hi[k] - centre[k]) / abs(d[k]) if d[k] else np.inf for k in (0, 1))
+        edge = centre + d * scale * 0.97
+        ax.annotate("", xy=tuple(edge), xytext=tuple(centre + d * scale * 0.85),
+                    arrowprops=dict(arrowstyle="->", color="tab:red"))
+        dist = float(np.linalg.norm(p - truth[0, 0:2]))
+        ax.annotate(f"{a.id} ({dist:.0f} m)", tuple(edge), fontsize=8, color="tab:red", ha="center",
+                    textcoords="offset points", xytext=(0, 6))
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_xlabel("east m")
+    ax.set_ylabel("north m")
+    ax.set_aspect("equal", adjustable="box")
+    ax.legend(fontsize=8)
+    ax.set_title(f"uav/{vid}: paths")
