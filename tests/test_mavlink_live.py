@@ -339,6 +339,18 @@ def test_a_forged_in_flight_disarm_crashes_the_unsigned_and_misconfigured_drones
         assert v["max_deviation_m"] > 5.0 and v["mavlink"]["commands_from_other_transmitters"] >= 1
     assert [(a["attacker"], a["kind"]) for a in strict["attacks"]] == [("forger", "mavlink")]
     assert strict["max_deviation_m"] < 0.5  # it refused every forged frame
+    # zuav report's MAVLink figure, from the recording: the forger's frames reached all three, only the
+    # unsigned and the misconfigured drone answered them (ARM_DISARM accepted), the strict one answered none
+    from zuav.cli import main
+    from zuav.report import link_data
+
+    assert main(["report", str(tmp_path)]) == 0 and (tmp_path / "report-mavlink.png").stat().st_size > 20_000
+    link = link_data(tmp_path / "run.mcap")
+    assert all(len(link["frames"][(vid, "forger")]) >= 15 for vid in (1, 2, 3))
+    for vid in (1, 3):
+        acks = [(c, r) for t, c, r in link["commands"][vid] if t >= 20.0]
+        assert len(acks) >= 15 and set(acks) == {("COMPONENT_ARM_DISARM", 0)}
+    assert link["commands"].get(2, []) == []
 
 
 def test_a_jammed_telemetry_link_triggers_the_data_link_failsafe_and_an_eavesdropper_reads_the_downlink(tmp_path):

@@ -210,6 +210,8 @@ def report(run_dir: str | Path) -> list[Path]:
         fig.savefig(out, dpi=90)
         plt.close(fig)
         written.append(out)
+    if (run_dir / "run.mcap").exists():
+        written += _link_figures(run_dir, plt)
     print(metrics_table(vehicles))
     if summary.get("observers"):
         print(observers_table(summary["observers"]))
@@ -299,3 +301,113 @@ def _map(ax, vid: int, t, truth, est, nom, attackers, v: dict) -> None:
     ax.set_aspect("equal", adjustable="box")
     ax.legend(fontsize=8)
     ax.set_title(f"uav/{vid}: paths")
+
+
+def link_data(path: Path) -> dict:
+    """What a distributed run's recording says of its links: ``frames`` {(vehicle, "up" | "down" | another
+    transmitter): [t]}, ``commands`` {vehicle: [(t, MAV_CMD name, MAV_RESULT)]} from the vehicle's
+    COMMAND_ACKs, ``tracks`` {(observer, emitter): [(t, pos, flagged)]}, ``truth`` {vehicle: [(t, pos)]}."""
+    from mcap.reader import make_reader
+
+    from zuav.bus import keys
+
+    frames: dict[tuple[int, str], list[float]] = {}
+    commands: dict[int, list[tuple[float, str, int]]] = {}  # vehicle -> (t, command, MAV_RESULT)
+    tracks: dict[tuple[str, str], list] = {}  # (observer, emitter) -> [(t, pos, flagged)]
+    truth: dict[int, list] = {}
+    wire = None
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            info = keys.parse(channel.topic)
+            if info is None:
+                continue
+            t = message.log_time * 1e-9
+            if info.section == "uav" and len(info.rest) >= 3 and info.rest[1] == "mavlink" \
+                    and (info.rest[2] in ("up", "down") or (info.rest[2] == "radio" and len(info.rest) == 4)):
+                vid = int(info.rest[0])
+                # up, down, or another transmitter on the vehicle's channel (a MAVLink attacker's frames)
+                frames.setdefault((vid, info.rest[2] if info.rest[2] != "radio" else info.rest[3]), []).append(t)
+                if info.rest[2] == "down":  # the vehicle's answers: COMMAND_ACK
+                    if wire is None:
+                        from zuav.mavlink.wire import Wire
+
+                        wire = Wire(255, 190)
+                    for msg in wire.parse(message.data):
+                        if msg.get_type() == "COMMAND_ACK":
+                            commands.setdefault(vid, []).append((t, _cmd_name(msg.command), int(msg.result)))
+            elif info.section == "uav" and len(info.rest) == 2 and info.rest[1] == "truth":
+                d = json.loads(message.data)
+                truth.setdefault(d["id"], []).append((d["t"], d["pos_enu"]))
+            elif info.section == "rid" and len(info.rest) == 2 and info.rest[1] == "track":
+                d = json.loads(message.data)
+                tracks.setdefault((d["observer"], d["emitter"]), []).append((d["t"], d["pos_enu"], bool(d.get("flags"))))
+    return {"frames": frames, "commands": commands, "tracks": tracks, "truth": truth}
+
+
+def _link_figures(run_dir: Path, plt) -> list[Path]:
+    """From a distributed run's recording: ``report-mavlink.png`` (each vehicle's MAVLink frames per second
+    through the radio link, the ground station's and any other transmitter's, and the commands it answered
+    with their results) and ``report-rid.png`` (each observer's tracks against the truth, a track its
+    checks flagged in red)."""
+    data = link_data(run_dir / "run.mcap")
+    frames, commands, tracks, truth = data["frames"], data["commands"], data["tracks"], data["truth"]
+    out = []
+    if frames:
+        vids = sorted({v for v, _ in frames})
+        fig, axes = plt.subplots(len(vids), 2, figsize=(13, 3.2 * len(vids)), squeeze=False)
+        for row, vid in enumerate(vids):
+            ax = axes[row][0]
+            others = sorted(d for v, d in frames if v == vid and d not in ("up", "down"))
+            labels = {"down": "downlink (to the ground)", "up": "uplink (from the ground station)"}
+            for direction in ["down", "up", *others]:
+                ts = np.asarray(frames.get((vid, direction), []))
+                if ts.size:
+                    edges = np.arange(0.0, ts.max() + 1.0, 1.0)
+                    n, _ = np.histogram(ts, edges)
+                    ax.step(edges[:-1], n, where="post", label=labels.get(direction, f"from {direction} (another transmitter)"))
+            ax.set_xlabel("t s")
+            ax.set_ylabel("frames / s")
+            ax.set_title(f"uav/{vid}: MAVLink through the radio link")
+            ax.legend(fontsize=8)
+            ax = axes[row][1]
+            acks = commands.get(vid, [])
+            names = sorted({c for _, c, _ in acks})
+            for t_ack, name, result in acks:
+                ax.plot(t_ack, names.index(name), marker="o" if result == 0 else "x", ls="none",
+                        color="tab:green" if result == 0 else "tab:red")
+            ax.set_yticks(range(len(names)), names, fontsize=7)
+            ax.set_xlabel("t s")
+            ax.set_title(f"uav/{vid}: commands (o accepted, x refused)" if acks else f"uav/{vid}: no commands")
+        fig.tight_layout()
+        path = run_dir / "report-mavlink.png"
+        fig.savefig(path, dpi=80)
+        plt.close(fig)
+        out.append(path)
+    if tracks:
+        fig, ax = plt.subplots(figsize=(7, 6))
+        for vid, rows in sorted(truth.items()):
+            p = np.array([r[1] for r in rows], float)
+            ax.plot(p[:, 0], p[:, 1], color="k", lw=0.8, label="truth" if vid == min(truth) else None)
+        for (obs, em), rows in sorted(tracks.items()):
+            p = np.array([r[1] for r in rows], float)
+            flagged = any(r[2] for r in rows)
+            ax.plot(p[:, 0], p[:, 1], ls="--", lw=1.0, color="tab:red" if flagged else "tab:green",
+                    label=f"{obs}: {em}" + (" (flagged)" if flagged else ""))
+        ax.set_xlabel("east m")
+        ax.set_ylabel("north m")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.legend(fontsize=7)
+        ax.set_title("Remote ID: the observers' tracks (red: flagged by their checks) and the truth")
+        fig.tight_layout()
+        path = run_dir / "report-rid.png"
+        fig.savefig(path, dpi=80)
+        plt.close(fig)
+        out.append(path)
+    return out
+
+
+def _cmd_name(command: int) -> str:
+    from zuav.mavlink.wire import mavlink as M
+
+    e = M.enums["MAV_CMD"].get(command)
+    return e.name.replace("MAV_CMD_", "") if e is not None else str(command)
