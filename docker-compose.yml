@@ -1,4 +1,5 @@
-# The demo world as containers: a router, the lockstep clock, four UAVs and a recorder.
+# The demo world as containers: a router, the lockstep clock, four UAVs, a recorder and the live view
+# (Foxglove: open ws://localhost:8765).
 # Build and run elsewhere with `docker compose up --build`; the recording lands in ./runs/.
 x-zuav: &zuav
   image: zuav:latest
@@ -20,6 +21,12 @@ services:
     <<: *zuav
     command: ["record", "--scenario", "scenarios/demo.toml", "--out", "/runs/demo.mcap", "--connect", "tcp/router:7447"]
     volumes: ["./runs:/runs"]
+
+  view:
+    <<: *zuav
+    command: ["view", "--scenario", "scenarios/demo.toml", "--host", "0.0.0.0", "--port", "8765",
+              "--connect", "tcp/router:7447"]
+    ports: ["8765:8765"]
 
   uav1:
     <<: *zuav

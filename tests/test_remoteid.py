@@ -408,6 +408,13 @@ def test_rid_ghosts_scenario_detection_rate_per_receiver_count(tmp_path):
     assert sorted(det) == [1, 2, 4, 8] and all(d["ghost_tracks"] == 16 for d in det.values())
     assert all(d["real_tracks"] == 4 and d["false_alarms"] == 0 for d in det.values())
     assert det[1]["detection_rate"] < det[2]["detection_rate"] <= det[8]["detection_rate"]
+    # the recorded tracks say what the summary says: each observer's flagged ones are ghosts, never a drone
+    from zuav.report import link_data
+
+    tracks = link_data(tmp_path / "run.mcap")["tracks"]
+    flagged = {(obs, em) for (obs, em), rows in tracks.items() if any(r[2] for r in rows)}
+    assert flagged and all(not em.startswith("uav-") for _, em in flagged)
+    assert {em for _, em in tracks if em.startswith("uav-")} == {f"uav-{i}" for i in range(1, 5)}
 
 
 def test_prediction_models_against_a_known_manoeuvre():
