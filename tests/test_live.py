@@ -60,7 +60,7 @@ async def _session(port: int, world: str, lines: list[str]):
         wanted = {f"{base}/uav/1/truth", f"{base}/uav/1/estimate", f"{base}/uav/1/foxglove/location",
                   f"{base}/uav/1/foxglove/scene", f"{base}/uav/1/foxglove/pose", f"{base}/uav/1/foxglove/estimate_pose",
                   f"{base}/uav/1/foxglove/gnss_location", f"{base}/uav/1/foxglove/path", f"{base}/uav/1/foxglove/plan",
-                  f"{base}/event/uav/1/foxglove/log", f"{base}/air/rf/jam/foxglove/scene", f"{base}/uav/1/setpoint"}
+                  f"{base}/foxglove/log/uav/1", f"{base}/air/rf/jam/foxglove/scene", f"{base}/uav/1/setpoint"}
         subscribed: dict[int, str] = {}
         ids = iter(range(1, 10_000))
         deadline = time.monotonic() + 60
@@ -96,7 +96,7 @@ async def _session(port: int, world: str, lines: list[str]):
             sid, log_time = struct.unpack_from("<IQ", frame, 1)
             topic = subscribed[sid]
             out["messages"].setdefault(topic, []).append((log_time, frame[13:]))
-            once = {f"{base}/event/uav/1/foxglove/log", f"{base}/uav/1/foxglove/path", f"{base}/uav/1/foxglove/plan",
+            once = {f"{base}/foxglove/log/uav/1", f"{base}/uav/1/foxglove/path", f"{base}/uav/1/foxglove/plan",
                     f"{base}/air/rf/jam/foxglove/scene"}  # drawn when something changes
             if all(len(out["messages"].get(t, [])) >= (1 if t in once else 3) for t in wanted):
                 break

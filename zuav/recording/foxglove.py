@@ -14,7 +14,7 @@ Per vehicle ``uav/<id>/foxglove/...``:
 
 Per emitter ``air/<medium>/<id>/foxglove/scene``: a cube where it is and a translucent sphere of the
 distance at which it acts. Per Remote ID observer ``rid/<observer>/foxglove/tracks``: each track it keeps,
-a track its checks flagged (a ghost, they say) drawn red. Every ``event/<agent>`` is also a ``foxglove.Log`` on ``event/<agent>/foxglove/log``.
+a track its checks flagged (a ghost, they say) drawn red. Every ``event/<agent>`` is also a ``foxglove.Log`` on ``foxglove/log/<agent>``.
 """
 
 from __future__ import annotations
@@ -149,9 +149,10 @@ class Derivations:
         if isinstance(msg, m.RidTrack):
             return self._rid_track(info.world, msg, t_ns)
         if isinstance(msg, m.Event):
-            # one channel per source, beside its event key: a channel's order is then its publisher's, the
-            # same in every run (Foxglove's Log panel reads every foxglove.Log topic at once)
-            return [(f"{key}/foxglove/log", self._log(msg, t_ns))]
+            # one channel per source (foxglove/log/<agent>): a channel's order is then its publisher's, the same
+            # in every run (Foxglove's Log panel reads every foxglove.Log topic at once)
+            agent = key[len(f"{keys.world(info.world)}/event/"):]
+            return [(f"{keys.world(info.world)}/foxglove/log/{agent}", self._log(msg, t_ns))]
         return []
 
     # -- vehicles -------------------------------------------------------------------------------------
