@@ -184,13 +184,7 @@ class BusWaypointEnv(WaypointEnv):
         while clock.t < end - 1e-9:
             self._lockstep()
         self._t0 = clock.t
-        here = np.asarray(self._msg("truth").pos_enu, float)
-        r = self.goal_range_m
-        self.goal = np.array([here[0] + self.np_random.uniform(-r, r), here[1] + self.np_random.uniform(-r, r),
-                              self.np_random.uniform(5.0, 15.0)])
-        if options and "goal" in options:
-            self.goal = np.asarray(options["goal"], float).reshape(3)
-        self._dist = float(np.linalg.norm(here - self.goal))
+        self._draw_goal(np.asarray(self._msg("truth").pos_enu, float), options)
         return self._obs_bus(), self._info_bus()
 
     def _info_bus(self) -> dict:

@@ -47,6 +47,16 @@ def _raw(name: str, seed: int, duration_s: float, vehicles: list[dict], attacker
     return raw
 
 
+def _victim_and_spoofer(name: str, seed: int, episode_s: float, **spoofer) -> dict:
+    """One vehicle that takes off to 15 m and holds, and a drag-off spoofer (its own fields given) that the
+    environment switches on (user activation, off at the start)."""
+    spec = {"kind": "gnss-spoof", "strategy": "ramp", "multi": "per-victim",
+            "activation": {"user": True, "enabled": False}, **spoofer}
+    return _raw(name, seed, READY_TIMEOUT_S + episode_s + 10.0,
+                [{"id": 1, "start": [0.0, 0.0, 0.0], "takeoff_time_s": 0.5, "takeoff_alt_m": 15.0,
+                  "mission_end": "hold"}], [spec])
+
+
 class Flight:
     """A scenario's batch loop flown until its vehicles hold in the air, then stepped by an agent."""
 
@@ -149,14 +159,17 @@ class WaypointEnv(gym.Env):
                              ticks_per_step=self.ticks)
         self.flight.until_holding()
         st = self.flight.stack
-        here = st.state[0, 0:3]
+        self._draw_goal(st.state[0, 0:3], options)
+        return _estimate_obs(st, 0, self.goal), self._info()
+
+    def _draw_goal(self, here: np.ndarray, options: dict | None) -> None:
+        """The episode's goal, from the environment's generator (or options["goal"]), around ``here``."""
         r = self.goal_range_m
         self.goal = np.array([here[0] + self.np_random.uniform(-r, r), here[1] + self.np_random.uniform(-r, r),
                               self.np_random.uniform(5.0, 15.0)])
         if options and "goal" in options:
             self.goal = np.asarray(options["goal"], float).reshape(3)
         self._dist = float(np.linalg.norm(here - self.goal))
-        return _estimate_obs(st, 0, self.goal), self._info()
 
     def _info(self) -> dict:
         st = self.flight.stack
@@ -261,13 +274,9 @@ class SpooferEnv(gym.Env):
         pos = np.array([float(center[0]), float(center[1]), 2.0])
         reach = float(np.linalg.norm(pos - [0.0, 0.0, 15.0]))  # to where the victim will hold
         self.eirp0 = GPS_L1_CA_MIN_POWER_DBM + self.margin_db + float(free_space_path_loss_db(reach, GPS_L1_HZ))
-        spoofer = {"id": "spoofer", "kind": "gnss-spoof", "pos": pos.tolist(),
-                   "eirp_dbm": self.eirp0, "strategy": "ramp", "offset_enu": [1.0, 0.0, 0.0],
-                   "multi": "per-victim", "consistent_velocity": self.consistent, "tracker": self.tracker,
-                   "activation": {"user": True, "enabled": False}}
-        return _raw("gym-spoofer", seed, READY_TIMEOUT_S + self.max_episode_s + 10.0,
-                    [{"id": 1, "start": [0.0, 0.0, 0.0], "takeoff_time_s": 0.5, "takeoff_alt_m": 15.0,
-                      "mission_end": "hold"}], [spoofer])
+        return _victim_and_spoofer("gym-spoofer", seed, self.max_episode_s, id="spoofer", pos=pos.tolist(),
+                                   eirp_dbm=self.eirp0, offset_enu=[1.0, 0.0, 0.0],
+                                   consistent_velocity=self.consistent, tracker=self.tracker)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -358,13 +367,10 @@ class DefenderEnv(gym.Env):
 
     def _scenario(self, seed: int, bearing: float) -> dict:
         u = np.array([math.cos(bearing), math.sin(bearing), 0.0])
-        spoofer = {"id": "dragger", "kind": "gnss-spoof", "pos": (-40.0 * u + [0.0, 0.0, 2.0]).tolist(),
-                   "eirp_dbm": -57.0, "strategy": "ramp", "offset_enu": (40.0 * u).tolist(), "accel_m_s2": 0.05,
-                   "speed_m_s": 0.5, "multi": "per-victim", "consistent_velocity": False, "tracker": self.tracker,
-                   "activation": {"user": True, "enabled": False}}
-        return _raw("gym-defender", seed, READY_TIMEOUT_S + self.max_episode_s + 10.0,
-                    [{"id": 1, "start": [0.0, 0.0, 0.0], "takeoff_time_s": 0.5, "takeoff_alt_m": 15.0,
-                      "mission_end": "hold"}], [spoofer])
+        return _victim_and_spoofer("gym-defender", seed, self.max_episode_s, id="dragger",
+                                   pos=(-40.0 * u + [0.0, 0.0, 2.0]).tolist(), eirp_dbm=-57.0,
+                                   offset_enu=(40.0 * u).tolist(), accel_m_s2=0.05, speed_m_s=0.5,
+                                   consistent_velocity=False, tracker=self.tracker)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

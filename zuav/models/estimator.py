@@ -203,14 +203,7 @@ class Ekf:
             sig_z = np.where(grounded, ground_sigma, sig_z)
         self.vel[idx] = 0.0
         self.baro_offset[idx] = baro_alt[idx] - self.pos[idx, 2]
-        sig = np.concatenate([
-            np.stack([np.maximum(eph[idx], q.gps_pos_noise[idx])] * 2 + [sig_z], 1),
-            np.repeat(q.init_vel_sigma[idx, None], 3, axis=1),
-            np.repeat(q.init_tilt_sigma[idx, None], 3, axis=1),
-            np.repeat(q.init_gyro_bias_sigma[idx, None], 3, axis=1),
-            np.repeat(q.init_accel_bias_sigma[idx, None], 3, axis=1),
-        ], axis=1)
-        self.cov[idx] = np.einsum("ni,ij->nij", sig ** 2, np.eye(k.NX))
+        self._initial_covariance(idx, np.stack([np.maximum(eph[idx], q.gps_pos_noise[idx])] * 2 + [sig_z], 1))
         # The alignment maps the accelerometer's bias and noise and the magnetometer's noise into
         # attitude errors (levelling on a biased accelerometer tilts the estimate, and the mag's
         # heading inherits that tilt through the field's inclination). Linearise the alignment and
@@ -229,6 +222,19 @@ class Ekf:
         self.initialised[idx] = True
         self._euler_stale = True
 
+    def _initial_covariance(self, idx: np.ndarray, pos_sigma: np.ndarray) -> None:
+        """A diagonal P for the vehicles idx: position sigmas (M, 3) as given, velocity, tilt and the biases
+        at their initial sigmas (EKF2_* init parameters)."""
+        q = self.q
+        sig = np.concatenate([
+            pos_sigma,
+            np.repeat(q.init_vel_sigma[idx, None], 3, axis=1),
+            np.repeat(q.init_tilt_sigma[idx, None], 3, axis=1),
+            np.repeat(q.init_gyro_bias_sigma[idx, None], 3, axis=1),
+            np.repeat(q.init_accel_bias_sigma[idx, None], 3, axis=1),
+        ], axis=1)
+        self.cov[idx] = np.einsum("ni,ij->nij", sig ** 2, np.eye(k.NX))
+
     def restart(self, rows, pos_enu: np.ndarray, vel_enu: np.ndarray, rot: np.ndarray, t: float) -> None:
         """Start the filter of the vehicles in ``rows`` again on the given state (the truth, when the
         simulator puts a vehicle back in the air: zuav.runtime.stack.VehicleStack.respawn), its biases
@@ -240,14 +246,7 @@ class Ekf:
         self.pos[idx], self.vel[idx], self.rot[idx] = pos_enu, vel_enu, rot
         self.gyro_bias[idx] = 0.0
         self.accel_bias[idx] = 0.0
-        sig = np.concatenate([
-            np.repeat(q.gps_pos_noise[idx, None], 3, axis=1),
-            np.repeat(q.init_vel_sigma[idx, None], 3, axis=1),
-            np.repeat(q.init_tilt_sigma[idx, None], 3, axis=1),
-            np.repeat(q.init_gyro_bias_sigma[idx, None], 3, axis=1),
-            np.repeat(q.init_accel_bias_sigma[idx, None], 3, axis=1),
-        ], axis=1)
-        self.cov[idx] = np.einsum("ni,ij->nij", sig ** 2, np.eye(k.NX))
+        self._initial_covariance(idx, np.repeat(q.gps_pos_noise[idx, None], 3, axis=1))
         for a in (self.innov, self.innov_var, self.test_ratio):
             a[idx] = 0.0
         self.accepted[idx] = False
