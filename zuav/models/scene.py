@@ -26,7 +26,9 @@ CYLINDER, BOX, SPHERE, PRISM = range(4)
 NO_HIT = np.inf
 # the flat ground of a world without a terrain: one post at z = 0 (terrain_at returns it everywhere)
 FLAT_GRID = np.zeros((1, 1))
-FLAT_HDR = np.array([0.0, 0.0, 1.0, 0.0])  # x0, y0, spacing, highest post
+FLAT_HDR = np.array([0.0, 0.0, 1.0, 0.0, 0.0])  # x0, y0, spacing, highest post, steepest slope bound
+RAY_MIN_STEP = 1e-3  # [D] a ray's smallest step, in post spacings: a dip below the surface thinner than
+                     # this along the ray can be missed (1 cm at 10-m posts)
 TERRAIN_BISECTIONS = 40  # [D] a ray's hit on the terrain to 2^-40 of its marching step
 
 
@@ -71,8 +73,9 @@ def terrain_heights(grid, hdr, xy, out):
 @numba.njit(cache=True)
 def ray_terrain(grid, hdr, ox, oy, oz, ux, uy, uz, tmax):
     """Distance along a unit ray to the terrain's surface within tmax, or inf (also from below it). A flat
-    ground is a plane; a grid is marched half a post spacing at a time horizontally, and the crossing
-    found by bisection."""
+    ground is a plane; over a grid the ray steps by its height above the surface over the surface's slope
+    bound (hdr[4]), so no crossing wider than RAY_MIN_STEP post spacings is stepped over, and the crossing
+    is found by bisection."""
     ny, nx = grid.shape
     if nx == 1 and ny == 1:
         if uz < -1e-9:
@@ -92,9 +95,13 @@ def ray_terrain(grid, hdr, ox, oy, oz, ux, uy, uz, tmax):
     if f0 <= 0.0:
         return t if t > 0.0 else NO_HIT  # from below the surface it meets nothing (as the plane's formula)
     horizontal = math.sqrt(ux * ux + uy * uy)
-    dt = 0.5 * hdr[2] / horizontal if horizontal > 1e-9 else tmax
+    # the height above the surface along the ray changes by at most lip per metre of ray: a step of f / lip
+    # cannot pass under the surface and out again (a fixed step of half a post spacing did, where a rising
+    # slope meets the held edge beyond the grid)
+    lip = abs(uz) + horizontal * hdr[4] + 1e-12
+    floor = RAY_MIN_STEP * hdr[2]
     while t < tmax:
-        t1 = min(t + dt, tmax)
+        t1 = min(t + max(f0 / lip, floor), tmax)
         f1 = oz + t1 * uz - terrain_at(grid, hdr, ox + t1 * ux, oy + t1 * uy)[0]
         if f1 <= 0.0:
             a, b, fa, fb = t, t1, f0, f1
@@ -130,7 +137,12 @@ class Terrain:
         else:
             self.grid = np.ascontiguousarray(np.asarray(spec.heights_m, float))
             x0, y0 = spec.origin_enu
-            self.hdr = np.array([x0, y0, spec.spacing_m, float(self.grid.max())])
+            g = self.grid
+            dx = np.abs(np.diff(g, axis=1)).max() if g.shape[1] > 1 else 0.0
+            dy = np.abs(np.diff(g, axis=0)).max() if g.shape[0] > 1 else 0.0
+            # a bound on the slope anywhere (bilinear: each component is at most its steepest post difference)
+            slope = math.hypot(dx, dy) / spec.spacing_m
+            self.hdr = np.array([x0, y0, spec.spacing_m, float(g.max()), slope])
         self.flat = self.grid.shape == (1, 1)
 
     def height(self, x, y) -> float:
