@@ -8,7 +8,7 @@ from pathlib import Path
 import msgspec
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from zuav.models.dynamics import QuadrotorParams, step_dynamics
@@ -69,6 +69,7 @@ def test_the_slope_is_the_heights_derivative_and_no_height_leaves_the_posts_rang
 @settings(max_examples=300, deadline=None)
 @given(ox=st.floats(-30, 30), oy=st.floats(-30, 30), up=st.floats(0.5, 40.0),
        az=st.floats(0, 2 * math.pi), el=st.floats(-1.5, 0.3))
+@example(ox=0.0, oy=0.0, up=4.5, az=4.4375, el=0.0)  # a 2.7-m dip under the slope by the held edge, once stepped over
 def test_a_ray_meets_a_tilted_plane_where_the_plane_is(ox, oy, up, az, el):
     a, b, c = 0.3, -0.2, 5.0
     t = plane(a, b, c)
