@@ -35,10 +35,6 @@ DEFAULT_PORT = 8765  # Foxglove's default for its WebSocket connection
 REDRAW_S = 1.0  # [D] an emitter's drawing is sent again this often, for a client that connects later
 
 
-def _schema_name(cls: type) -> str:
-    return m.schema_name(cls)
-
-
 class LiveView:
     def __init__(self, session: zenoh.Session, world: str, host: str = "127.0.0.1", port: int = DEFAULT_PORT,
                  scenario_text: str | None = None, control: bool = True) -> None:
@@ -112,7 +108,7 @@ class LiveView:
                 self.shown += 1
                 if msg is not None:
                     for topic, obj in self.derive.derive(key, msg, t_ns):
-                        self._channel(topic, _schema_name(type(obj))).log(msgspec.json.encode(obj), log_time=t_ns)
+                        self._channel(topic, m.schema_name(type(obj))).log(msgspec.json.encode(obj), log_time=t_ns)
             except Exception as e:  # noqa: BLE001 - one bad sample must not end the view
                 self.refused += 1
                 self.last_refusal = f"{key}: {type(e).__name__}: {e}"

@@ -228,7 +228,6 @@ def _marks(ax, v: dict) -> None:
     the crash a thick red line."""
     for a in v.get("attacks", []):
         ax.axvspan(a["start_s"], a["end_s"], color="tab:red", alpha=0.12, lw=0)
-    top = ax.get_ylim()[1] if ax.lines else 1.0
     for k, a in enumerate(v.get("alarms", [])):
         ax.axvline(a["t_s"], color="k", ls="--", lw=0.7)
         ax.annotate(a.get("detector", "alarm"), (a["t_s"], 1.0), xycoords=("data", "axes fraction"), rotation=90,
@@ -242,7 +241,6 @@ def _marks(ax, v: dict) -> None:
         ax.axvline(crash["t_s"], color="tab:red", lw=2.0)
         ax.annotate("crash", (crash["t_s"], 0.5), xycoords=("data", "axes fraction"), rotation=90, fontsize=8,
                     color="tab:red", ha="right")
-    del top
 
 
 def _statistics(ax, t, series, col: int, v: dict) -> None:

@@ -30,6 +30,7 @@ from zuav.bus import codec, keys
 from zuav.bus import messages as m
 from zuav.gym.envs import READY_TIMEOUT_S, SETTLE_S, WaypointEnv, _clip
 from zuav.models.modes import HOLD, MODE_NAMES
+from zuav.scenario import scenario_from_dict
 
 START_TIMEOUT_S = 60.0  # [D] the router and the UAV process on the bus (a cold numba cache compiles first)
 MESSAGE_TIMEOUT_S = 10.0  # [D] a step's messages that have not arrived by then: the world is broken
@@ -116,7 +117,7 @@ class BusWaypointEnv(WaypointEnv):
         self._cmd_pub = session.declare_publisher(self._cmd_key, encoding=zenoh.Encoding(codec.encoding_of(m.Command)),
                                                   congestion_control=zenoh.CongestionControl.BLOCK)
         self._cmd_seq = -1
-        dt = 1.0 / 25.0  # the scenario's [timing] autopilot_hz (WaypointEnv keeps the default)
+        dt = 1.0 / scenario_from_dict(raw, where="zuav.gym (bus)").timing.autopilot_hz  # the lockstep step
         clock = Clock(session, name, dt, ["uav/1"], start_timeout_s=START_TIMEOUT_S, log=lambda msg: lines.append(msg))
         world["clock"] = clock
         try:

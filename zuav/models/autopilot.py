@@ -261,8 +261,8 @@ class Autopilot:
         handler = _COMMAND_TABLE.get(kind)
         if handler is None:
             raise ValueError(f"unknown command {kind!r}; expected one of {', '.join(COMMAND_KINDS)}")
-        if kind == "velocity":  # a stream of setpoints: flown while holding in the air, else ignored (PX4)
-            self.steer([i], t, np.asarray(velocity, float).reshape(1, 3))
+        if kind == "velocity":  # a stream of setpoints: flown while holding in the air, else ignored (PX4),
+            handler(self, i, t, velocity=velocity)  # without a command_rejected event per setpoint
             return
         if not self.armed[i] and kind not in GROUND_COMMANDS:
             self.events.append(Event(t, i, "command_rejected", f"{kind}: vehicle is on the ground"))

@@ -35,7 +35,7 @@ from zuav.models.sensors.mag import MagParams, Magnetometer, earth_field_enu
 from zuav.models.sensors.base import Truth
 from zuav.models.sensors.rangefinder import FlowParams, OpticalFlow, Rangefinder, RangefinderParams
 from zuav.models import planner
-from zuav.models.autopilot import HOLD, MISSION
+from zuav.models.autopilot import MISSION
 from zuav.models.avoidance import Avoidance, track_returns
 from zuav.models.referee import Referee
 from zuav.models.scene import Obstacles, Terrain
