@@ -1,5 +1,6 @@
 import fcntl
 import os
+import threading
 from pathlib import Path
 
 import pytest
@@ -25,25 +26,115 @@ def pytest_sessionstart(session):
         warm_up()
 
 
-@pytest.fixture(autouse=True)
-def _share_the_machine(request):
-    """With pytest-xdist's workers (`-n`), a test marked ``exclusive`` (real time, wall-clock rhythm,
-    `zuav up`) runs alone: the others share the machine. A reader-writer lock on files: a test waiting to
-    run alone holds the turnstile, so no new test starts before it does."""
+class _Machine:
+    """How the pytest-xdist workers (`-n`) share the machine, by locks on files.
+
+    - A test marked ``exclusive`` (real time, wall-clock rhythm, `zuav up` on fixed ports) takes the
+      machine for itself, before its fixtures are built, and keeps it while the next test is exclusive
+      too (so a module of them is not interleaved with the other worker's tests).
+    - Any other test takes a shared hold only once it starts a process (a subprocess, a multiprocessing
+      worker) or finds processes of its worker's still running (a module's world): a test that stays in
+      the pytest process uses one core and may run beside an exclusive one, which then has the other.
+    - A test waiting to run alone holds the turnstile, so no new shared hold is taken before it runs.
+    """
+
+    def __init__(self):
+        self.hold = None  # the open lock file while this worker holds the machine
+        self.exclusive = False
+        self.in_test = False
+        self.guard = threading.Lock()
+
+    def take(self, exclusive: bool) -> None:
+        with self.guard:
+            if self.hold is not None and self.exclusive == exclusive:
+                return
+            self.release_locked()
+            gate = _flock("turnstile", fcntl.LOCK_EX)
+            if exclusive:
+                self.hold = _flock("machine", fcntl.LOCK_EX)
+                gate.close()
+            else:
+                gate.close()
+                self.hold = _flock("machine", fcntl.LOCK_SH)
+            self.exclusive = exclusive
+
+    def release_locked(self) -> None:
+        if self.hold is not None:
+            self.hold.close()
+            self.hold = None
+
+    def release(self) -> None:
+        with self.guard:
+            self.release_locked()
+
+    def spawning(self) -> None:
+        if self.in_test and self.hold is None:
+            self.take(exclusive=False)
+
+
+_MACHINE = _Machine()
+
+
+def _children_alive() -> bool:
+    """Whether a process this worker started is still running (not a zombie)."""
+    for task in Path("/proc/self/task").iterdir():
+        try:
+            kids = (task / "children").read_text().split()
+        except OSError:
+            continue
+        for kid in kids:
+            try:
+                state = Path(f"/proc/{kid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+            except (OSError, IndexError):
+                continue
+            if state not in ("Z", "X"):
+                return True
+    return False
+
+
+def _is_exclusive(item) -> bool:
+    return item is not None and item.get_closest_marker("exclusive") is not None
+
+
+def pytest_configure(config):
     if not os.environ.get("PYTEST_XDIST_WORKER"):
-        yield
         return
-    if request.node.get_closest_marker("exclusive") is not None:
-        gate = _flock("turnstile", fcntl.LOCK_EX)
-        main = _flock("machine", fcntl.LOCK_EX)
-        gate.close()
-    else:
-        _flock("turnstile", fcntl.LOCK_EX).close()
-        main = _flock("machine", fcntl.LOCK_SH)
-    try:
-        yield
-    finally:
-        main.close()
+    import multiprocessing.process
+    import subprocess
+
+    def hooked(real):
+        def spawn(*args, **kwargs):
+            _MACHINE.spawning()
+            return real(*args, **kwargs)
+        return spawn
+
+    subprocess.Popen._execute_child = hooked(subprocess.Popen._execute_child)
+    multiprocessing.process.BaseProcess.start = hooked(multiprocessing.process.BaseProcess.start)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    if _is_exclusive(item):
+        _MACHINE.take(exclusive=True)
+    elif _children_alive():
+        _MACHINE.take(exclusive=False)
+    elif _MACHINE.exclusive:
+        _MACHINE.release()
+    _MACHINE.in_test = True
+
+
+@pytest.hookimpl(hookwrapper=True, trylast=True)
+def pytest_runtest_teardown(item, nextitem):
+    yield
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    _MACHINE.in_test = False
+    if _MACHINE.exclusive and _is_exclusive(nextitem):
+        return  # the next test runs alone too: keep the machine
+    if not _children_alive():
+        _MACHINE.release()
 
 
 @pytest.fixture

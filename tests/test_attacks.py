@@ -231,10 +231,15 @@ def test_nominal_runs_raise_no_alarms(tmp_path):
         assert all(v["alarms"] == [] for v in summary["vehicles"]), seed
 
 
-# cut to this many seconds for the distributed-vs-batch comparison: past every attack's onset and its
-# alarms (swarm-spoof's transmitter phase starts at 80 s, gnss-jamming's last jammer at 40 s, the covert
-# drag-off at 30 s)
-SHORTENED = {"swarm-spoof": 90.0, "gnss-jamming": 60.0, "gnss-spoof-covert": 60.0}
+# cut to this many seconds for the distributed-vs-batch comparison: past every attack's onset and every
+# kind of alarm the whole scenario raises (gnss-jamming's last jammer at 40 s and its landing at 50 s, the
+# covert drag-off at 30 s, the acoustic injection and its alarms from 20 s, the projected pattern at 25 s);
+# swarm-spoof's two phases are moved closer (the per-victim one 20-40 s, the transmitter from 50 s), which
+# at 62 s raises every alarm kind the 130-s story does
+SHORTENED = {"swarm-spoof": 62.0, "gnss-jamming": 60.0, "gnss-spoof-covert": 60.0, "imu-acoustic": 35.0,
+             "flow-spoof": 45.0, "lidar-spoof": 50.0}
+MOVED = {"swarm-spoof": (("windows = [[80.0, 130.0]]", "windows = [[50.0, 130.0]]"),
+                         ("windows = [[20.0, 60.0]]", "windows = [[20.0, 40.0]]"))}
 ATTACK_SCENARIOS = ("gnss-spoof-overt", "gnss-spoof-covert", "gnss-jamming", "swarm-spoof", "imu-acoustic", "flow-spoof",
                     "mag-spoof", "lidar-spoof")
 
@@ -247,6 +252,9 @@ def _batch_and_distributed(name: str, tmp_path: Path) -> tuple[dict, dict]:
         import re
 
         text = re.sub(r"(?m)^duration_s = .*$", f"duration_s = {SHORTENED[name]:.1f}", path.read_text(), count=1)
+        for before, after in MOVED.get(name, ()):
+            assert before in text, (name, before)
+            text = text.replace(before, after)
         path = tmp_path / f"{name}.toml"
         path.write_text(text)
     batch = run_batch(load_scenario(path), tmp_path / "b", progress=False, quiet=True)

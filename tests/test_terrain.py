@@ -221,13 +221,22 @@ def test_landed_vehicles_rest_on_the_terrain_and_the_rangefinder_reads_the_heigh
     assert st.lidar.points_enu(scan, st.state[0, 0:3], np.eye(3)).shape[0] == 0
 
 
-def test_the_distributed_runtime_stands_on_the_same_terrain(tmp_path, terrain_runs):
+def test_the_distributed_runtime_stands_on_the_same_terrain(tmp_path):
+    """The scenario cut to 70 s (drone 3 has hit the flank at 30 s, drone 2 has landed on the hill top and
+    drone 4 is round the flank): the distributed runtime flies it as the batch runtime does."""
+    import re
+    import shutil
+
     from conftest import zuav_run
 
-    proc = zuav_run(SCENARIO, "--out", str(tmp_path / "d"), "--no-progress", timeout=400)
+    path = tmp_path / "terrain.toml"
+    path.write_text(re.sub(r"(?m)^duration_s = .*$", "duration_s = 70.0", SCENARIO.read_text(), count=1))
+    shutil.copy(SCENARIO.parent / "terrain-hill.csv", tmp_path)
+    batch = by_id(run_batch(load_scenario(path), None, quiet=True, record=False))
+    assert batch[3]["crashed"] and batch[2]["landed"] and batch[4]["mission_complete"]
+    proc = zuav_run(str(path), "--out", str(tmp_path / "d"), "--no-progress", timeout=400)
     assert proc.returncode in (0, 1), proc.stdout + proc.stderr
     dist = by_id(json.loads((tmp_path / "d" / "summary.json").read_text()))
-    batch = terrain_runs[3]
     for vid, b in batch.items():
         for key in ("crashed", "crash", "landed", "mission_complete", "path_length_m", "max_estimation_error_m"):
             assert dist[vid][key] == b[key], (vid, key, dist[vid][key], b[key])
