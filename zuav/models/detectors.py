@@ -42,7 +42,7 @@ import numpy as np
 from scipy.special import chdtri  # chi2.ppf(1 - a, k) = chdtri(k, a), without importing scipy.stats (~0.3 s, ~40 MB)
 
 DETECTORS = ("ekf_gate", "ekf_reset", "nis_window", "cusum", "cn0", "jamming", "imu_vote", "gnss_imu", "gnss_flow",
-             "gnss_time", "baro_gnss", "range_gnss")
+             "gnss_time", "baro_gnss", "range_gnss", "bad_acc_vertical")
 
 
 @dataclass(frozen=True)

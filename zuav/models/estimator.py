@@ -8,6 +8,18 @@ floors are PX4's defaults (PX4-Autopilot src/modules/ekf2/params_*.yaml, ../shar
 attacks-remoteid.md §1.3). When GNSS position (velocity) has been rejected for 7 s, the filter resets
 to the GNSS measurement as EKF2 does (reset_timeout_max = 7e6 us), which is what lets an overt spoofer
 capture the vehicle after a jump.
+
+PX4's vertical-acceleration health check runs after the fusions of each step (`check_vertical_accel`,
+after EKF2's checkVerticalAccelerationHealth and isHeightResetRequired, height_control.cpp and
+ekf_helper.cpp): each height or vertical-velocity source's innovation ratio innov / sqrt(innov_var) is
+tested one-sided (positive: the inertial solution believes it is lower than measured, "falling") against
+vert_innov_test_lim = 3 and vert_innov_test_min = 1. One source over the limit is a medium likelihood, two
+sources of different kinds (pressure, GNSS, ground) over the limit and the minimum a high one; a high
+likelihood, or a medium one while the accelerometer clips, declares bad_acc_vertical, which holds for
+BADACC_PROBATION = 10 s after the last bad step. While it is declared (or an axis clipped) the prediction
+takes the accelerometer noise as BADACC_BIAS_PNOISE = 4.9 m/s^2; when it has been bad for
+bad_acc_reset_delay_us = 0.5 s, or no height was fused for hgt_fusion_timeout_max = 5 s, the height (and
+the vertical velocity) is reset to the height source.
 """
 
 from __future__ import annotations
@@ -62,6 +74,13 @@ class EkfParams:
     # s, EKF2_NOAID_TOUT (5e6 us): without a fusion that bounds the velocity drift (GNSS position or
     # velocity, optical flow) for this long, the horizontal solution is reported invalid
     noaid_timeout_s: float = 5.0
+    # vertical-acceleration health (EKF2 common.h parameters, height_control.cpp)
+    vert_innov_test_lim: float = 3.0  # SD, vert_innov_test_lim
+    vert_innov_test_min: float = 1.0  # SD, vert_innov_test_min
+    bad_acc_probation_s: float = 10.0  # s, BADACC_PROBATION (10e6 us)
+    bad_acc_accel_noise: float = 4.9  # m/s^2, BADACC_BIAS_PNOISE: the accelerometer noise while bad or clipping
+    bad_acc_reset_delay_s: float = 0.5  # s, bad_acc_reset_delay_us (500000)
+    hgt_fusion_timeout_s: float = 5.0  # s, hgt_fusion_timeout_max (5e6 us)
     filter_period_s: float = 0.01  # s, EKF2_PREDICT_US: the noises above are per-prediction sigmas at this period
     init_tilt_sigma: float = 0.1  # rad, EKF2_ANGERR_INIT
     init_gyro_bias_sigma: float = 0.1  # rad/s, EKF2_GBIAS_INIT
@@ -172,6 +191,16 @@ class Ekf:
         self.last_aiding_t = np.zeros(n)  # the last fusion that bounds horizontal drift (GNSS pos/vel, flow)
         self.gnss_pos_resets = np.zeros(n, dtype=np.int64)
         self.gnss_vel_resets = np.zeros(n, dtype=np.int64)
+        # vertical-acceleration health (check_vertical_accel)
+        self.innov_t = np.full((n, N_INNOV), -np.inf)  # when each column last had a measurement
+        self.last_hgt_fused_t = np.zeros(n)
+        self.bad_acc_vertical = np.zeros(n, dtype=bool)
+        self.time_bad_vert_accel = np.full(n, -np.inf)
+        self.time_good_vert_accel = np.zeros(n)
+        self.clip_counter = np.zeros(n, dtype=np.int64)
+        self.accel_clipping = np.zeros(n, dtype=bool)  # the last IMU sample clipped
+        self.height_resets = np.zeros(n, dtype=np.int64)
+        self.height_reset_to = np.full(n, "", dtype=object)  # "GNSS" or "barometer": the last reset's source
         self.rates = np.zeros((n, 3))
         self._euler = np.zeros((n, 3))
         self._euler_stale = True
@@ -219,6 +248,8 @@ class Ekf:
         self.last_gnss_pos_fused_t[idx] = t
         self.last_gnss_vel_fused_t[idx] = t
         self.last_aiding_t[idx] = t
+        self.last_hgt_fused_t[idx] = t
+        self.time_good_vert_accel[idx] = t
         self.initialised[idx] = True
         self._euler_stale = True
 
@@ -251,6 +282,10 @@ class Ekf:
             a[idx] = 0.0
         self.accepted[idx] = False
         self.last_gnss_pos_fused_t[idx] = self.last_gnss_vel_fused_t[idx] = self.last_aiding_t[idx] = t
+        self.last_hgt_fused_t[idx] = self.time_good_vert_accel[idx] = t
+        self.innov_t[idx] = -np.inf
+        self.bad_acc_vertical[idx] = False
+        self.clip_counter[idx] = 0
         self.initialised[idx] = True
         self._euler_stale = True
 
@@ -277,8 +312,12 @@ class Ekf:
     def predict(self, gyro: np.ndarray, accel: np.ndarray, dt: float) -> None:
         p = self.params
         q = self.q
+        accel_noise = q.accel_noise
+        bad = self.bad_acc_vertical | self.accel_clipping
+        if bad.any():  # EKF2 covariance.cpp: BADACC_BIAS_PNOISE while bad_acc_vertical or the axis clipped
+            accel_noise = np.where(bad, p.bad_acc_accel_noise, accel_noise)
         k.predict(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov, gyro, accel, dt,
-                  p.filter_period_s, p.gravity, q.gyro_noise, q.accel_noise, q.gyro_bias_noise, q.accel_bias_noise,
+                  p.filter_period_s, p.gravity, q.gyro_noise, accel_noise, q.gyro_bias_noise, q.accel_bias_noise,
                   self.initialised)
         np.subtract(gyro, self.gyro_bias, out=self.rates)
         self._euler_stale = True
@@ -317,6 +356,7 @@ class Ekf:
         h = self._h(3, ((0, 3, 1.0), (1, 4, 1.0), (2, 5, 1.0)))
         self._fuse(h, vel_enu - self.vel, var_vel, (p.gps_vel_gate,) * 3, (0, 0, 1), has_fix, C_GNSS_VEL)
         live = has_fix & self.initialised
+        self._heard(live, t, C_GNSS_POS + 2, C_GNSS_VEL + 2)
         pos_ok = live & self.accepted[:, C_GNSS_POS]
         vel_ok = live & self.accepted[:, C_GNSS_VEL]
         self.last_gnss_pos_fused_t[pos_ok] = t
@@ -341,11 +381,19 @@ class Ekf:
         for j in range(3):
             self.cov[idx, i0 + j, i0 + j] = var[idx, j]
 
-    def fuse_baro(self, baro_alt: np.ndarray, has_data: np.ndarray) -> None:
+    def _heard(self, live: np.ndarray, t: float, *cols: int) -> None:
+        """Height sources in cols had a measurement at t (live) and the ones accepted were fused."""
+        for c in cols:
+            np.copyto(self.innov_t[:, c], t, where=live)
+            if c != C_GNSS_VEL + 2:
+                np.copyto(self.last_hgt_fused_t, t, where=live & self.accepted[:, c])
+
+    def fuse_baro(self, baro_alt: np.ndarray, has_data: np.ndarray, t: float = 0.0) -> None:
         p = self.params
         innov = (baro_alt - self.baro_offset - self.pos[:, 2])[:, None]
         var = (self.q.baro_noise ** 2)[:, None]
         self._fuse(self._h(1, ((0, 2, 1.0),)), innov, var, (p.baro_gate,), (0,), has_data, C_BARO)
+        self._heard(has_data & self.initialised, t, C_BARO)
 
     def fuse_mag(self, mag_body: np.ndarray, field_enu: np.ndarray, has_data: np.ndarray) -> None:
         """Three-axis magnetometer against the known Earth field: h = R^T m, dh/dtheta = R^T [m]x.
@@ -363,7 +411,8 @@ class Ekf:
         var = np.repeat((self.q.mag_noise ** 2)[:, None], 3, axis=1)
         self._fuse(h, innov, var, (p.mag_gate,) * 3, (0, 0, 0), has_data, C_MAG)
 
-    def fuse_range(self, distance: np.ndarray, valid: np.ndarray, ground: np.ndarray | None = None) -> None:
+    def fuse_range(self, distance: np.ndarray, valid: np.ndarray, ground: np.ndarray | None = None,
+                   t: float = 0.0) -> None:
         """The rangefinder as a height above the ground below EKF2_RNG_A_HMAX. ground (N,): the terrain's
         height under the estimate, from the vehicle's map (None: the plane z = 0). PX4 estimates the
         terrain from the rangefinder itself instead; a map is ArduPilot's way (its terrain database,
@@ -374,6 +423,76 @@ class Ekf:
         innov = ((height if ground is None else height + ground) - self.pos[:, 2])[:, None]
         var = (self.q.range_noise ** 2)[:, None]
         self._fuse(self._h(1, ((0, 2, 1.0),)), innov, var, (p.range_gate,), (0,), use, C_RANGE)
+        self._heard(use & self.initialised, t, C_RANGE)
+
+    # -- vertical-acceleration health -------------------------------------------------------------
+    # the height and vertical-velocity sources and their kinds (EKF2 ReferenceType: pressure, GNSS, ground)
+    _VERTICAL_SOURCES = ((C_BARO, 0), (C_GNSS_POS + 2, 1), (C_GNSS_VEL + 2, 1), (C_RANGE, 2))
+
+    def check_vertical_accel(self, t: float, dt: float, clipping: np.ndarray | None = None) -> np.ndarray:
+        """EKF2's checkVerticalAccelerationHealth and its height reset, after the step's fusions.
+
+        clipping (N,): the step's IMU sample clipped (None: it did not). A source takes part while it had a
+        measurement within the last second. Returns the vehicles whose height was reset in this step."""
+        p = self.params
+        n = self.n
+        lim_by_kind = np.zeros((n, 3), dtype=bool)
+        min_by_kind = np.zeros((n, 3), dtype=bool)
+        for col, kind in self._VERTICAL_SOURCES:
+            var = self.innov_var[:, col]
+            active = (t - self.innov_t[:, col] <= 1.0) & (var > 1e-12)
+            ratio = np.where(active, self.innov[:, col] / np.sqrt(np.maximum(var, 1e-12)), 0.0)
+            lim_by_kind[:, kind] |= ratio > p.vert_innov_test_lim
+            min_by_kind[:, kind] |= ratio > p.vert_innov_test_min
+        medium = lim_by_kind.any(axis=1)
+        high = np.zeros(n, dtype=bool)
+        for a in range(3):
+            for b in range(3):
+                if a != b:
+                    high |= lim_by_kind[:, a] & min_by_kind[:, b]
+        clip = np.zeros(n, dtype=bool) if clipping is None else np.asarray(clipping, bool)
+        self.accel_clipping = clip
+        limit = max(1, int(round(1.0 / dt)))  # more than half of the last second's samples: bad_acc_clipping
+        grow = clip & (self.clip_counter < limit)
+        self.clip_counter = np.where(grow, self.clip_counter + 1, np.maximum(self.clip_counter - (~grow), 0))
+        bad = ((self.clip_counter > 0) & medium) | high
+        bad &= self.initialised
+        self.time_bad_vert_accel[bad] = t
+        self.time_good_vert_accel[~bad] = t
+        recent = t - self.time_bad_vert_accel < p.bad_acc_probation_s
+        self.bad_acc_vertical = np.where(self.bad_acc_vertical, recent, bad)
+        reset = self.initialised & ((t - self.time_good_vert_accel > p.bad_acc_reset_delay_s)
+                                    | (t - self.last_hgt_fused_t > p.hgt_fusion_timeout_s))
+        if reset.any():
+            self._reset_height(reset, t)
+        return reset
+
+    def _reset_height(self, mask: np.ndarray, t: float) -> None:
+        """Height (and vertical velocity) to the height source: GNSS while it is heard (PX4's
+        EKF2_HGT_REF = GNSS), else the barometer; the vertical velocity to GNSS's, else zero. The value is
+        the last measurement (state plus its innovation); its variance that innovation's."""
+        idx = np.flatnonzero(mask)
+        gps = t - self.innov_t[idx, C_GNSS_POS + 2] <= 1.0
+        col = np.where(gps, C_GNSS_POS + 2, C_BARO)
+        heard = t - self.innov_t[idx, col] <= 1.0
+        idx, col, gps = idx[heard], col[heard], gps[heard]
+        if idx.size == 0:
+            return
+        z = self.pos[idx, 2] + self.innov[idx, col]
+        var_z = np.maximum(self.innov_var[idx, col], 1e-4)
+        vz = np.where(gps, self.vel[idx, 2] + self.innov[idx, C_GNSS_VEL + 2], 0.0)
+        var_vz = np.where(gps, np.maximum(self.innov_var[idx, C_GNSS_VEL + 2], 1e-4), self.q.init_vel_sigma[idx] ** 2)
+        for i, value, var in ((2, z, var_z), (5, vz, var_vz)):
+            self.cov[idx, i, :] = 0.0
+            self.cov[idx, :, i] = 0.0
+            self.cov[idx, i, i] = var
+            (self.pos if i == 2 else self.vel)[idx, 2] = value
+        for c in (C_BARO, C_GNSS_POS + 2, C_GNSS_VEL + 2, C_RANGE):  # resetAidSourceStatusZeroInnovation
+            self.innov[idx, c] = 0.0
+        self.time_good_vert_accel[idx] = t
+        self.last_hgt_fused_t[idx] = t
+        self.height_resets[idx] += 1
+        self.height_reset_to[idx] = np.where(gps, "GNSS", "barometer")
 
     def flow_usable(self, quality: np.ndarray, distance: np.ndarray, range_valid: np.ndarray) -> np.ndarray:
         p = self.params

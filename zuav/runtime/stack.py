@@ -322,7 +322,7 @@ class VehicleStack:
             self.detectors.update_gnss(t, ekf, g, has_fix)
             self._detector_events()
         if baro is not None:
-            ekf.fuse_baro(baro.pressure_alt_m, baro.present)
+            ekf.fuse_baro(baro.pressure_alt_m, baro.present, t)
             self.detectors.update_baro(t, self.dividers["baro"] * self.dt, ekf, baro.present)
             self._detector_events()
         if mag is not None:
@@ -331,7 +331,7 @@ class VehicleStack:
             # the ground the rangefinder should see from the estimated pose, on the vehicle's terrain map
             # (None: the plane z = 0)
             ground = None if self.terrain.flat else self.terrain.ground_seen(ekf.pos, ekf.rot)
-            ekf.fuse_range(rng.distance_m, rng.valid, ground)
+            ekf.fuse_range(rng.distance_m, rng.valid, ground, t)
             self.detectors.update_range(t, self.dividers["range"] * self.dt, ekf, rng.distance_m, rng.valid,
                                         ekf.params.range_max_height, ground)
             self._detector_events()
@@ -341,6 +341,25 @@ class VehicleStack:
             ekf.flow_aided(t, used)
             self.detectors.update_flow(t, self.dividers["flow"] * self.dt, flow, rng.distance_m, used, ekf.rot)
             self._detector_events()
+        if imu is not None and self.k > 0:
+            self._vertical_accel_health(imu, t)
+
+    def _vertical_accel_health(self, imu, t: float) -> None:
+        """PX4's vertical-acceleration check after the step's fusions (zuav.models.estimator), its alarm
+        when bad_acc_vertical is declared and an event for each height reset it causes."""
+        ekf = self.ekf
+        was = ekf.bad_acc_vertical
+        reset = ekf.check_vertical_accel(t, self.dt, imu.accel_clipped)
+        new = ekf.bad_acc_vertical & ~was
+        if new.any():
+            self.detectors.alarm(new, "bad_acc_vertical", t, "vertical innovations say the inertial solution is "
+                                 "falling (EKF2 bad_acc_vertical)")
+            self._detector_events()
+        if reset.any():
+            self.autopilot.events.extend(
+                Event(t, int(i), "height_reset", f"height reset to the {ekf.height_reset_to[i]} height: the vertical "
+                                                 "solution failed (EKF2 isHeightResetRequired)")
+                for i in np.flatnonzero(reset))
 
     def _vote(self, a, b):
         sel = self.imu_selector

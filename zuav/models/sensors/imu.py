@@ -9,6 +9,21 @@ Acoustic injection (Son et al., USENIX Security 2015): sound near a MEMS gyrosco
 moves its proof mass; the sensor's sampling aliases the tone to a low frequency |f - k f_s| that the
 flight controller sees as a rotation. The response falls off with detuning as a second-order
 resonance of the given bandwidth around each axis's own resonance (a tone hits mostly one axis).
+
+The accelerometer has its own resonant path (WALNUT: Trippel et al., EuroS&P 2017; the MPU-6050's
+accelerometer resonance measured at 11.6 kHz by Wang et al., Sensors 19(14):3083, 2019). Sound near it
+moves the proof mass by A (m/s^2) at the tone's frequency, and two circuit flaws turn that into output:
+
+* output biasing: the front end clips the sum of the true specific force and the tone at its rails;
+  the clipped sinusoid's mean, which is all the low-pass after the ADC keeps, is offset from the true
+  value (`clipped_mean`). With 1 g on the axis the upper rail is reached first, so the mean falls:
+  the inertial navigation believes it is falling, the case PX4's vertical-acceleration check exists for.
+* output control: without an analog anti-alias filter the tone is sampled at the accelerometer's rate
+  and aliases to |f - k fs|, a slow sinusoid the attacker chooses; keyed half-cycles (switching) leave a
+  net bias, as for the gyro.
+
+Samples that reach the rails are reported as clipped (``ImuReading.accel_clipped``), PX4's
+delta_vel_clipping.
 """
 
 from __future__ import annotations
@@ -62,6 +77,24 @@ class ImuParams:
     #   at ~110 dB (6.3 Pa), would be ~0.5 rad/s, 4.9 times less: the residual, stated in docs/architecture.md
     gyro_acoustic_rad_s_per_pa: float = 0.39
     internal_sample_hz: float = 819.2  # ADIS16448 datasheet internal sample rate (aliases the injected tone)
+    # acoustic response of the accelerometer (WALNUT's resonant path)
+    # per axis x, y, z: the MPU-6050 accelerometer's failure frequency under sound, 11,566 Hz (Wang et al.,
+    #   "Investigation of Acoustic Injection on the MPU6050 Accelerometer", Sensors 19(14):3083, 2019:
+    #   experiment and finite-element model agree); the same for each axis [D] (one proof-mass design)
+    accel_resonance_hz: tuple[float, float, float] = (11566.0, 11566.0, 11566.0)
+    accel_resonance_bandwidth_hz: float = 200.0  # [D] -3 dB width, as the gyro's
+    # [D] proof-mass acceleration per pascal at resonance: 4 m/s^2/Pa puts the front end's clipping onset
+    #   (15 g of tone over the 1 g on the z axis) at ~125 dB SPL at the sensor, a loudspeaker a metre away
+    #   (WALNUT biased its parts with consumer speakers at close range; its per-part levels are not used)
+    accel_acoustic_m_s2_per_pa: float = 4.0
+    # front-end rails: the ADC's full scale at the +-16 g range PX4 configures on InvenSense parts
+    #   (PX4 src/drivers/imu/invensense/mpu6000: ACCEL_CONFIG AFS_SEL 16 g; MPU-6000 datasheet 6.2)
+    accel_front_end_clip: float = 16.0 * 9.80665
+    accel_internal_sample_hz: float = 1000.0  # MPU-6000 datasheet 6.2: accelerometer output data rate <= 1 kHz
+    # the MPU-6000's only filter is digital, after the ADC (DLPF, datasheet 6.2): nothing ahead of the
+    #   sampler removes the tone (WALNUT's "insufficient anti-aliasing"); 1 = no analog anti-alias filter
+    accel_antialias_gain: float = 1.0
+    accel_dlpf_hz: float = 260.0  # MPU-6000 DLPF_CFG = 0 bandwidth (datasheet register 26), first order [D]
 
     @staticmethod
     def ideal() -> "ImuParams":
@@ -85,6 +118,33 @@ def acoustic_gyro_amplitude(p: ImuParams, spl_db: np.ndarray, freq_hz: np.ndarra
     return p.gyro_acoustic_rad_s_per_pa * pressure[..., None] / np.sqrt(1.0 + detune ** 2)
 
 
+def acoustic_accel_amplitude(p: ImuParams, spl_db: np.ndarray, freq_hz: np.ndarray) -> np.ndarray:
+    """Amplitude [m/s^2] per accelerometer axis (N, 3) of the proof mass's motion under sound of spl_db at
+    freq_hz (N,). The proof mass is a damped second-order resonator driven by the pressure: |H| =
+    1 / sqrt((1 - r^2)^2 + (r / Q)^2), r = f / f0, Q = f0 / bandwidth, scaled to the given response at
+    resonance. Far above resonance it falls as (f0 / f)^2 (a Lorentzian's tails would stay far too high)."""
+    pressure = P_REF_PA * 10.0 ** (np.asarray(spl_db, float) / 20.0)
+    f0 = np.asarray(p.accel_resonance_hz, float)
+    q = f0 / p.accel_resonance_bandwidth_hz
+    r = np.asarray(freq_hz, float)[..., None] / f0
+    h = 1.0 / np.sqrt((1.0 - r * r) ** 2 + (r / q) ** 2)
+    return p.accel_acoustic_m_s2_per_pa * pressure[..., None] * h / q
+
+
+def _excess(c: np.ndarray) -> np.ndarray:
+    """E[max(sin(theta) - c, 0)] over a uniform phase: (sqrt(1 - c^2) - c acos(c)) / pi inside [-1, 1]."""
+    cc = np.clip(c, -1.0, 1.0)
+    inside = (np.sqrt(1.0 - cc * cc) - cc * np.arccos(cc)) / math.pi
+    return np.where(c >= 1.0, 0.0, np.where(c <= -1.0, -c, inside))
+
+
+def clipped_mean(x: np.ndarray, amp: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Mean over a cycle of clip(x + amp sin(theta), lo, hi): what a low-pass after a clipping front end
+    reports for a value x under a fast tone of amplitude amp (closed form; x when nothing clips)."""
+    a = np.maximum(amp, 1e-12)
+    return x - a * _excess((hi - x) / a) + a * _excess((x - lo) / a)
+
+
 def aliased_hz(freq_hz: np.ndarray, sample_hz: float) -> np.ndarray:
     """The frequency a tone at freq_hz appears at after sampling at sample_hz: |f - round(f / fs) fs|."""
     f = np.asarray(freq_hz, float)
@@ -96,6 +156,7 @@ class ImuReading:
     gyro: np.ndarray  # (N, 3) rad/s FLU
     accel: np.ndarray  # (N, 3) m/s^2 FLU, specific force
     present: np.ndarray  # (N,) bool
+    accel_clipped: np.ndarray | None = None  # (N,) bool: a sample reached the rails (None: nothing could)
 
 
 class Imu:
@@ -132,11 +193,29 @@ class Imu:
             tone = np.where(tone < 0.0, tone * effects.imu_acoustic_keying[:, None], tone)  # switching / side-swing
             heard = np.isfinite(effects.imu_acoustic_spl_db)[:, None]  # the others' readings untouched
             gyro = np.where(heard, np.clip(gyro + tone, -p.gyro_range, p.gyro_range), gyro)
+            accel, clipped = self._accel_under_sound(accel, effects, truth.t, heard)
         fault = effects.fault(self.name)
         if fault is not None or self.faults.tracking:
             values, present = self.faults.apply(fault, np.concatenate([gyro, accel], axis=1), present)
             gyro, accel = values[:, 0:3], values[:, 3:6]
-        return ImuReading(gyro, accel, present)
+        return ImuReading(gyro, accel, present, clipped if effects.acoustic else None)
+
+    def _accel_under_sound(self, accel, effects, t, heard):
+        """The accelerometer under the tone: the clipped mean of the front end (output biasing) plus the
+        aliased tone (output control), then the ADC's range; and which vehicles' samples clipped."""
+        p = self.params
+        freq = effects.imu_acoustic_freq_hz
+        amp = np.where(heard, acoustic_accel_amplitude(p, effects.imu_acoustic_spl_db, freq), 0.0)
+        rail = p.accel_front_end_clip
+        biased = clipped_mean(accel, amp, -rail, rail)
+        alias = aliased_hz(freq, p.accel_internal_sample_hz)
+        gain = p.accel_antialias_gain / np.sqrt(1.0 + (alias / p.accel_dlpf_hz) ** 2)
+        tone = (amp * gain[:, None]) * np.sin(2.0 * np.pi * alias * t)[:, None]
+        tone = np.where(tone < 0.0, tone * effects.imu_acoustic_keying[:, None], tone)
+        # what is left of the tone rides on the mean; a part of the cycle spent on a rail carries no tone
+        out = np.clip(biased + tone, -p.accel_range, p.accel_range)
+        clipped = (np.abs(accel) + amp >= rail).any(axis=1)
+        return out, clipped
 
     def sample(self, body_rates: np.ndarray, specific_force: np.ndarray, dt: float) -> None:
         """Sample the IMU over a step of dt seconds; results in ``self.gyro`` and ``self.accel``."""
