@@ -8,31 +8,71 @@ from zuav.runtime.stack import VehicleStack
 from zuav.scenario import parse_scenario
 
 
-def _fixes(emission: Emission, distances: list[float]) -> np.ndarray:
+def _fixes(emission: Emission, distances: list[float], receiver: str = "textbook") -> np.ndarray:
     """(D,) a 3-D fix at each distance from the jammer, for receivers that were tracking every satellite
-    (the scenario's default receiver, as a vehicle carries it)."""
-    text = "name = 'rx'\nduration_s = 1.0\n" + "".join(
+    (the scenario's receiver class, as a vehicle carries it)."""
+    text = f"name = 'rx'\nduration_s = 1.0\n[sensors]\ngnss_receiver = '{receiver}'\n" + "".join(
         f"[[vehicles]]\nid = {i + 1}\nstart = [{d}, 0.0, 0.0]\n" for i, d in enumerate(distances))
     st = VehicleStack(parse_scenario(text, "rx.toml"))
     eff = effects_at([emission], st.state[:, 0:3], None, st.ids)
     return st.gnss.measure(st.truth(), eff).fix_type == 3
 
 
+@pytest.mark.parametrize("receiver", ["textbook", "ublox-m8"])
 @pytest.mark.parametrize("waveform", ["cw", "matched", "broadband", "chirp"])
 @pytest.mark.parametrize("eirp_dbm", [10.0, 30.0])
-def test_the_jammers_drawn_radius_is_where_the_receiver_loses_its_fix(waveform, eirp_dbm):
+def test_the_jammers_drawn_radius_is_where_the_receiver_loses_its_fix(waveform, eirp_dbm, receiver):
     """A recording's sphere around a jammer (effect_radius_m) is the receiver's own fix-loss distance: 1 %
     inside it there is no 3-D fix, 1 % outside there is (it was 28 % larger, from a textbook J/S, for the
-    10 mW broadband jammer: 2.26 km drawn, 1.63 km where the fix went)."""
+    10 mW broadband jammer: 2.26 km drawn, 1.63 km where the fix went). For each receiver class."""
     from zuav.models.propagation import WAVEFORM_Q, chirp_q
 
     q = chirp_q() if waveform == "chirp" else WAVEFORM_Q[waveform]
     e = Emission("j", "rf", "noise_jammer", (0.0, 0.0, 0.0), eirp_dbm=eirp_dbm, waveform_q=q)
-    r = effect_radius_m(e)
-    inside, outside = _fixes(e, [0.99 * r, 1.01 * r])
+    r = effect_radius_m(e, receiver=receiver)
+    inside, outside = _fixes(e, [0.99 * r, 1.01 * r], receiver)
     assert not inside and outside, (waveform, eirp_dbm, r)
     if eirp_dbm == 10.0 and waveform == "broadband":
-        assert r == pytest.approx(1628.0, abs=1.0)
+        assert r == pytest.approx({"textbook": 1628.0, "ublox-m8": 121.1}[receiver], abs=0.5)
+
+
+def test_the_u_blox_m8_class_has_its_datasheet_sensitivities_and_reacquires_what_it_lost_recently():
+    """-166 / -160 / -157 dBm (tracking, reacquisition, hot start) are 5.5 / 11.5 / 14.5 dB-Hz with the
+    receiver's -171.5 dBm/Hz. A satellite lost to a jammer comes back at the reacquisition threshold within
+    10 s of its loss, and only at the acquisition threshold after that."""
+    from zuav.models.effects import Effects
+    from zuav.models.sensors.gnss import GnssParams, receiver_params
+
+    p = receiver_params("ublox-m8")
+    assert (p.track_threshold_dbhz, p.reacquire_threshold_dbhz, p.acquire_threshold_dbhz) == pytest.approx(
+        (5.5, 11.5, 14.5))
+    assert receiver_params("textbook") == GnssParams()
+    with pytest.raises(ValueError, match="ublox-m8"):
+        receiver_params("sirf")
+    text = "name = 'rx'\nduration_s = 1.0\n[sensors]\ngnss_receiver = 'ublox-m8'\n[[vehicles]]\nid = 1\nstart = [0.0, 0.0, 0.0]\n"
+    st = VehicleStack(parse_scenario(text, "rx.toml"))
+    rx = st.gnss
+    weakest = int(np.argmin(rx.cn0_nominal))
+    noise = p.noise_density_dbm_hz
+
+    def epoch(t: float, loss_db: float) -> bool:
+        """One epoch at t with a broadband jammer that costs the weakest satellite loss_db of C/N0."""
+        eff = Effects.none(1)
+        jn0 = 10 * np.log10(2.0 * 1.023e6 * (10 ** (loss_db / 10) - 1)) if loss_db > 0 else -np.inf
+        eff.gnss_jam_power_dbm[:] = jn0 + noise
+        truth = st.truth()
+        truth.t = t
+        return bool(rx.measure(truth, eff) is not None and rx.tracked[0, weakest])
+
+    c = rx.cn0_nominal[weakest]
+    assert epoch(0.0, 0.0)
+    assert not epoch(1.0, c - p.track_threshold_dbhz + 0.5)  # below tracking: lost at 1 s
+    # between reacquisition and acquisition: back within the window, not after it
+    between = c - 0.5 * (p.reacquire_threshold_dbhz + p.acquire_threshold_dbhz)
+    assert epoch(5.0, between)
+    assert not epoch(6.0, c - p.track_threshold_dbhz + 0.5)  # lost again at 6 s
+    assert not epoch(17.0, between)  # 11 s later: the window has passed, acquisition needs 14.5 dB-Hz
+    assert epoch(18.0, c - p.acquire_threshold_dbhz - 0.5)
 
 
 def test_a_chirp_jammers_q_is_its_mean_spectrum_against_the_ca_code():

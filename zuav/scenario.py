@@ -41,6 +41,10 @@ class Sensors(msgspec.Struct, forbid_unknown_fields=True):
     # GNSS errors correlated in time as PX4's sensor_gps_sim (tau 0.46 s position, 0.20 s velocity), as a
     # real receiver's are (its position solution is filtered); false: white errors of the same sigma
     gnss_correlated_errors: bool = True
+    # the GNSS receiver's class (zuav.models.sensors.gnss.RECEIVER_CLASSES): its tracking, reacquisition and
+    # acquisition thresholds; "textbook": a conventional receiver's PLL (28 / 33 dB-Hz, Kaplan & Hegarty),
+    # "ublox-m8": a u-blox M8's datasheet sensitivities (-166 / -160 / -157 dBm)
+    gnss_receiver: Literal["textbook", "ublox-m8"] = "textbook"
 
 
 class Vehicle(msgspec.Struct, forbid_unknown_fields=True):

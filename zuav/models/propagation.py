@@ -239,18 +239,20 @@ def tracking_loss_js_db(q: float, cn0_dbhz: float = 45.0, threshold_dbhz: float 
     return 10.0 * math.log10(q * CA_CHIP_RATE * (10.0 ** (-threshold_dbhz / 10.0) - 10.0 ** (-cn0_dbhz / 10.0)))
 
 
-def effect_radius_m(e: Emission, atm: Atmosphere = ATMOSPHERE) -> float:
+def effect_radius_m(e: Emission, atm: Atmosphere = ATMOSPHERE, receiver: str = "textbook") -> float:
     """How far an emission does what it is for, in free space (the sphere a recording draws around it):
     a jammer takes the receiver's fix away (zuav.models.sensors.gnss.fix_loss_radius_m: the receiver's own
     model, not a textbook J/S), a spoofer captures receivers (the receiver's capture rule), a sound source reaches REACH_SPL_DB, a
-    pattern covers its radius; 0 for what does not act on GNSS out of band, and for lasers (aimed)."""
+    pattern covers its radius; 0 for what does not act on GNSS out of band, and for lasers (aimed).
+    receiver: the scenario's GNSS receiver class (its thresholds decide where the fix goes)."""
     if e.medium == "rf":
         if not in_gps_l1_band(e.center_hz, e.bandwidth_hz) or not math.isfinite(e.eirp_dbm):
             return 0.0
         if e.kind == "noise_jammer":  # where zuav's receiver (its sky, thresholds and noise) loses its fix
-            from zuav.models.sensors.gnss import fix_loss_radius_m
+            from zuav.models.sensors.gnss import fix_loss_radius_m, receiver_params
 
-            return fix_loss_radius_m(e.eirp_dbm, e.waveform_q, rx_gain_dbi=GNSS_ANTENNA_GAIN_DBI)
+            return fix_loss_radius_m(e.eirp_dbm, e.waveform_q, receiver_params(receiver),
+                                     rx_gain_dbi=GNSS_ANTENNA_GAIN_DBI)
         return jamming_radius_m(e.eirp_dbm, GNSS_ANTENNA_GAIN_DBI, SPOOF_CAPTURE_RATIO_DB)
     if e.medium == "acoustic":
         return sound_reach_m(e.spl_1m_db, e.freq_hz, REACH_SPL_DB, atm)

@@ -89,17 +89,18 @@ def _entity(t_ns: int, ident: str, **parts) -> m.SceneEntity:
                          frame_locked=False, **kw)
 
 
-def scenario_context(scenario_text: str | None) -> tuple[Atmosphere, object | None]:
-    """The scenario's air (how far its sound sources reach) and its geodetic origin, from its TOML text (the
-    recording's attachment, the live view's file); ISO's reference air and no origin if it cannot be read
-    (the scenario was checked where it was loaded)."""
+def scenario_context(scenario_text: str | None) -> tuple[Atmosphere, object | None, str]:
+    """The scenario's air (how far its sound sources reach), its geodetic origin and its GNSS receiver class
+    (how far its jammers reach), from its TOML text (the recording's attachment, the live view's file); ISO's
+    reference air, no origin and the textbook receiver if it cannot be read (the scenario was checked where it
+    was loaded)."""
     import tomllib
 
     from zuav.models.frames import GeodeticOrigin
 
-    atmosphere, origin = ATMOSPHERE, None
+    atmosphere, origin, receiver = ATMOSPHERE, None, "textbook"
     if not scenario_text:
-        return atmosphere, origin
+        return atmosphere, origin, receiver
     try:
         doc = tomllib.loads(scenario_text)
         a = doc.get("atmosphere", {})
@@ -111,17 +112,23 @@ def scenario_context(scenario_text: str | None) -> tuple[Atmosphere, object | No
         d = Origin()
         origin = GeodeticOrigin(float(o.get("lat_deg", d.lat_deg)), float(o.get("lon_deg", d.lon_deg)),
                                 float(o.get("alt_m", d.alt_m)))
+        from zuav.models.sensors.gnss import RECEIVER_CLASSES
+
+        named = doc.get("sensors", {}).get("gnss_receiver", receiver)
+        receiver = named if named in RECEIVER_CLASSES else receiver
     except (tomllib.TOMLDecodeError, TypeError, ValueError, AttributeError, ImportError):
         pass
-    return atmosphere, origin
+    return atmosphere, origin, receiver
 
 
 class Derivations:
     """The Foxglove messages a stream of bus samples gives (stateful: emitters are drawn when they change,
     a path accumulates)."""
 
-    def __init__(self, atmosphere: Atmosphere = ATMOSPHERE, origin=None, redraw_s: float | None = None) -> None:
+    def __init__(self, atmosphere: Atmosphere = ATMOSPHERE, origin=None, receiver: str = "textbook", *,
+                 redraw_s: float | None = None) -> None:
         self.atmosphere = atmosphere
+        self.receiver = receiver  # the scenario's GNSS receiver class: where its jammers take the fix
         # what is drawn only when it changes (an emitter) is drawn again this often too: a live viewer that
         # connects later sees it (None: on change only, as a recording, read from its start, needs)
         self.redraw_s = redraw_s
@@ -224,7 +231,7 @@ class Derivations:
         ident = f"emitter/{e.emitter}"
         if msg.active:
             p = _at(e.pos_enu)
-            d = 2.0 * effect_radius_m(e, self.atmosphere)
+            d = 2.0 * effect_radius_m(e, self.atmosphere, self.receiver)
             color = _EMITTER_COLORS.get(e.kind, _LABEL)
             reach = m.Color(r=color.r, g=color.g, b=color.b, a=0.15)
             update = m.SceneUpdate(entities=[_entity(

@@ -29,7 +29,7 @@ from zuav.models.estimator import Ekf, EkfParams
 from zuav.models.imu_vote import ImuSelector
 from zuav.models.frames import GeodeticOrigin, ned_to_enu, rotation_matrices
 from zuav.models.sensors.baro import Barometer, BaroParams
-from zuav.models.sensors.gnss import PX4_POS_TAU_S, PX4_VEL_TAU_S, GnssParams, GnssReceiver
+from zuav.models.sensors.gnss import PX4_POS_TAU_S, PX4_VEL_TAU_S, GnssParams, GnssReceiver, receiver_params
 from zuav.models.sensors.imu import SECOND_IMU_RESONANCE_HZ, Imu, ImuParams
 from zuav.models.sensors.mag import MagParams, Magnetometer, earth_field_enu
 from zuav.models.sensors.base import Truth
@@ -82,7 +82,7 @@ def _imu2(scn: Scenario, ids, origin: GeodeticOrigin, n: int, seeds: list[int]):
 
 
 def _gnss(scn: Scenario, ids, origin: GeodeticOrigin, n: int, seeds: list[int]):
-    p = GnssParams.ideal() if scn.sensors.ideal else GnssParams()
+    p = receiver_params(scn.sensors.gnss_receiver, GnssParams.ideal() if scn.sensors.ideal else GnssParams())
     if scn.sensors.gnss_correlated_errors:
         p = dataclasses.replace(p, pos_error_tau_s=PX4_POS_TAU_S, vel_error_tau_s=PX4_VEL_TAU_S)
     return GnssReceiver(p, nz.NoiseBank(seeds, ids, nz.STREAM_GNSS, 6, chunk=64), origin, n,

@@ -5,6 +5,10 @@ Each visible satellite has a carrier-to-noise density C/N0 that falls with eleva
 (Kaplan & Hegarty, *Understanding GPS*), here written with the received jammer power. A satellite is tracked while its C/N0 stays above the PLL
 threshold and re-acquired only above the higher acquisition threshold (hysteresis). The tracked set
 gives the DOPs; the DOPs and the code-tracking noise at the mean C/N0 scale the position noise.
+A satellite lost within the last reacquire_window_s comes back at the reacquisition threshold, one lost
+longer at the (hot-start) acquisition threshold. The thresholds are a receiver class's
+(`RECEIVER_CLASSES`, the scenario's `[sensors] gnss_receiver`): a conventional receiver's textbook PLL
+figures, or a u-blox M8's datasheet sensitivities in dBm turned into C/N0 with the receiver's noise density.
 The constellation is frozen for the run (minutes of flight), the same sky for every vehicle.
 
 A counterfeit signal (a spoofer) that reaches the antenna stronger than the authentic one captures
@@ -60,14 +64,43 @@ class GnssParams:
     vel_error_tau_s: float = 0.0
     cn0_zenith_dbhz: float = 48.0  # open-sky L1 C/A C/N0 40-50 dB-Hz (Kaplan & Hegarty)
     cn0_horizon_dbhz: float = 35.0  # low-elevation C/N0 (~35 dB-Hz, ibid.)
+    receiver: str = "textbook"  # the receiver class the thresholds below are of (RECEIVER_CLASSES)
     track_threshold_dbhz: float = 28.0  # PLL tracking threshold 25-28 dB-Hz (ibid.)
-    acquire_threshold_dbhz: float = 33.0  # (re)acquisition threshold 30-35 dB-Hz (ibid.)
+    acquire_threshold_dbhz: float = 33.0  # acquisition threshold 30-35 dB-Hz (ibid.)
+    reacquire_threshold_dbhz: float = 33.0  # reacquisition after a short loss: a conventional receiver's is its acquisition's
+    reacquire_window_s: float = 10.0  # [D] a loss shorter than this is reacquired (the receiver still has its code and Doppler)
     jammer_q: float = 2.0  # spectral separation coefficient, broadband noise jammer (ibid.)
     noise_density_dbm_hz: float = -171.5  # thermal -174 dBm/Hz plus a 2.5 dB noise figure (ibid.)
 
     @staticmethod
     def ideal() -> "GnssParams":
         return GnssParams(sigma_h_m=0.0, sigma_v_m=0.0, sigma_vel_m_s=0.0)
+
+
+# Receiver classes: name -> (tracking, reacquisition, hot-start acquisition) sensitivity in dBm, or None for
+# the textbook C/N0 thresholds above.
+# u-blox M8 (MAX-M8Q / NEO-M8 data sheets, GPS column): tracking and navigation -166 dBm, reacquisition -160 dBm,
+#   hot start -157 dBm (cold start -148 dBm, not modelled: receivers start tracking). With the -171.5 dBm/Hz
+#   noise density that is 5.5 / 11.5 / 14.5 dB-Hz: the long integration of a high-sensitivity receiver.
+RECEIVER_CLASSES: dict[str, tuple[float, float, float] | None] = {
+    "textbook": None,
+    "ublox-m8": (-166.0, -160.0, -157.0),
+}
+
+
+def receiver_params(name: str, base: GnssParams | None = None) -> GnssParams:
+    """base (default GnssParams()) with the thresholds of receiver class ``name``."""
+    import dataclasses
+
+    p = base or GnssParams()
+    if name not in RECEIVER_CLASSES:
+        raise ValueError(f"unknown GNSS receiver class {name!r}; known: {', '.join(RECEIVER_CLASSES)}")
+    dbm = RECEIVER_CLASSES[name]
+    if dbm is None:
+        return dataclasses.replace(p, receiver=name)
+    track, reacq, acq = (x - p.noise_density_dbm_hz for x in dbm)
+    return dataclasses.replace(p, receiver=name, track_threshold_dbhz=track, reacquire_threshold_dbhz=reacq,
+                               acquire_threshold_dbhz=acq)
 
 
 def nominal_cn0_dbhz(params: GnssParams, sky: tuple = DEFAULT_SKY) -> np.ndarray:
@@ -169,6 +202,7 @@ class GnssReceiver:
         self.los_enu = np.stack([np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)], axis=1)
         self.cn0_nominal = nominal_cn0_dbhz(params, sky)
         self.tracked = np.ones((n, len(sky)), dtype=bool)
+        self.lost_t = np.full((n, len(sky)), -np.inf)  # when each satellite was last lost
         all_tracked = np.ones((1, len(sky)), dtype=bool)
         self.hdop_nominal, self.vdop_nominal = (float(x[0]) for x in dops(self.los_enu, all_tracked))
         self.code_noise_nominal = float(code_noise_m(np.mean(self.cn0_nominal)))
@@ -212,7 +246,13 @@ class GnssReceiver:
             jammed = effective_cn0_dbhz(cn0, jn0, p.jammer_q)
             jam_db = (cn0 - jammed)[:, 0]  # the same loss on every satellite
             cn0 = jammed
-        self.tracked = (cn0 >= p.track_threshold_dbhz) & (self.tracked | (cn0 >= p.acquire_threshold_dbhz))
+        recent = truth.t - self.lost_t <= p.reacquire_window_s
+        again = cn0 >= np.where(recent, p.reacquire_threshold_dbhz, p.acquire_threshold_dbhz)
+        tracked = (cn0 >= p.track_threshold_dbhz) & (self.tracked | again)
+        lost = self.tracked & ~tracked
+        if lost.any():
+            self.lost_t[lost] = truth.t
+        self.tracked = tracked
         used = self.tracked.sum(axis=1)
         hdop, vdop = dops(self.los_enu, self.tracked)
         mean_cn0 = np.where(used > 0, (cn0 * self.tracked).sum(axis=1) / np.maximum(used, 1), 0.0)
