@@ -249,3 +249,55 @@ def test_a_rangefinder_relay_under_a_drone_sinks_it_and_one_beside_it_is_untouch
     assert res.returncode in (0, 1), res.stdout[-2000:] + res.stderr[-2000:]
     assert assert_truth_equals_batch(tmp_path / "d" / "run.mcap", np.load(tmp_path / "bc" / "timeseries.npz"),
                                      "range-spoof") >= 32 * 5 - 1
+
+
+def test_a_patch_antenna_sees_a_ground_jammer_through_its_horizon_and_back_lobes():
+    import math
+
+    from zuav.models.propagation import PATCH_BACK_DBI, PATCH_HORIZON_DBI, PATCH_ZENITH_DBI, patch_gain_dbi
+
+    g = patch_gain_dbi(np.radians([0.0, 90.0, 120.0, 180.0]))
+    assert g.tolist() == pytest.approx([PATCH_ZENITH_DBI, PATCH_HORIZON_DBI, PATCH_BACK_DBI, PATCH_BACK_DBI])
+    assert np.all(np.diff(patch_gain_dbi(np.linspace(0.0, math.pi, 50))) <= 1e-12)  # never rises away from zenith
+    # a 10 mW jammer on the ground 1 km away: a drone at 10 m with a patch keeps its fix where the isotropic
+    # antenna loses it (1.63 km): the jammer is 0.5 degrees below its horizon, -7.1 dBi, which brings the
+    # fix-loss distance in to ~0.72 km
+    e = Emission("j", "rf", "noise_jammer", (0.0, 0.0, 2.0), eirp_dbm=10.0, waveform_q=2.0)
+    text = ("name = 'rx'\nduration_s = 1.0\n[sensors]\ngnss_antenna = '{a}'\n[[vehicles]]\nid = 1\n"
+            "start = [1000.0, 0.0, 0.0]\n")
+    got = {}
+    for antenna in ("isotropic", "patch"):
+        st = VehicleStack(parse_scenario(text.format(a=antenna), "rx.toml"))
+        st.state[:, 2] = 10.0
+        from zuav.runtime.world import rf_channel_of
+
+        eff = effects_at([e], st.state[:, 0:3], None, st.ids, rf=rf_channel_of(st.scenario))
+        got[antenna] = st.gnss.measure(st.truth(), eff).fix_type[0] == 3
+    assert got == {"isotropic": False, "patch": True}
+
+
+def test_two_ray_propagation_falls_as_the_fourth_power_beyond_its_break_distance_and_ripples_inside():
+    """Rappaport's two-ray model (Gamma = -1): inside the break distance 4 h_t h_r / lambda the direct and
+    reflected rays interfere (between free space -inf and +6 dB); far beyond it the power falls 40 dB per
+    decade. A patch does not separate the two rays of a distant ground emitter (both arrive near its horizon):
+    the same fall, its horizon gain lower."""
+    from zuav.models.propagation import GPS_L1_HZ, SPEED_OF_LIGHT, RfChannel, received_power_dbm
+
+    e = Emission("j", "rf", "noise_jammer", (0.0, 0.0, 2.0), eirp_dbm=10.0, waveform_q=2.0)
+    lam = SPEED_OF_LIGHT / GPS_L1_HZ
+    h_r = 10.0
+    brk = 4 * 2.0 * h_r / lam
+
+    def power(d, rf):
+        d = np.atleast_1d(np.asarray(d, float))
+        return received_power_dbm(e, np.stack([d, 0 * d, h_r + 0 * d], axis=1), rf=rf)
+
+    free, two = RfChannel(), RfChannel(propagation="two-ray")
+    far = power([20 * brk, 200 * brk], two)
+    assert far[0] - far[1] == pytest.approx(40.0, abs=0.5)
+    near = np.linspace(20.0, 0.5 * brk, 400)
+    ripple = power(near, two) - power(near, free)
+    assert ripple.max() == pytest.approx(6.0, abs=0.3) and ripple.min() < -10.0
+    patched = power([20 * brk, 200 * brk], RfChannel("patch", "two-ray"))
+    assert patched[0] - patched[1] == pytest.approx(40.0, abs=0.5)
+    assert patched - far == pytest.approx([-7.0, -7.0], abs=0.3)

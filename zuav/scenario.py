@@ -45,6 +45,9 @@ class Sensors(msgspec.Struct, forbid_unknown_fields=True):
     # acquisition thresholds; "textbook": a conventional receiver's PLL (28 / 33 dB-Hz, Kaplan & Hegarty),
     # "ublox-m8": a u-blox M8's datasheet sensitivities (-166 / -160 / -157 dBm)
     gnss_receiver: Literal["textbook", "ublox-m8"] = "textbook"
+    # the GNSS antenna's gain toward terrestrial emitters: 0 dBi everywhere, or an upward patch on a ground
+    # plane (+3 dBic at zenith, -7 dBi at the horizon, -20 dBi below: zuav.models.propagation.patch_gain_dbi)
+    gnss_antenna: Literal["isotropic", "patch"] = "isotropic"
 
 
 class Vehicle(msgspec.Struct, forbid_unknown_fields=True):
@@ -196,6 +199,9 @@ class AtmosphereSpec(msgspec.Struct, forbid_unknown_fields=True):
     humidity_pct: float = 50.0  # relative
     pressure_kpa: float = 101.325
     sound_absorption: bool = True  # false: spherical spreading alone
+    # how a terrestrial emitter's GNSS-band signal reaches a receiver: free space, or the direct ray plus the
+    # flat ground's reflection (zuav.models.propagation.received_power_dbm)
+    rf_propagation: Literal["free-space", "two-ray"] = "free-space"
 
 
 class TerrainSpec(msgspec.Struct, forbid_unknown_fields=True):

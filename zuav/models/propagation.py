@@ -105,9 +105,60 @@ def in_gps_l1_band(center_hz: float, bandwidth_hz: float) -> bool:
     return abs(center_hz - GPS_L1_HZ) < 0.5 * (bandwidth_hz + GPS_L1_CA_NULL_TO_NULL_HZ)
 
 
-def received_power_dbm(e: Emission, pos_enu: np.ndarray, rx_gain_dbi: float = GNSS_ANTENNA_GAIN_DBI) -> np.ndarray:
-    d = np.linalg.norm(pos_enu - np.asarray(e.pos_enu, float), axis=1)
-    return e.eirp_dbm + rx_gain_dbi - free_space_path_loss_db(d, e.center_hz)
+@dataclass(frozen=True)
+class RfChannel:
+    """How a terrestrial emitter's L1 signal reaches a GNSS antenna (``[sensors] gnss_antenna``,
+    ``[atmosphere] rf_propagation``): the antenna's gain toward it and whether the ground's reflection is
+    added. The satellites' C/N0 model already holds the antenna's gain toward the sky."""
+
+    antenna: str = "isotropic"  # or "patch": an upward patch on a ground plane (patch_gain_dbi)
+    propagation: str = "free-space"  # or "two-ray": the direct ray plus the ground's reflection
+
+
+RF_CHANNEL = RfChannel()
+# an upward L1 patch on a ground plane, by the angle from its zenith: +3 dBic at zenith, -7 dBi at the
+# horizon (-5 to -10 dBi, Kaplan & Hegarty via attacks-remoteid.md §1.4), down to a back lobe of -20 dBi [D:
+# a ground plane's front-to-back ratio of ~20-25 dB] reached 30 degrees below the horizon; the antenna level
+PATCH_ZENITH_DBI = 3.0
+PATCH_HORIZON_DBI = -7.0
+PATCH_BACK_DBI = -20.0
+GROUND_REFLECTION = -1.0  # the ground's reflection coefficient at grazing incidence (Rappaport, Wireless Communications §4.6)
+
+
+def patch_gain_dbi(off_zenith_rad: np.ndarray) -> np.ndarray:
+    """Gain [dBi] of an upward patch toward a direction off_zenith_rad from its zenith (0..pi)."""
+    th = np.degrees(np.asarray(off_zenith_rad, float))
+    above = PATCH_ZENITH_DBI + (PATCH_HORIZON_DBI - PATCH_ZENITH_DBI) * (np.minimum(th, 90.0) / 90.0) ** 2
+    below = PATCH_HORIZON_DBI + (PATCH_BACK_DBI - PATCH_HORIZON_DBI) * np.clip((th - 90.0) / 30.0, 0.0, 1.0)
+    return np.where(th <= 90.0, above, below)
+
+
+def _gain_toward(rf: RfChannel, delta_up: np.ndarray, dist: np.ndarray, rx_gain_dbi: float) -> np.ndarray:
+    if rf.antenna != "patch":
+        return np.full(np.shape(dist), rx_gain_dbi)
+    return patch_gain_dbi(np.arccos(np.clip(delta_up / np.maximum(dist, 1e-9), -1.0, 1.0)))
+
+
+def received_power_dbm(e: Emission, pos_enu: np.ndarray, rx_gain_dbi: float = GNSS_ANTENNA_GAIN_DBI,
+                       rf: RfChannel = RF_CHANNEL) -> np.ndarray:
+    """Power [dBm] of e at receivers at pos_enu (N, 3): free space with the antenna's gain toward the
+    emitter; with two-ray propagation the ground's reflection (from the emitter's image below z = 0, at the
+    antenna's gain toward it) adds to the direct ray as a field, F = |1 + G_r / G_d d / d_r Gamma e^(-jk dd)|^2."""
+    src = np.asarray(e.pos_enu, float)
+    rel = pos_enu - src
+    d = np.linalg.norm(rel, axis=1)
+    g_direct = _gain_toward(rf, -rel[:, 2], d, rx_gain_dbi)  # the emitter seen from the antenna
+    p = e.eirp_dbm + g_direct - free_space_path_loss_db(d, e.center_hz)
+    if rf.propagation != "two-ray":
+        return p
+    image = src * np.array([1.0, 1.0, -1.0])
+    rel_r = pos_enu - image
+    d_r = np.linalg.norm(rel_r, axis=1)
+    g_refl = _gain_toward(rf, -rel_r[:, 2], d_r, rx_gain_dbi)
+    k = 2.0 * math.pi * e.center_hz / SPEED_OF_LIGHT
+    amp = 10.0 ** ((g_refl - g_direct) / 20.0) * np.maximum(d, 1.0) / np.maximum(d_r, 1.0) * GROUND_REFLECTION
+    field = 1.0 + amp * np.exp(-1j * k * (d_r - d))
+    return p + 10.0 * np.log10(np.maximum(np.abs(field) ** 2, 1e-12))
 
 
 def _db_sum(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -265,7 +316,8 @@ def effect_radius_m(e: Emission, atm: Atmosphere = ATMOSPHERE, receiver: str = "
 
 
 def effects_at(emissions: list[Emission], pos_enu: np.ndarray, base: Effects | None = None,
-               ids: list[int] | np.ndarray | None = None, atm: Atmosphere = ATMOSPHERE) -> Effects:
+               ids: list[int] | np.ndarray | None = None, atm: Atmosphere = ATMOSPHERE,
+               rf: RfChannel = RF_CHANNEL) -> Effects:
     """The effects of every active emission at vehicles at pos_enu (N, 3) with vehicle ids ``ids``.
 
     Jammers add up as power (each scaled to the broadband-equivalent power by its waveform's Q); the
@@ -287,7 +339,7 @@ def effects_at(emissions: list[Emission], pos_enu: np.ndarray, base: Effects | N
         if e.medium == "rf":
             if not in_gps_l1_band(e.center_hz, e.bandwidth_hz):
                 continue  # other bands act on radio links (zuav.models.link), not on GNSS
-            p = received_power_dbm(e, pos_enu)
+            p = received_power_dbm(e, pos_enu, rf=rf)
             if e.kind == "noise_jammer":
                 p_eq = p + 10.0 * math.log10(BROADBAND_Q / max(e.waveform_q, 1e-3))
                 eff.gnss_jam_power_dbm = _db_sum(eff.gnss_jam_power_dbm, p_eq)

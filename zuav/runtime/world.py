@@ -17,7 +17,7 @@ import numpy as np
 from zuav.attacks.attackers import Attacker, scenario_attackers
 from zuav.attacks.emitters import ScheduledEmitter
 from zuav.models.effects import Effects
-from zuav.models.propagation import Atmosphere, Emission, effects_at
+from zuav.models.propagation import Atmosphere, Emission, RfChannel, effects_at
 from zuav.models.swarm import Forged
 from zuav.scenario import Emitter, Scenario
 
@@ -66,7 +66,11 @@ def vehicle_effects(scn: Scenario, ids: list[int], t: float, pos_enu: np.ndarray
     base = fault_effects(scn, ids, t) if scn.faults else None
     if not emissions:
         return base
-    return effects_at(emissions, pos_enu, base, ids, atmosphere_of(scn))
+    return effects_at(emissions, pos_enu, base, ids, atmosphere_of(scn), rf_channel_of(scn))
+
+
+def rf_channel_of(scn: Scenario) -> RfChannel:
+    return RfChannel(scn.sensors.gnss_antenna, scn.atmosphere.rf_propagation)
 
 
 def observed_truth(stack) -> dict[int, tuple[np.ndarray, np.ndarray]]:
