@@ -301,3 +301,60 @@ def test_two_ray_propagation_falls_as_the_fourth_power_beyond_its_break_distance
     patched = power([20 * brk, 200 * brk], RfChannel("patch", "two-ray"))
     assert patched[0] - patched[1] == pytest.approx(40.0, abs=0.5)
     assert patched - far == pytest.approx([-7.0, -7.0], abs=0.3)
+
+
+def _spoofed_epochs(power_dbm: float, seconds: float = 3.0, sky_offset_m: float = 30.0):
+    """A parked receiver under a counterfeit of power_dbm at the antenna from t = 0: per 10-Hz epoch,
+    (t, fix_type, solution follows the counterfeit, channels reporting the counterfeit's C/N0)."""
+    from zuav.models.effects import Effects
+
+    st = VehicleStack(parse_scenario("name = 'rx'\nduration_s = 1.0\n[sensors]\ngnss_capture = 'per-satellite'\n"
+                                     "[[vehicles]]\nid = 1\nstart = [0.0, 0.0, 0.0]\n", "rx.toml"))
+    rx = st.gnss
+    eff = Effects.none(1)
+    eff.gnss_spoof_power_dbm[:] = power_dbm
+    eff.gnss_spoof_pos_offset_enu[:] = [sky_offset_m, 0.0, 0.0]
+    out = []
+    for k in range(int(seconds * 10)):
+        truth = st.truth()
+        truth.t = 0.1 * k
+        f = rx.measure(truth, eff)
+        counterfeit_cn0 = power_dbm - rx.params.noise_density_dbm_hz
+        out.append((truth.t, int(f.fix_type[0]), bool(f.spoofed[0]), int(np.sum(np.isclose(f.cn0_dbhz[0], counterfeit_cn0)))))
+    return rx, out
+
+
+def test_per_satellite_capture_is_judged_against_each_satellites_own_power():
+    """[sensors] gnss_capture = "per-satellite". zuav's sky arrives at -123.8 dBm (zenith) to -134.8 dBm. A counterfeit 2.4 dB weaker than the strongest
+    (-126.2 dBm) takes the 8 channels it exceeds, a majority: the solution is the counterfeit's, and the four
+    stronger satellites keep their own C/N0 (it used to take all twelve). At -130 dBm it takes 5 of 12, a
+    minority: the receiver drops them and stays on the authentic solution with the other 7."""
+    from zuav.models.sensors.gnss import capture_power_dbm
+
+    rx, strong = _spoofed_epochs(float(rx_power_strongest()) - 2.4)
+    assert strong[-1][2] and strong[-1][3] == 8 and strong[-1][1] == 3
+    _, weak = _spoofed_epochs(-130.0)
+    assert not any(spoofed for _, _, spoofed, _ in weak) and all(fix == 3 for _, fix, _, _ in weak)
+    assert weak[-1][3] == 5
+    assert capture_power_dbm(rx.params) == pytest.approx(np.sort(rx.sat_power_dbm)[6])  # 7 of 12: -129.4 dBm
+    assert capture_power_dbm() == pytest.approx(-128.5)  # the default rule: the IS-GPS-200 minimum
+
+
+def rx_power_strongest() -> float:
+    from zuav.models.sensors.gnss import GnssParams, nominal_cn0_dbhz
+
+    p = GnssParams()
+    return float(np.max(nominal_cn0_dbhz(p)) + p.noise_density_dbm_hz)
+
+
+def test_with_per_satellite_capture_the_loops_lose_lock_for_a_second_at_capture():
+    """Tractor Beam's brief error at onset: for capture_transient_s the captured channels are out of the
+    solution. A counterfeit stronger than every satellite leaves none, so there is no fix for a second;
+    one that takes 8 of 12 leaves 4, an authentic fix, for that second; then the counterfeit's solution."""
+    _, full = _spoofed_epochs(-118.0)
+    first = [(t, fix, spoofed) for t, fix, spoofed, _ in full if t < 1.0 - 1e-9]
+    assert all(fix == 0 and not spoofed for _, fix, spoofed in first)
+    assert all(fix == 3 and spoofed for t, fix, spoofed, _ in full if t >= 1.0 - 1e-9)
+    _, part = _spoofed_epochs(rx_power_strongest() - 2.4)
+    assert all(fix == 3 and not spoofed for t, fix, spoofed, _ in part if t < 1.0 - 1e-9)
+    assert all(spoofed for t, fix, spoofed, _ in part if t >= 1.0 - 1e-9)

@@ -48,6 +48,10 @@ class Sensors(msgspec.Struct, forbid_unknown_fields=True):
     # the GNSS antenna's gain toward terrestrial emitters: 0 dBi everywhere, or an upward patch on a ground
     # plane (+3 dBic at zenith, -7 dBi at the horizon, -20 dBi below: zuav.models.propagation.patch_gain_dbi)
     gnss_antenna: Literal["isotropic", "patch"] = "isotropic"
+    # how a spoofer captures the receiver (zuav.models.sensors.gnss): "minimum-power", over the IS-GPS-200
+    # minimum on every channel; "per-satellite", over each satellite's own power, the majority of captured
+    # channels deciding the solution, with a loss of lock at capture
+    gnss_capture: Literal["minimum-power", "per-satellite"] = "minimum-power"
 
 
 class Vehicle(msgspec.Struct, forbid_unknown_fields=True):

@@ -83,6 +83,7 @@ def _imu2(scn: Scenario, ids, origin: GeodeticOrigin, n: int, seeds: list[int]):
 
 def _gnss(scn: Scenario, ids, origin: GeodeticOrigin, n: int, seeds: list[int]):
     p = receiver_params(scn.sensors.gnss_receiver, GnssParams.ideal() if scn.sensors.ideal else GnssParams())
+    p = dataclasses.replace(p, capture=scn.sensors.gnss_capture)
     if scn.sensors.gnss_correlated_errors:
         p = dataclasses.replace(p, pos_error_tau_s=PX4_POS_TAU_S, vel_error_tau_s=PX4_VEL_TAU_S)
     return GnssReceiver(p, nz.NoiseBank(seeds, ids, nz.STREAM_GNSS, 6, chunk=64), origin, n,

@@ -11,10 +11,22 @@ longer at the (hot-start) acquisition threshold. The thresholds are a receiver c
 figures, or a u-blox M8's datasheet sensitivities in dBm turned into C/N0 with the receiver's noise density.
 The constellation is frozen for the run (minutes of flight), the same sky for every vehicle.
 
-A counterfeit signal (a spoofer) that reaches the antenna stronger than the authentic one captures
-the tracking loops (power ratio >= 1, zuav.models.propagation.SPOOF_CAPTURE_RATIO_DB); the receiver
-then reports the solution the counterfeit encodes (the truth plus the spoofer's offset), at the
-counterfeit's higher C/N0.
+A counterfeit signal (a spoofer) that reaches the antenna stronger than the IS-GPS-200 minimum power
+captures the tracking loops (power ratio >= 1, zuav.models.propagation.SPOOF_CAPTURE_RATIO_DB); the
+receiver then reports the solution the counterfeit encodes (the truth plus the spoofer's offset), every
+channel at the counterfeit's higher C/N0 ([sensors] gnss_capture = "minimum-power", the default).
+
+With gnss_capture = "per-satellite" the counterfeit, which carries every satellite's code at one power,
+captures the tracking loop of each channel whose authentic signal it exceeds (power ratio >= 1,
+zuav.models.propagation.SPOOF_CAPTURE_RATIO_DB), judged against that satellite's own power at the
+antenna (its C/N0 plus the noise density: -123.8 dBm at zenith to -134.8 dBm low in zuav's sky), and
+that channel then reports the counterfeit's C/N0. When the captured channels are at least four and a
+majority of those in view [D: the minority is what the receiver's consistency check (RAIM) drops], the
+receiver reports the solution the counterfeit encodes (the truth plus the spoofer's offset); with fewer,
+the captured channels are the outliers, dropped, and the solution stays authentic. At capture the loops
+lose lock while they are pulled off (Tractor Beam, Noh et al., ACM TOPS 2019, report a brief GPS error at
+the onset): for capture_transient_s the captured channels track nothing, and the fix is what the others
+give.
 """
 
 from __future__ import annotations
@@ -69,6 +81,10 @@ class GnssParams:
     acquire_threshold_dbhz: float = 33.0  # acquisition threshold 30-35 dB-Hz (ibid.)
     reacquire_threshold_dbhz: float = 33.0  # reacquisition after a short loss: a conventional receiver's is its acquisition's
     reacquire_window_s: float = 10.0  # [D] a loss shorter than this is reacquired (the receiver still has its code and Doppler)
+    # how a counterfeit captures the receiver: "minimum-power" (against the IS-GPS-200 minimum, every channel)
+    # or "per-satellite" (against each satellite's own power, the majority deciding the solution)
+    capture: str = "minimum-power"
+    capture_transient_s: float = 1.0  # [D] per-satellite: loss of lock at capture while the loops are pulled off
     jammer_q: float = 2.0  # spectral separation coefficient, broadband noise jammer (ibid.)
     noise_density_dbm_hz: float = -171.5  # thermal -174 dBm/Hz plus a 2.5 dB noise figure (ibid.)
 
@@ -110,6 +126,18 @@ def nominal_cn0_dbhz(params: GnssParams, sky: tuple = DEFAULT_SKY) -> np.ndarray
     sin_min = math.sin(math.radians(5.0))
     frac = (np.sin(el) - sin_min) / (1.0 - sin_min)
     return params.cn0_horizon_dbhz + (params.cn0_zenith_dbhz - params.cn0_horizon_dbhz) * frac
+
+
+def capture_power_dbm(params: GnssParams | None = None, sky: tuple = DEFAULT_SKY) -> float:
+    """The counterfeit power [dBm] at the antenna from which this receiver reports the counterfeit's
+    solution: with per-satellite capture, over (by the capture ratio) at least four satellites and a
+    majority of those in view; else over the IS-GPS-200 minimum."""
+    p = params or GnssParams()
+    if p.capture != "per-satellite":
+        return GPS_L1_CA_MIN_POWER_DBM + SPOOF_CAPTURE_RATIO_DB
+    powers = np.sort(nominal_cn0_dbhz(p, sky) + p.noise_density_dbm_hz)
+    k = max(4, powers.size // 2 + 1)
+    return float(powers[k - 1]) + SPOOF_CAPTURE_RATIO_DB
 
 
 def fix_loss_jam_to_noise_dbhz(q: float, params: GnssParams | None = None, sky: tuple = DEFAULT_SKY) -> float:
@@ -203,6 +231,9 @@ class GnssReceiver:
         self.cn0_nominal = nominal_cn0_dbhz(params, sky)
         self.tracked = np.ones((n, len(sky)), dtype=bool)
         self.lost_t = np.full((n, len(sky)), -np.inf)  # when each satellite was last lost
+        self.sat_power_dbm = self.cn0_nominal + params.noise_density_dbm_hz  # authentic power at the antenna
+        self.following = np.zeros(n, dtype=bool)  # the solution is (or is settling onto) the counterfeit's
+        self.capture_t = np.full(n, -np.inf)  # when it last began to
         all_tracked = np.ones((1, len(sky)), dtype=bool)
         self.hdop_nominal, self.vdop_nominal = (float(x[0]) for x in dops(self.los_enu, all_tracked))
         self.code_noise_nominal = float(code_noise_m(np.mean(self.cn0_nominal)))
@@ -230,7 +261,8 @@ class GnssReceiver:
         n = pos_enu.shape[0]
         cn0 = np.broadcast_to(self.cn0_nominal, (n, self.cn0_nominal.size)).copy()
         spoofed = np.zeros(n, dtype=bool)
-        if effects.gnss_spoofed:
+        excluded = None  # (N, S) channels left out of the solution (the other side's, or unlocked at capture)
+        if effects.gnss_spoofed and p.capture != "per-satellite":
             ratio = effects.gnss_spoof_power_dbm - GPS_L1_CA_MIN_POWER_DBM
             spoofed = ratio >= SPOOF_CAPTURE_RATIO_DB
             if spoofed.any():  # the counterfeit solution, at the counterfeit's stronger C/N0
@@ -240,6 +272,25 @@ class GnssReceiver:
                 vel_enu = np.where(absolute, effects.gnss_spoof_vel_enu,
                                    vel_enu + np.where(spoofed[:, None], effects.gnss_spoof_vel_offset_enu, 0.0))
                 cn0 = np.where(spoofed[:, None], cn0 + ratio[:, None], cn0)
+        elif effects.gnss_spoofed:
+            p_sp = effects.gnss_spoof_power_dbm
+            captured = p_sp[:, None] - self.sat_power_dbm[None, :] >= SPOOF_CAPTURE_RATIO_DB
+            count = captured.sum(axis=1)
+            takes = (count >= 4) & (2 * count > captured.shape[1])
+            self.capture_t = np.where(takes & ~self.following, truth.t, self.capture_t)
+            self.following = takes
+            settling = takes & (truth.t - self.capture_t < p.capture_transient_s)
+            spoofed = takes & ~settling
+            cn0 = np.where(captured, (p_sp - p.noise_density_dbm_hz)[:, None], cn0)  # the counterfeit's C/N0
+            excluded = np.where(spoofed[:, None], ~captured, captured)
+            if spoofed.any():  # the counterfeit solution
+                absolute = (spoofed & effects.gnss_spoof_absolute)[:, None]
+                pos_enu = np.where(absolute, effects.gnss_spoof_pos_enu,
+                                   pos_enu + np.where(spoofed[:, None], effects.gnss_spoof_pos_offset_enu, 0.0))
+                vel_enu = np.where(absolute, effects.gnss_spoof_vel_enu,
+                                   vel_enu + np.where(spoofed[:, None], effects.gnss_spoof_vel_offset_enu, 0.0))
+        elif self.following.any():
+            self.following[:] = False
         jam_db = np.zeros(n)
         if effects.gnss_jammed:
             jn0 = effects.gnss_jam_power_dbm[:, None] - p.noise_density_dbm_hz
@@ -253,9 +304,10 @@ class GnssReceiver:
         if lost.any():
             self.lost_t[lost] = truth.t
         self.tracked = tracked
-        used = self.tracked.sum(axis=1)
-        hdop, vdop = dops(self.los_enu, self.tracked)
-        mean_cn0 = np.where(used > 0, (cn0 * self.tracked).sum(axis=1) / np.maximum(used, 1), 0.0)
+        solution = tracked if excluded is None else tracked & ~excluded
+        used = solution.sum(axis=1)
+        hdop, vdop = dops(self.los_enu, solution)
+        mean_cn0 = np.where(used > 0, (cn0 * solution).sum(axis=1) / np.maximum(used, 1), 0.0)
         code_factor = code_noise_m(mean_cn0) / self.code_noise_nominal
         sigma_h = p.sigma_h_m * hdop / self.hdop_nominal * code_factor
         sigma_v = p.sigma_v_m * vdop / self.vdop_nominal * code_factor
