@@ -44,7 +44,7 @@ class RidObserverAgent(BusAgent):
         super().__init__(session, world, "rid-observer", observer_id, **kw)
         o = scenario.origin
         self.observer = RidObserver(observer_id, mine[0].receivers, GeodeticOrigin(o.lat_deg, o.lon_deg, o.alt_m),
-                                    scenario.seed)
+                                    scenario.seed, mine[0].tdoa_sigma_ns)
         self.true_operator = {f"uav-{v.id}": np.asarray(v.start, float) for v in scenario.vehicles}
         # the obstacles it knows, for the obstacle-aware predictor: (cx, cy, radius, top) of the standing
         # cylinders (a box as the cylinder around it; spheres and moving obstacles it does not model)

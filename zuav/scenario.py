@@ -364,6 +364,10 @@ class Observer(msgspec.Struct, forbid_unknown_fields=True):
 
     id: str
     receivers: list[list[float]]  # ENU m, one per receiver
+    # the receivers' clocks are synchronised (GNSS-disciplined) and time each frame's arrival with this
+    # standard deviation [ns]: the observer then checks the arrival-time differences (zuav.remoteid.detect
+    # "tdoa"); None: no timing
+    tdoa_sigma_ns: float | None = None
 
 
 class Attacker(msgspec.Struct, forbid_unknown_fields=True):
@@ -826,6 +830,8 @@ def _check_attacks(scn: Scenario, fail) -> None:
         for j, r in enumerate(o.receivers):
             if len(r) != 3 or max(abs(x) for x in r) > MAX_COORDINATE_M:
                 fail(f"{here}.receivers[{j}]", f"expected [x, y, z] in metres ENU inside the world, got {r}")
+        if o.tdoa_sigma_ns is not None and not (math.isfinite(o.tdoa_sigma_ns) and 0.1 <= o.tdoa_sigma_ns <= 1e5):
+            fail(f"{here}.tdoa_sigma_ns", f"{o.tdoa_sigma_ns}: the receivers' timing noise, 0.1 ns to 100 us")
     for i, f in enumerate(scn.faults):
         here = f"faults[{i}]"
         if f.vehicle not in ids:

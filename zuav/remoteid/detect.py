@@ -15,6 +15,12 @@
   power fitted to the receivers' mean RSSIs (free space, least squares, Gauss-Newton), against the mean
   claimed position over the same frames; flagged beyond LOCALISATION_M_PER_DB times the means' sigma in LOCALISATION_RUN checks in a
   row. The fit is kept: it says where the physical emitter is.
+* ``tdoa`` (receivers with synchronised clocks, ``tdoa_sigma_ns``): each receiver's time of arrival less
+  the light time from the *claimed* position leaves the unknown send time plus timing noise for a real
+  drone; for a ghost sent from elsewhere it follows the geometry. The residuals' spread about their mean,
+  sum((r_i - r)^2) / sigma^2, is tested against the chi-square quantile with n - 1 degrees of freedom at
+  GEOMETRY_ALPHA, per frame, flagged after TDOA_RUN frames in a row; three receivers at least. Multipath
+  (a late reflection taken for the direct ray) is not modelled.
 * ``kinematics``: the speed implied by consecutive positions against the speed the drone reports, and a
   speed no small UAS reaches.
 * ``timestamp``: the Location timestamp against the time of reception (within the hour).
@@ -33,7 +39,7 @@ from scipy.special import chdtri  # chi2.ppf(1 - a, k) = chdtri(k, a), without i
 from zuav.models.propagation import free_space_path_loss_db
 from zuav.remoteid.broadcast import BAND_HZ, FAST_FADING_DB, SHADOWING_CORRELATION_M, SHADOWING_DB, TX_POWER_DBM
 
-CHECKS = ("rssi_geometry", "rssi_range", "localisation", "kinematics", "timestamp", "duplicate_id", "counter")
+CHECKS = ("rssi_geometry", "rssi_range", "localisation", "tdoa", "kinematics", "timestamp", "duplicate_id", "counter")
 RSSI_WINDOW = 10  # [D] frames averaged per receiver (shadowing 6 dB -> 1.9 dB)
 GEOMETRY_ALPHA = 1e-7  # [D] per check: tracks are checked every second, so false alarms stay rare over hours
 POWER_SPREAD_DB = 6.0  # [D] one receiver: a transmitter's power is known to +-6 dB (module settings differ)
@@ -49,6 +55,8 @@ DUPLICATE_M = 200.0  # [D] the same UAS ID from senders this far apart
 #   spatially correlated shadowing (1.0 x flagged 2 and 6 of 80 with 4 and 8 receivers) ...
 LOCALISATION_M_PER_DB = 1.5 * 200.0 / 1.9
 LOCALISATION_RUN = 5  # [D] ... in this many consecutive checks
+TDOA_RUN = 3  # [D] frames in a row whose arrival times the claimed position does not explain
+SPEED_OF_LIGHT = 299_792_458.0
 
 
 def sigma_of_mean_db(claimed: np.ndarray) -> float:
@@ -94,6 +102,7 @@ class TrackChecks:
         self.claimed = collections.deque(maxlen=RSSI_WINDOW)
         self.emitter_estimate: np.ndarray | None = None  # fitted transmitter position (localisation)
         self._far_run = 0
+        self._tdoa_run = 0
         self._counter: tuple[int, bytes] | None = None
         self.flags: dict[str, float] = {}
         self._last: tuple[float, np.ndarray] | None = None
@@ -109,6 +118,18 @@ class TrackChecks:
 
     def flag(self, name: str, t: float) -> None:
         self.flags.setdefault(name, round(t, 3))
+
+    def tdoa(self, t: float, claimed: np.ndarray, receivers: np.ndarray, toa_s: np.ndarray, heard: np.ndarray,
+             sigma_s: float) -> None:
+        """The arrival times at the receivers that heard the frame against the claimed position."""
+        idx = np.flatnonzero(heard)
+        if idx.size < 3:
+            return
+        r = toa_s[idx] - np.linalg.norm(receivers[idx] - claimed, axis=1) / SPEED_OF_LIGHT
+        stat = float(((r - r.mean()) ** 2).sum()) / sigma_s ** 2
+        self._tdoa_run = self._tdoa_run + 1 if stat > GEOMETRY_LIMIT[idx.size] else 0
+        if self._tdoa_run >= TDOA_RUN:
+            self.flag("tdoa", t)
 
     def location(self, t: float, claimed: np.ndarray, speed_h: float, timestamp: float, receivers: np.ndarray,
                  rssi: np.ndarray, heard: np.ndarray, transport: str) -> None:

@@ -20,6 +20,7 @@ import numpy as np
 from zuav.models.frames import GeodeticOrigin
 from zuav.remoteid import codec as c
 from zuav.remoteid.broadcast import SENSITIVITY_DBM, ShadowingField, rssi_dbm
+from zuav.remoteid.detect import SPEED_OF_LIGHT
 from zuav.remoteid.detect import CHECKS, TrackChecks, duplicate_ids
 
 
@@ -35,8 +36,11 @@ class Track:
 
 
 class RidObserver:
-    def __init__(self, name: str, receivers: list[list[float]], origin: GeodeticOrigin, seed: int) -> None:
+    def __init__(self, name: str, receivers: list[list[float]], origin: GeodeticOrigin, seed: int,
+                 tdoa_sigma_ns: float | None = None) -> None:
         self.name = name
+        # receivers with synchronised clocks time each frame's arrival with this noise (None: they do not)
+        self.tdoa_sigma_s = None if tdoa_sigma_ns is None else tdoa_sigma_ns * 1e-9
         self.receivers = np.asarray(receivers, float).reshape(-1, 3)
         self.origin = origin
         self.seed = seed
@@ -58,6 +62,10 @@ class RidObserver:
         tx = np.asarray(tx_pos, float)
         rssi = rssi_dbm(tx_power_dbm, tx, self.receivers, rng, self.shadowing.at(tx, self.receivers))
         heard = rssi >= SENSITIVITY_DBM[transport]
+        toa = None
+        if self.tdoa_sigma_s is not None:  # light time from the sender (the send time is common to all)
+            toa = (np.linalg.norm(self.receivers - tx, axis=1) / SPEED_OF_LIGHT
+                   + rng.normal(0.0, self.tdoa_sigma_s, len(self.receivers)))
         if not heard.any():
             self.missed += 1
             return None
@@ -84,6 +92,8 @@ class RidObserver:
                 vu = part["SpeedVertical"] if part["SpeedVertical"] < c.INV_SPEED_V else 0.0
                 track.points.append((t, pos, np.array([v * np.sin(d), v * np.cos(d), vu])))
                 track.checks.location(t, pos, v, part["TimeStamp"], self.receivers, rssi, heard, transport)
+                if toa is not None:
+                    track.checks.tdoa(t, pos, self.receivers, toa, heard, self.tdoa_sigma_s)
                 if truth_pos is not None:
                     track.errors.append(float(np.linalg.norm(pos - truth_pos)))
         return track
