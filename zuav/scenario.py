@@ -52,6 +52,11 @@ class Sensors(msgspec.Struct, forbid_unknown_fields=True):
     # minimum on every channel; "per-satellite", over each satellite's own power, the majority of captured
     # channels deciding the solution, with a loss of lock at capture
     gnss_capture: Literal["minimum-power", "per-satellite"] = "minimum-power"
+    # the IMU part (zuav.models.sensors.imu.IMU_PARTS): its noises, ranges, resonances, sampling and clock;
+    # "zuav-default" is the mixed set the acoustic calibration was made with; imu2_part: the second IMU of
+    # vehicles with redundant_imu ("zuav-default": the default's with a 20 kHz resonance)
+    imu_part: Literal["zuav-default", "mpu6000", "l3gd20"] = "zuav-default"
+    imu2_part: Literal["zuav-default", "mpu6000", "l3gd20"] = "zuav-default"
 
 
 class Vehicle(msgspec.Struct, forbid_unknown_fields=True):

@@ -27,6 +27,8 @@ STREAM_NET = 12  # the inter-UAV channel's loss draws (zuav.models.swarm, counte
 STREAM_LIDAR = 13
 STREAM_CAMERA_DOWN = 14  # per-pixel noise of the cameras (zuav.models.sensors.camera)
 STREAM_CAMERA_FRONT = 15
+STREAM_IMU_CLOCK = 16  # each IMU part's clock error at turn-on (zuav.models.sensors.imu.ImuParams.clock_sigma)
+STREAM_IMU2_CLOCK = 17
 STREAM_FAULTS = 100  # + 16 x the sensor's place in the sensor table
 
 

@@ -30,7 +30,7 @@ from zuav.models.imu_vote import ImuSelector
 from zuav.models.frames import GeodeticOrigin, ned_to_enu, rotation_matrices
 from zuav.models.sensors.baro import Barometer, BaroParams
 from zuav.models.sensors.gnss import PX4_POS_TAU_S, PX4_VEL_TAU_S, GnssParams, GnssReceiver, receiver_params
-from zuav.models.sensors.imu import SECOND_IMU_RESONANCE_HZ, Imu, ImuParams
+from zuav.models.sensors.imu import SECOND_IMU_RESONANCE_HZ, Imu, ImuParams, imu_part
 from zuav.models.sensors.mag import MagParams, Magnetometer, earth_field_enu
 from zuav.models.sensors.base import Truth
 from zuav.models.sensors.rangefinder import FlowParams, OpticalFlow, Rangefinder, RangefinderParams
@@ -66,19 +66,25 @@ def _fault_state(scenario: Scenario, ids, sensor: str, seeds) -> FaultState:
 
 # -- the sensor table: one builder per sensor, in the order they sample ------------------------------
 def _imu(scn: Scenario, ids, origin: GeodeticOrigin, n: int, seeds: list[int]):
-    p = ImuParams.ideal() if scn.sensors.ideal else ImuParams()
+    p = imu_part(scn.sensors.imu_part, scn.sensors.ideal)
     return Imu(p, nz.NoiseBank(seeds, ids, nz.STREAM_IMU, 12), nz.turn_on_draw(seeds, ids, nz.STREAM_IMU_TURN_ON, 6),
-               _fault_state(scn, ids, "imu", seeds))
+               _fault_state(scn, ids, "imu", seeds), clock_draw=_clock_draw(p, seeds, ids, nz.STREAM_IMU_CLOCK))
+
+
+def _clock_draw(p: ImuParams, seeds, ids, stream: int):
+    return nz.turn_on_draw(seeds, ids, stream, 1)[:, 0] if p.clock_sigma > 0.0 else None
 
 
 def _imu2(scn: Scenario, ids, origin: GeodeticOrigin, n: int, seeds: list[int]):
     """A second IMU of another make, built for every vehicle when any has ``redundant_imu``."""
     if not any(v.redundant_imu for v in scn.vehicles):
         return None
-    p = ImuParams.ideal() if scn.sensors.ideal else ImuParams()
-    p = dataclasses.replace(p, gyro_resonance_hz=(SECOND_IMU_RESONANCE_HZ,) * 3)
+    p = imu_part(scn.sensors.imu2_part, scn.sensors.ideal)
+    if scn.sensors.imu2_part == "zuav-default":
+        p = dataclasses.replace(p, gyro_resonance_hz=(SECOND_IMU_RESONANCE_HZ,) * 3)
     return Imu(p, nz.NoiseBank(seeds, ids, nz.STREAM_IMU2, 12), nz.turn_on_draw(seeds, ids, nz.STREAM_IMU2_TURN_ON, 6),
-               _fault_state(scn, ids, "imu2", seeds), name="imu2")
+               _fault_state(scn, ids, "imu2", seeds), name="imu2",
+               clock_draw=_clock_draw(p, seeds, ids, nz.STREAM_IMU2_CLOCK))
 
 
 def _gnss(scn: Scenario, ids, origin: GeodeticOrigin, n: int, seeds: list[int]):

@@ -77,6 +77,15 @@ class ImuParams:
     #   at ~110 dB (6.3 Pa), would be ~0.5 rad/s, 4.9 times less: the residual, stated in docs/architecture.md
     gyro_acoustic_rad_s_per_pa: float = 0.39
     internal_sample_hz: float = 819.2  # ADIS16448 datasheet internal sample rate (aliases the injected tone)
+    # how the gyro's tone reaches its output: "sampling", aliased by the sampler, |f - k fs|; or
+    # "demodulation", mixed down by the sense channel's demodulation at the axis's drive frequency,
+    # |f - f_drive| (a vibratory gyro's drive and sense modes matched at its resonance)
+    gyro_alias: str = "sampling"
+    # fractional sigma of the part's clock (its sample clock, or the drive oscillator that clocks a
+    # vibratory gyro) against nominal, drawn per vehicle at turn-on: the aliased tone's frequency moves with
+    # it (Tu et al., USENIX Security 2018: drift keeps naive injection from holding a phase). 0: exact
+    clock_sigma: float = 0.0
+    part: str = "zuav-default"  # the name of this parameter set in IMU_PARTS
     # acoustic response of the accelerometer (WALNUT's resonant path)
     # per axis x, y, z: the MPU-6050 accelerometer's failure frequency under sound, 11,566 Hz (Wang et al.,
     #   "Investigation of Acoustic Injection on the MPU6050 Accelerometer", Sensors 19(14):3083, 2019:
@@ -100,6 +109,45 @@ class ImuParams:
     def ideal() -> "ImuParams":
         return ImuParams(gyro_noise_density=0.0, gyro_random_walk=0.0, gyro_turn_on_bias_sigma=0.0,
                          accel_noise_density=0.0, accel_random_walk=0.0, accel_turn_on_bias_sigma=0.0)
+
+
+_DEG = math.pi / 180.0
+_G = 9.80665
+# IMU parts, each parameter from one part (or marked):
+# * "zuav-default": the parameters above: the ADIS16448's noise (via PX4 SITL) and sampling, the MPU-6000's
+#   gyro resonances, the MPU-6050's accelerometer resonance. Mixed, and what scenarios/acoustic-range.toml is
+#   calibrated with; kept as the default so that calibration and #8's scenarios stand.
+# * "mpu6000": InvenSense MPU-6000 (datasheet PS-MPU-6000A-00 rev 3.4) as PX4 configures it: rate noise
+#   spectral density 0.005 deg/s/sqrt(Hz) and accelerometer 400 ug/sqrt(Hz) (6.1, 6.2); +-2000 deg/s and
+#   +-16 g; gyro mechanical frequencies 33 / 30 / 27 kHz (6.1), demodulated at the drive frequency; the
+#   accelerometer sampled at 1 kHz (6.2); its clock from a gyro's MEMS oscillator, "a variation of +-1 % over
+#   temperature" (7.15), as 3 sigma [D]. Bias instability and turn-on biases are not in the datasheet
+#   (the default's are kept).
+# * "l3gd20": ST L3GD20 (datasheet DocID022116): rate noise density 0.03 deg/s/sqrt(Hz), +-2000 deg/s,
+#   760 Hz output data rate; drive resonance ~20 kHz (Son et al., USENIX Security 2015 [M]), demodulated; its
+#   clock as the MPU-6000's [D]. The accelerometer's parameters are the default's (it has none).
+IMU_PARTS: dict[str, ImuParams] = {
+    "zuav-default": ImuParams(),
+    "mpu6000": ImuParams(part="mpu6000", gyro_noise_density=0.005 * _DEG, accel_noise_density=400e-6 * _G,
+                         gyro_range=2000.0 * _DEG, accel_range=16.0 * _G, internal_sample_hz=8000.0,
+                         gyro_alias="demodulation", clock_sigma=0.01 / 3.0),
+    "l3gd20": ImuParams(part="l3gd20", gyro_noise_density=0.03 * _DEG, gyro_range=2000.0 * _DEG,
+                        gyro_resonance_hz=(20.0e3, 20.0e3, 20.0e3), internal_sample_hz=760.0,
+                        gyro_alias="demodulation", clock_sigma=0.01 / 3.0),
+}
+
+
+def imu_part(name: str, ideal: bool = False) -> ImuParams:
+    """The parameters of IMU part ``name`` (IMU_PARTS); ideal: its noises and biases off."""
+    import dataclasses
+
+    if name not in IMU_PARTS:
+        raise ValueError(f"unknown IMU part {name!r}; known: {', '.join(IMU_PARTS)}")
+    p = IMU_PARTS[name]
+    if ideal:
+        p = dataclasses.replace(p, gyro_noise_density=0.0, gyro_random_walk=0.0, gyro_turn_on_bias_sigma=0.0,
+                                accel_noise_density=0.0, accel_random_walk=0.0, accel_turn_on_bias_sigma=0.0)
+    return p
 
 
 # A second IMU of another make for redundancy: an ST L3GD20-class gyro, drive resonance ~20 kHz (Son et al.,
@@ -166,7 +214,7 @@ class Imu:
     rate_hz = None  # every physics step
 
     def __init__(self, params: ImuParams, noise: NoiseBank, turn_on: np.ndarray, faults: FaultState,
-                 name: str = "imu") -> None:
+                 name: str = "imu", clock_draw: np.ndarray | None = None) -> None:
         self.name = name  # "imu2": a vehicle's second IMU (its own faults, noise and resonance)
         self.params = params
         self.faults = faults
@@ -179,6 +227,9 @@ class Imu:
         self.gyro = np.zeros((n, 3))
         self.accel = np.zeros((n, 3))
         self.all_present = np.ones(n, dtype=bool)
+        # each vehicle's part's clock against nominal (fraction), from its standard-normal draw (N,)
+        self.clock_error = (np.zeros(n) if clock_draw is None or params.clock_sigma == 0.0
+                            else params.clock_sigma * np.asarray(clock_draw, float).reshape(n))
         self._coeffs_dt = None
         self._coeffs = ()  # the present mask of a reading nothing interfered with
 
@@ -188,9 +239,12 @@ class Imu:
         if effects.acoustic:
             p = self.params
             amp = acoustic_gyro_amplitude(p, effects.imu_acoustic_spl_db, effects.imu_acoustic_freq_hz)
-            phase = np.sin(2.0 * np.pi * aliased_hz(effects.imu_acoustic_freq_hz, p.internal_sample_hz) * truth.t)
-            tone = amp * phase[:, None]
-            tone = np.where(tone < 0.0, tone * effects.imu_acoustic_keying[:, None], tone)  # switching / side-swing
+            freq = effects.imu_acoustic_freq_hz
+            tone = amp * np.sin(2.0 * np.pi * self.gyro_alias_hz(freq) * truth.t)
+            # switching / side-swing: the attacker keys the tone on the alias it expects of a nominal part;
+            # a part whose clock is off aliases elsewhere and the keying drifts across its cycles
+            expected = np.sin(2.0 * np.pi * self.gyro_alias_hz(freq, nominal=True) * truth.t)
+            tone = np.where(expected < 0.0, tone * effects.imu_acoustic_keying[:, None], tone)
             heard = np.isfinite(effects.imu_acoustic_spl_db)[:, None]  # the others' readings untouched
             gyro = np.where(heard, np.clip(gyro + tone, -p.gyro_range, p.gyro_range), gyro)
             accel, clipped = self._accel_under_sound(accel, effects, truth.t, heard)
@@ -199,6 +253,18 @@ class Imu:
             values, present = self.faults.apply(fault, np.concatenate([gyro, accel], axis=1), present)
             gyro, accel = values[:, 0:3], values[:, 3:6]
         return ImuReading(gyro, accel, present, clipped if effects.acoustic else None)
+
+    def gyro_alias_hz(self, freq_hz: np.ndarray, nominal: bool = False) -> np.ndarray:
+        """(N, 3) the frequency at which a tone of freq_hz (N,) appears on each gyro axis: the sampler's
+        alias at this vehicle's sample rate, or the difference from each axis's drive frequency, both
+        moved by the vehicle's clock error (nominal: as the datasheet's part, without it)."""
+        p = self.params
+        f = np.asarray(freq_hz, float)[:, None]
+        scale = (1.0 + (0.0 * self.clock_error if nominal else self.clock_error))[:, None]
+        if p.gyro_alias == "demodulation":
+            return np.abs(f - np.asarray(p.gyro_resonance_hz, float)[None, :] * scale)
+        fs = p.internal_sample_hz * scale
+        return np.broadcast_to(np.abs(f - np.round(f / fs) * fs), (f.shape[0], 3))
 
     def _accel_under_sound(self, accel, effects, t, heard):
         """The accelerometer under the tone: the clipped mean of the front end (output biasing) plus the
