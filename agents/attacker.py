@@ -14,7 +14,7 @@ import threading
 
 import numpy as np
 
-from zuav.attacks.attackers import Attacker
+from zuav.attacks.attackers import Attacker, scenario_capture_power_dbm
 from zuav.bus import keys
 from zuav.bus.agent import BusAgent
 from zuav.bus.messages import Event, NetState, RidBroadcast, StepRequest
@@ -35,7 +35,8 @@ class AttackerAgent(BusAgent):
             raise ScenarioError(f"{where}: attackers: {attacker_id!r} is of kind {spec.kind!r}, not {kind!r}")
         super().__init__(session, world, role, attacker_id, **kw)
         self.step_dt = 1.0 / scenario.timing.autopilot_hz
-        self.attacker = Attacker(spec, scenario.seed, self.step_dt, [v.id for v in scenario.vehicles])
+        self.attacker = Attacker(spec, scenario.seed, self.step_dt, [v.id for v in scenario.vehicles],
+                                 scenario_capture_power_dbm(scenario))
         self.link = None
         self._lock = threading.Lock()  # before any subscription: handlers may run at once
         if spec.kind == "mavlink":

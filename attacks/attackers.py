@@ -25,8 +25,9 @@ import numpy as np
 
 from zuav.attacks.activation import Activation
 from zuav.attacks.gnss import SpoofProfile
-from zuav.models.propagation import (GNSS_ANTENNA_GAIN_DBI, GPS_L1_CA_MIN_POWER_DBM, WAVEFORM_Q, Emission, chirp_q,
+from zuav.models.propagation import (GNSS_ANTENNA_GAIN_DBI, WAVEFORM_Q, Emission, chirp_q,
                                      free_space_path_loss_db)
+from zuav.models.sensors.gnss import capture_power_dbm
 from zuav.scenario import ATTACKER_MEDIUM, BAND_HZ
 from zuav.scenario import Attacker as AttackerSpec
 
@@ -38,8 +39,11 @@ Observed = dict[int, tuple[np.ndarray, np.ndarray]]  # vehicle id -> true (pos E
 
 
 class Attacker:
-    def __init__(self, spec: AttackerSpec, seed: int, step_dt: float, vehicle_ids: list[int]) -> None:
+    def __init__(self, spec: AttackerSpec, seed: int, step_dt: float, vehicle_ids: list[int],
+                 capture_power_dbm_: float | None = None) -> None:
         self.spec = spec
+        # the counterfeit power that takes the scenario's receivers (power control aims its margin over it)
+        self.capture_power_dbm = capture_power_dbm() if capture_power_dbm_ is None else capture_power_dbm_
         self.name = spec.id
         self.kind = spec.kind
         self.medium = ATTACKER_MEDIUM[spec.kind]
@@ -168,7 +172,7 @@ class Attacker:
         extra = dict(spoof_eph_m=s.spoof_eph_m)
         if s.power_margin_db is not None and len(ids):  # power control: margin over the sky at the nearest target
             d = float(np.min(np.linalg.norm(pos - np.asarray(base["pos_enu"], float), axis=1)))
-            need = (GPS_L1_CA_MIN_POWER_DBM + s.power_margin_db - GNSS_ANTENNA_GAIN_DBI
+            need = (self.capture_power_dbm + s.power_margin_db - GNSS_ANTENNA_GAIN_DBI
                     + float(free_space_path_loss_db(d, base["center_hz"])))
             base["eirp_dbm"] = min(need, s.eirp_dbm)
         if s.strategy == "meacon":  # replay what the antenna received delay_s ago: its own position then
@@ -205,4 +209,15 @@ class Attacker:
 
 def scenario_attackers(scn, step_dt: float) -> list[Attacker]:
     ids = [v.id for v in scn.vehicles]
-    return [Attacker(a, scn.seed, step_dt, ids) for a in scn.attackers]
+    return [Attacker(a, scn.seed, step_dt, ids, scenario_capture_power_dbm(scn)) for a in scn.attackers]
+
+
+def scenario_capture_power_dbm(scn) -> float:
+    """The counterfeit power at the antenna that takes this scenario's GNSS receivers (its receiver class
+    and capture rule: zuav.models.sensors.gnss.capture_power_dbm)."""
+    import dataclasses
+
+    from zuav.models.sensors.gnss import receiver_params
+
+    p = dataclasses.replace(receiver_params(scn.sensors.gnss_receiver), capture=scn.sensors.gnss_capture)
+    return capture_power_dbm(p)

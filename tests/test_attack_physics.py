@@ -358,3 +358,28 @@ def test_with_per_satellite_capture_the_loops_lose_lock_for_a_second_at_capture(
     _, part = _spoofed_epochs(rx_power_strongest() - 2.4)
     assert all(fix == 3 and not spoofed for t, fix, spoofed, _ in part if t < 1.0 - 1e-9)
     assert all(spoofed for t, fix, spoofed, _ in part if t >= 1.0 - 1e-9)
+
+
+@pytest.mark.parametrize("capture", ["minimum-power", "per-satellite"])
+def test_the_spoofers_drawn_radius_is_where_it_takes_the_receivers_solution(capture):
+    """The sphere a recording draws round a spoofer is where the scenario's receivers report the counterfeit's
+    solution, under either capture rule (1 % inside: taken, once the loss of lock at capture is over; 1 %
+    outside: not); the attackers' power control aims at the same power."""
+    from zuav.attacks.attackers import scenario_capture_power_dbm
+    from zuav.runtime.world import rf_channel_of
+
+    e = Emission("s", "rf", "gnss_spoofer", (0.0, 0.0, 0.0), eirp_dbm=-50.0, spoof_pos_offset_enu=(30.0, 0.0, 0.0))
+    r = effect_radius_m(e, capture=capture)
+    text = (f"name = 'rx'\nduration_s = 1.0\n[sensors]\ngnss_capture = '{capture}'\n"
+            f"[[vehicles]]\nid = 1\nstart = [{0.99 * r}, 0.0, 0.0]\n[[vehicles]]\nid = 2\nstart = [{1.01 * r}, 0.0, 0.0]\n")
+    st = VehicleStack(parse_scenario(text, "rx.toml"))
+    rf = rf_channel_of(st.scenario)
+    assert rf.capture_power_dbm == pytest.approx(scenario_capture_power_dbm(st.scenario))
+    eff = effects_at([e], st.state[:, 0:3], None, st.ids, rf=rf)
+    (name, kind, reached), = eff.sources
+    assert name == "s" and reached.tolist() == [True, False]  # what it reached is what it takes
+    for k in range(15):
+        truth = st.truth()
+        truth.t = 0.1 * k
+        fix = st.gnss.measure(truth, eff)
+    assert fix.spoofed.tolist() == [True, False]

@@ -113,6 +113,9 @@ class RfChannel:
 
     antenna: str = "isotropic"  # or "patch": an upward patch on a ground plane (patch_gain_dbi)
     propagation: str = "free-space"  # or "two-ray": the direct ray plus the ground's reflection
+    # the counterfeit power at the antenna that takes the receivers (zuav.models.sensors.gnss.capture_power_dbm;
+    # the default: the IS-GPS-200 minimum, the minimum-power rule)
+    capture_power_dbm: float = GPS_L1_CA_MIN_POWER_DBM + SPOOF_CAPTURE_RATIO_DB
 
 
 RF_CHANNEL = RfChannel()
@@ -290,12 +293,14 @@ def tracking_loss_js_db(q: float, cn0_dbhz: float = 45.0, threshold_dbhz: float 
     return 10.0 * math.log10(q * CA_CHIP_RATE * (10.0 ** (-threshold_dbhz / 10.0) - 10.0 ** (-cn0_dbhz / 10.0)))
 
 
-def effect_radius_m(e: Emission, atm: Atmosphere = ATMOSPHERE, receiver: str = "textbook") -> float:
+def effect_radius_m(e: Emission, atm: Atmosphere = ATMOSPHERE, receiver: str = "textbook",
+                    capture: str = "minimum-power") -> float:
     """How far an emission does what it is for, in free space (the sphere a recording draws around it):
     a jammer takes the receiver's fix away (zuav.models.sensors.gnss.fix_loss_radius_m: the receiver's own
     model, not a textbook J/S), a spoofer captures receivers (the receiver's capture rule), a sound source reaches REACH_SPL_DB, a
     pattern covers its radius; 0 for what does not act on GNSS out of band, and for lasers (aimed).
-    receiver: the scenario's GNSS receiver class (its thresholds decide where the fix goes)."""
+    receiver, capture: the scenario's GNSS receiver class (its thresholds decide where the fix goes) and
+    capture rule (where a spoofer takes the solution)."""
     if e.medium == "rf":
         if not in_gps_l1_band(e.center_hz, e.bandwidth_hz) or not math.isfinite(e.eirp_dbm):
             return 0.0
@@ -304,7 +309,15 @@ def effect_radius_m(e: Emission, atm: Atmosphere = ATMOSPHERE, receiver: str = "
 
             return fix_loss_radius_m(e.eirp_dbm, e.waveform_q, receiver_params(receiver),
                                      rx_gain_dbi=GNSS_ANTENNA_GAIN_DBI)
-        return jamming_radius_m(e.eirp_dbm, GNSS_ANTENNA_GAIN_DBI, SPOOF_CAPTURE_RATIO_DB)
+        if capture == "minimum-power":
+            return jamming_radius_m(e.eirp_dbm, GNSS_ANTENNA_GAIN_DBI, SPOOF_CAPTURE_RATIO_DB)
+        import dataclasses
+
+        from zuav.models.sensors.gnss import capture_power_dbm, receiver_params
+
+        need = capture_power_dbm(dataclasses.replace(receiver_params(receiver), capture=capture))
+        fspl_1m = float(free_space_path_loss_db(1.0, GPS_L1_HZ))
+        return 10.0 ** ((e.eirp_dbm + GNSS_ANTENNA_GAIN_DBI - need - fspl_1m) / 20.0)
     if e.medium == "acoustic":
         return sound_reach_m(e.spl_1m_db, e.freq_hz, REACH_SPL_DB, atm)
     if e.kind in ("lidar-spoof", "range-spoof"):
@@ -364,7 +377,7 @@ def effects_at(emissions: list[Emission], pos_enu: np.ndarray, base: Effects | N
                 eff.gnss_spoof_vel_enu[stronger] = e.spoof_vel_enu
                 eff.gnss_spoof_eph_m[stronger] = e.spoof_eph_m
                 eff.gnss_spoof_time_offset_s[stronger] = e.spoof_time_offset_s
-                reached = stronger & (p - GPS_L1_CA_MIN_POWER_DBM >= SPOOF_CAPTURE_RATIO_DB)
+                reached = stronger & (p >= rf.capture_power_dbm)
         elif e.medium == "acoustic":
             spl = spl_at(e, pos_enu, atm)
             louder = spl > best_spl

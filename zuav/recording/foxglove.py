@@ -89,18 +89,18 @@ def _entity(t_ns: int, ident: str, **parts) -> m.SceneEntity:
                          frame_locked=False, **kw)
 
 
-def scenario_context(scenario_text: str | None) -> tuple[Atmosphere, object | None, str]:
+def scenario_context(scenario_text: str | None) -> tuple[Atmosphere, object | None, str, str]:
     """The scenario's air (how far its sound sources reach), its geodetic origin and its GNSS receiver class
-    (how far its jammers reach), from its TOML text (the recording's attachment, the live view's file); ISO's
+    and capture rule (how far its jammers and spoofers reach), from its TOML text (the recording's attachment, the live view's file); ISO's
     reference air, no origin and the textbook receiver if it cannot be read (the scenario was checked where it
     was loaded)."""
     import tomllib
 
     from zuav.models.frames import GeodeticOrigin
 
-    atmosphere, origin, receiver = ATMOSPHERE, None, "textbook"
+    atmosphere, origin, receiver, capture = ATMOSPHERE, None, "textbook", "minimum-power"
     if not scenario_text:
-        return atmosphere, origin, receiver
+        return atmosphere, origin, receiver, capture
     try:
         doc = tomllib.loads(scenario_text)
         a = doc.get("atmosphere", {})
@@ -116,17 +116,20 @@ def scenario_context(scenario_text: str | None) -> tuple[Atmosphere, object | No
 
         named = doc.get("sensors", {}).get("gnss_receiver", receiver)
         receiver = named if named in RECEIVER_CLASSES else receiver
+        rule = doc.get("sensors", {}).get("gnss_capture", capture)
+        capture = rule if rule in ("minimum-power", "per-satellite") else capture
     except (tomllib.TOMLDecodeError, TypeError, ValueError, AttributeError, ImportError):
         pass
-    return atmosphere, origin, receiver
+    return atmosphere, origin, receiver, capture
 
 
 class Derivations:
     """The Foxglove messages a stream of bus samples gives (stateful: emitters are drawn when they change,
     a path accumulates)."""
 
-    def __init__(self, atmosphere: Atmosphere = ATMOSPHERE, origin=None, receiver: str = "textbook", *,
-                 redraw_s: float | None = None) -> None:
+    def __init__(self, atmosphere: Atmosphere = ATMOSPHERE, origin=None, receiver: str = "textbook",
+                 capture: str = "minimum-power", *, redraw_s: float | None = None) -> None:
+        self.capture = capture  # the scenario's GNSS capture rule: where its spoofers take the solution
         self.atmosphere = atmosphere
         self.receiver = receiver  # the scenario's GNSS receiver class: where its jammers take the fix
         # what is drawn only when it changes (an emitter) is drawn again this often too: a live viewer that
@@ -231,7 +234,7 @@ class Derivations:
         ident = f"emitter/{e.emitter}"
         if msg.active:
             p = _at(e.pos_enu)
-            d = 2.0 * effect_radius_m(e, self.atmosphere, self.receiver)
+            d = 2.0 * effect_radius_m(e, self.atmosphere, self.receiver, self.capture)
             color = _EMITTER_COLORS.get(e.kind, _LABEL)
             reach = m.Color(r=color.r, g=color.g, b=color.b, a=0.15)
             update = m.SceneUpdate(entities=[_entity(

@@ -10,6 +10,7 @@ received in step k; :class:`BatchWorld` does it in-process, so both runtimes com
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import msgspec
 import numpy as np
@@ -70,7 +71,16 @@ def vehicle_effects(scn: Scenario, ids: list[int], t: float, pos_enu: np.ndarray
 
 
 def rf_channel_of(scn: Scenario) -> RfChannel:
-    return RfChannel(scn.sensors.gnss_antenna, scn.atmosphere.rf_propagation)
+    return _rf_channel(scn.sensors.gnss_antenna, scn.atmosphere.rf_propagation, scn.sensors.gnss_receiver,
+                       scn.sensors.gnss_capture)
+
+
+@functools.lru_cache(maxsize=64)
+def _rf_channel(antenna: str, propagation: str, receiver: str, capture: str) -> RfChannel:
+    from zuav.models.sensors.gnss import capture_power_dbm, receiver_params
+
+    p = dataclasses.replace(receiver_params(receiver), capture=capture)
+    return RfChannel(antenna, propagation, capture_power_dbm(p))
 
 
 def observed_truth(stack) -> dict[int, tuple[np.ndarray, np.ndarray]]:
