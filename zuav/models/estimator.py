@@ -159,6 +159,64 @@ def _align(accel, mag, declination, rot_out):
         euler_to_rotation(roll, pitch, yaw, rot_out[v])
 
 
+# the height and vertical-velocity sources and their kinds (EKF2 ReferenceType: pressure, GNSS, ground)
+_VERTICAL_COLS = np.array([C_BARO, C_GNSS_POS + 2, C_GNSS_VEL + 2, C_RANGE], dtype=np.int64)
+_VERTICAL_KINDS = np.array([0, 1, 1, 2], dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def _vertical_accel_check(t, innov, innov_var, innov_t, clipping, initialised, clip_counter, time_bad, time_good,
+                          last_hgt_fused, bad_acc, reset_out, fresh_out, limit, test_lim, test_min, probation,
+                          reset_delay, hgt_timeout):
+    """Ekf.check_vertical_accel for every vehicle, in place. Returns flags: 1 if any vehicle's height must be
+    reset (reset_out), 2 if any newly declared bad_acc_vertical (fresh_out), 4 if any is bad or clipping
+    (the next prediction inflates its accelerometer noise)."""
+    flags = 0
+    for v in range(innov.shape[0]):
+        lim = np.zeros(3, dtype=np.bool_)
+        mn = np.zeros(3, dtype=np.bool_)
+        for j in range(_VERTICAL_COLS.size):
+            c = _VERTICAL_COLS[j]
+            var = innov_var[v, c]
+            if t - innov_t[v, c] <= 1.0 and var > 1e-12:
+                ratio = innov[v, c] / math.sqrt(var)
+                kind = _VERTICAL_KINDS[j]
+                if ratio > test_lim:
+                    lim[kind] = True
+                if ratio > test_min:
+                    mn[kind] = True
+        medium = lim[0] or lim[1] or lim[2]
+        high = False
+        for a in range(3):
+            for b in range(3):
+                if a != b and lim[a] and mn[b]:
+                    high = True
+        if clipping[v] and clip_counter[v] < limit:
+            clip_counter[v] += 1
+        elif clip_counter[v] > 0:
+            clip_counter[v] -= 1
+        bad = (((clip_counter[v] > 0) and medium) or high) and initialised[v]
+        if bad:
+            time_bad[v] = t
+        else:
+            time_good[v] = t
+        fresh_out[v] = False
+        if bad_acc[v]:
+            bad_acc[v] = t - time_bad[v] < probation
+        else:
+            bad_acc[v] = bad
+            if bad:
+                fresh_out[v] = True
+                flags |= 2
+        if bad_acc[v] or clipping[v]:
+            flags |= 4
+        r = initialised[v] and (t - time_good[v] > reset_delay or t - last_hgt_fused[v] > hgt_timeout)
+        reset_out[v] = r
+        if r:
+            flags |= 1
+    return flags
+
+
 class Ekf:
     """EKF of N vehicles. Arrays are public so runtimes and tests can read them without copies."""
 
@@ -201,6 +259,12 @@ class Ekf:
         self.accel_clipping = np.zeros(n, dtype=bool)  # the last IMU sample clipped
         self.height_resets = np.zeros(n, dtype=np.int64)
         self.height_reset_to = np.full(n, "", dtype=object)  # "GNSS" or "barometer": the last reset's source
+        self._no_clipping = np.zeros(n, dtype=bool)
+        self._no_reset = np.zeros(n, dtype=bool)
+        self._reset_mask = np.zeros(n, dtype=bool)
+        self.newly_bad = np.zeros(n, dtype=bool)  # declared bad_acc_vertical in the last check
+        self.any_newly_bad = False
+        self._inflate = False  # some vehicle's next prediction takes BADACC_BIAS_PNOISE
         self.rates = np.zeros((n, 3))
         self._euler = np.zeros((n, 3))
         self._euler_stale = True
@@ -313,9 +377,8 @@ class Ekf:
         p = self.params
         q = self.q
         accel_noise = q.accel_noise
-        bad = self.bad_acc_vertical | self.accel_clipping
-        if bad.any():  # EKF2 covariance.cpp: BADACC_BIAS_PNOISE while bad_acc_vertical or the axis clipped
-            accel_noise = np.where(bad, p.bad_acc_accel_noise, accel_noise)
+        if self._inflate:  # EKF2 covariance.cpp: BADACC_BIAS_PNOISE while bad_acc_vertical or the axis clipped
+            accel_noise = np.where(self.bad_acc_vertical | self.accel_clipping, p.bad_acc_accel_noise, accel_noise)
         k.predict(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov, gyro, accel, dt,
                   p.filter_period_s, p.gravity, q.gyro_noise, accel_noise, q.gyro_bias_noise, q.accel_bias_noise,
                   self.initialised)
@@ -425,46 +488,29 @@ class Ekf:
         self._fuse(self._h(1, ((0, 2, 1.0),)), innov, var, (p.range_gate,), (0,), use, C_RANGE)
         self._heard(use & self.initialised, t, C_RANGE)
 
-    # -- vertical-acceleration health -------------------------------------------------------------
-    # the height and vertical-velocity sources and their kinds (EKF2 ReferenceType: pressure, GNSS, ground)
-    _VERTICAL_SOURCES = ((C_BARO, 0), (C_GNSS_POS + 2, 1), (C_GNSS_VEL + 2, 1), (C_RANGE, 2))
-
+    # -- vertical-acceleration health (the kernel: _vertical_accel_check) --------------------------
     def check_vertical_accel(self, t: float, dt: float, clipping: np.ndarray | None = None) -> np.ndarray:
         """EKF2's checkVerticalAccelerationHealth and its height reset, after the step's fusions.
 
         clipping (N,): the step's IMU sample clipped (None: it did not). A source takes part while it had a
         measurement within the last second. Returns the vehicles whose height was reset in this step."""
         p = self.params
-        n = self.n
-        lim_by_kind = np.zeros((n, 3), dtype=bool)
-        min_by_kind = np.zeros((n, 3), dtype=bool)
-        for col, kind in self._VERTICAL_SOURCES:
-            var = self.innov_var[:, col]
-            active = (t - self.innov_t[:, col] <= 1.0) & (var > 1e-12)
-            ratio = np.where(active, self.innov[:, col] / np.sqrt(np.maximum(var, 1e-12)), 0.0)
-            lim_by_kind[:, kind] |= ratio > p.vert_innov_test_lim
-            min_by_kind[:, kind] |= ratio > p.vert_innov_test_min
-        medium = lim_by_kind.any(axis=1)
-        high = np.zeros(n, dtype=bool)
-        for a in range(3):
-            for b in range(3):
-                if a != b:
-                    high |= lim_by_kind[:, a] & min_by_kind[:, b]
-        clip = np.zeros(n, dtype=bool) if clipping is None else np.asarray(clipping, bool)
-        self.accel_clipping = clip
+        if clipping is None:
+            self.accel_clipping = self._no_clipping
+        else:
+            self.accel_clipping = np.asarray(clipping, bool)
         limit = max(1, int(round(1.0 / dt)))  # more than half of the last second's samples: bad_acc_clipping
-        grow = clip & (self.clip_counter < limit)
-        self.clip_counter = np.where(grow, self.clip_counter + 1, np.maximum(self.clip_counter - (~grow), 0))
-        bad = ((self.clip_counter > 0) & medium) | high
-        bad &= self.initialised
-        self.time_bad_vert_accel[bad] = t
-        self.time_good_vert_accel[~bad] = t
-        recent = t - self.time_bad_vert_accel < p.bad_acc_probation_s
-        self.bad_acc_vertical = np.where(self.bad_acc_vertical, recent, bad)
-        reset = self.initialised & ((t - self.time_good_vert_accel > p.bad_acc_reset_delay_s)
-                                    | (t - self.last_hgt_fused_t > p.hgt_fusion_timeout_s))
-        if reset.any():
-            self._reset_height(reset, t)
+        flags = _vertical_accel_check(
+            t, self.innov, self.innov_var, self.innov_t, self.accel_clipping, self.initialised, self.clip_counter,
+            self.time_bad_vert_accel, self.time_good_vert_accel, self.last_hgt_fused_t, self.bad_acc_vertical,
+            self._reset_mask, self.newly_bad, limit, p.vert_innov_test_lim, p.vert_innov_test_min,
+            p.bad_acc_probation_s, p.bad_acc_reset_delay_s, p.hgt_fusion_timeout_s)
+        self.any_newly_bad = bool(flags & 2)
+        self._inflate = bool(flags & 4)
+        if not flags & 1:
+            return self._no_reset
+        reset = self._reset_mask.copy()
+        self._reset_height(reset, t)
         return reset
 
     def _reset_height(self, mask: np.ndarray, t: float) -> None:

@@ -355,14 +355,12 @@ class VehicleStack:
         """PX4's vertical-acceleration check after the step's fusions (zuav.models.estimator), its alarm
         when bad_acc_vertical is declared and an event for each height reset it causes."""
         ekf = self.ekf
-        was = ekf.bad_acc_vertical
         reset = ekf.check_vertical_accel(t, self.dt, imu.accel_clipped)
-        new = ekf.bad_acc_vertical & ~was
-        if new.any():
-            self.detectors.alarm(new, "bad_acc_vertical", t, "vertical innovations say the inertial solution is "
+        if ekf.any_newly_bad:
+            self.detectors.alarm(ekf.newly_bad.copy(), "bad_acc_vertical", t, "vertical innovations say the inertial solution is "
                                  "falling (EKF2 bad_acc_vertical)")
             self._detector_events()
-        if reset.any():
+        if reset is not ekf._no_reset:
             self.autopilot.events.extend(
                 Event(t, int(i), "height_reset", f"height reset to the {ekf.height_reset_to[i]} height: the vertical "
                                                  "solution failed (EKF2 isHeightResetRequired)")
