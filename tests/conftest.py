@@ -120,7 +120,7 @@ def pytest_runtest_setup(item):
         _MACHINE.take(exclusive=True)
     elif _children_alive():
         _MACHINE.take(exclusive=False)
-    elif _MACHINE.exclusive:
+    else:  # a hold carried over from the last test (its processes were still ending) is let go
         _MACHINE.release()
     _MACHINE.in_test = True
 
