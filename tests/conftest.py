@@ -75,21 +75,22 @@ class _Machine:
 _MACHINE = _Machine()
 
 
+_STARTED: list = []  # the subprocesses and multiprocessing workers tests started in this worker
+
+
 def _children_alive() -> bool:
-    """Whether a process this worker started is still running (not a zombie)."""
-    for task in Path("/proc/self/task").iterdir():
+    """Whether a process a test started is still running. Only what tests start counts: helpers that
+    live as long as the worker (multiprocessing's resource tracker) would otherwise hold the machine."""
+    alive = []
+    for p in _STARTED:
         try:
-            kids = (task / "children").read_text().split()
-        except OSError:
-            continue
-        for kid in kids:
-            try:
-                state = Path(f"/proc/{kid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-            except (OSError, IndexError):
-                continue
-            if state not in ("Z", "X"):
-                return True
-    return False
+            running = p.poll() is None if hasattr(p, "poll") else p.is_alive()
+        except (OSError, ValueError, AssertionError):
+            running = False
+        if running:
+            alive.append(p)
+    _STARTED[:] = alive
+    return bool(alive)
 
 
 def _is_exclusive(item) -> bool:
@@ -103,13 +104,24 @@ def pytest_configure(config):
     import subprocess
 
     def hooked(real):
-        def spawn(*args, **kwargs):
+        def spawn(self, *args, **kwargs):
             _MACHINE.spawning()
-            return real(*args, **kwargs)
+            out = real(self, *args, **kwargs)
+            _STARTED.append(self)
+            return out
         return spawn
 
     subprocess.Popen._execute_child = hooked(subprocess.Popen._execute_child)
     multiprocessing.process.BaseProcess.start = hooked(multiprocessing.process.BaseProcess.start)
+
+
+def pytest_unconfigure(config):
+    """A worker that has run its last test lets the machine go (it may live on, idle, until the others end)."""
+    _MACHINE.release()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _MACHINE.release()
 
 
 @pytest.hookimpl(tryfirst=True)
