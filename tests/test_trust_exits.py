@@ -137,3 +137,46 @@ def test_zuav_run_exits_4_when_the_clock_ends_the_run_because_an_agent_stopped_a
     assert "uav/2" in text and "did not answer" in text
     summary = json.loads((out / "summary.json").read_text())
     assert "uav/2" in summary["failure"]
+
+
+_HANG_ON_CLOSE = '''
+import os
+import time
+
+_who = os.environ.get("ZUAV_TEST_HANG_ON_CLOSE")
+if _who:
+    import zuav.bus.agent as _agent
+
+    _close = _agent.BusAgent.close
+
+    def close(self):
+        if self.name == _who:
+            time.sleep(60)  # far beyond the grace: only the deadline ends this process
+        _close(self)
+
+    _agent.BusAgent.close = close
+'''
+
+
+def test_an_agent_that_hangs_closing_is_dumped_and_ended_and_the_finished_run_keeps_its_result(tmp_path):
+    """CI once failed a finished, fully recorded run because uav/4 took more than 8 s to close after it.
+    The hang is made here by a sitecustomize on PYTHONPATH that patches one agent's close (the agents'
+    -P keeps PYTHONPATH); the agent itself, the deadline and the orchestrator are the real ones."""
+    hook = tmp_path / "hook"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(_HANG_ON_CLOSE)
+    scn = small_scenario(tmp_path / "s.toml", unique_world("hang"), vehicles=2)
+    env = os.environ | {"PYTHONUNBUFFERED": "1", "ZUAV_TEST_HANG_ON_CLOSE": "uav/2",
+                        "PYTHONPATH": os.pathsep.join(filter(None, [str(hook), os.environ.get("PYTHONPATH")]))}
+    t0 = time.monotonic()
+    res = subprocess.run([sys.executable, "-m", "zuav.cli", "run", scn, "--out", str(tmp_path / "out"), "--no-progress"],
+                         capture_output=True, text=True, timeout=180, env=env)
+    out = res.stdout + res.stderr
+    assert res.returncode == 0, out
+    assert time.monotonic() - t0 < 60  # ended by its deadline, not the 60-s sleep
+    assert "[uav/2] zuav: shutdown took longer than 8 s" in out and "Where each thread was" in out, out
+    assert re.search(r"\[uav/2\] .*in close", out), out  # the dump shows where it hung
+    assert "warning: uav/2 did not close within 8 s" in out, out
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["slow_to_stop"] == {"uav/2": 5} and summary["processes"]["uav/2"] == 5
+    assert {v["id"] for v in summary["vehicles"]} == {1, 2} and "failure" not in summary

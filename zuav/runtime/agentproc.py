@@ -75,8 +75,12 @@ def _exit_deadline() -> None:
 
     def force() -> None:
         try:
-            print(f"zuav: shutdown took longer than {SHUTDOWN_GRACE_S:.0f} s; exiting", file=sys.stderr, flush=True)
-        except OSError:
+            print(f"zuav: shutdown took longer than {SHUTDOWN_GRACE_S:.0f} s; exiting. Where each thread was:",
+                  file=sys.stderr, flush=True)
+            import faulthandler
+
+            faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        except (OSError, ValueError):  # no stderr left (its reader is gone)
             pass
         os._exit(EXIT_SHUTDOWN_HUNG)
 

@@ -22,7 +22,7 @@ from zuav.bus import messages as m
 from zuav.bus.session import free_tcp_port, open_session, wait_for_tcp
 from zuav.recording.repair import readable, repair
 from zuav.runtime.agentproc import (EXIT_ABORTED, EXIT_FAILED, EXIT_INCOMPLETE, EXIT_INTERRUPTED,  # noqa: F401
-                                    EXIT_OK, AgentSpec)
+                                    EXIT_OK, EXIT_SHUTDOWN_HUNG, SHUTDOWN_GRACE_S, AgentSpec)
 from zuav.runtime.metrics import format_table, summary_text
 from zuav.runtime.supervisor import Supervisor, describe_exit
 from zuav.scenario import Scenario
@@ -252,6 +252,17 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
         sup.say(f"[zuav] run failed: {failure}")
         return (EXIT_ABORTED if aborted else EXIT_FAILED), summary
     bad = [n for n, c in codes.items() if c not in (0, None) and n not in lost]
+    # an agent that did its work but could not close within its grace once told to stop (exit 5): what it
+    # produced is on the bus and in the recording (the recorder and the router stop after it), so the run
+    # keeps its result; a recorder or router that hangs is a failure (the recording may be short)
+    slow = [n for n in bad if codes[n] == EXIT_SHUTDOWN_HUNG and n not in ("recorder", "router", "clock")]
+    if slow:
+        bad = [n for n in bad if n not in slow]
+        summary["slow_to_stop"] = {n: codes[n] for n in slow}
+        (out_dir / "summary.json").write_text(summary_text(summary))
+        for n in slow:
+            sup.say(f"[zuav] warning: {n} did not close within {SHUTDOWN_GRACE_S:.0f} s once its run was over "
+                    "(exit 5; its stack dump is above); what it published is recorded")
     if bad:
         summary["failure"] = "; ".join(f"{n} {describe_exit(codes[n])}" for n in bad)
         (out_dir / "summary.json").write_text(summary_text(summary))
