@@ -148,18 +148,25 @@ def serve(args: argparse.Namespace, make_agent, on_close=None) -> int:
             except Exception as e:  # noqa: BLE001 - leaving must not fail on it
                 print(f"zuav {agent.name}: could not publish its final summary: {type(e).__name__}: {e}",
                       file=sys.stderr, flush=True)
-        agent.close()
-        session.close()
+        try:
+            agent.close()
+        except Exception as e:  # noqa: BLE001 - the session must close all the same
+            print(f"zuav {agent.name}: closing failed: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
+        finally:
+            # an open session keeps Zenoh's callback threads, which the interpreter would wait for at exit
+            session.close()
         if on_close is not None:
             on_close(agent)
-    if leaving:  # Python's finalisation would restore SIGTERM's default action: leave without it
-        for stream in (sys.stdout, sys.stderr):
-            try:
-                stream.flush()
-            except OSError:
-                pass
-        os._exit(EXIT_OK)
-    return EXIT_OK
+    # Everything this process owns is closed (files finalised, the session gone): leave now. Python's
+    # finalisation would only tear down numba and Zenoh's runtime (a tenth of a second or two per process,
+    # [measured] on the 2-core machine, and one more place to hang until the grace ends it), and it would
+    # restore SIGTERM's default action for an agent that left on its own.
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except OSError:
+            pass
+    os._exit(EXIT_OK)
 
 
 # -- options, declared once per agent kind ----------------------------------------------------------

@@ -150,7 +150,11 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
                          record=record, realtime=realtime, mcap_path=mcap_path, result_path=result_path,
                          mavlink=mavlink, view_port=view_port)
     # stopped in reverse: the clock first, the router last (so the recorder gets everything)
-    order = [_label(s) for s in reversed(specs)]
+    # (every agent between the clock and the recorder at once: vehicles, emitters and observers do not wait on
+    # each other to close)
+    labels = [_label(s) for s in reversed(specs)]
+    last = [n for n in ("recorder", "router") if n in labels]
+    order = [n for n in labels if n == "clock"] + [[n for n in labels if n not in ("clock", *last)]] + last
     session = None
     lost: set[str] = set()  # agents that died under --policy drop
     try:

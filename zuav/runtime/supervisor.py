@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 
 
 from zuav.runtime.agentproc import ORCHESTRATOR_ENV  # a child knows its orchestrator by this, and stops without it
@@ -82,20 +83,32 @@ class Supervisor:
         return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
 
     def stop(self, name: str, timeout_s: float = 10.0) -> int | None:
-        p = self.procs.get(name)
-        if p is None:
-            return None
-        if p.poll() is None:
+        return self.stop_group([name], timeout_s)[name]
+
+    def stop_group(self, names: list[str], timeout_s: float = 10.0) -> dict[str, int | None]:
+        """SIGTERM every process of the group at once, then wait for each (up to timeout_s in all; one
+        that has not stopped by then is killed). A group's processes do not depend on each other."""
+        for name in names:
+            p = self.procs.get(name)
+            if p is not None and p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + timeout_s
+        codes: dict[str, int | None] = {}
+        for name in names:
+            p = self.procs.get(name)
+            if p is None:
+                codes[name] = None
+                continue
             try:
-                os.killpg(p.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-            try:
-                p.wait(timeout_s)
+                p.wait(max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 self.say(f"[{name}] did not stop within {timeout_s:.0f} s; killing it")
                 self._kill(p)
-        return p.returncode
+            codes[name] = p.returncode
+        return codes
 
     def _kill(self, p: subprocess.Popen) -> None:
         try:
@@ -104,11 +117,14 @@ class Supervisor:
             pass
         p.wait()
 
-    def stop_all(self, order: list[str] | None = None, timeout_s: float = 10.0) -> dict[str, int | None]:
-        names = list(order or []) + [n for n in self.procs if n not in (order or [])]
+    def stop_all(self, order: list | None = None, timeout_s: float = 10.0) -> dict[str, int | None]:
+        """Stop in order; an entry of the order is a name or a list of names stopped together."""
+        groups = [[g] if isinstance(g, str) else list(g) for g in (order or [])]
+        listed = {n for g in groups for n in g}
+        groups += [[n] for n in self.procs if n not in listed]
         codes = {}
-        for n in names:
-            codes[n] = self.stop(n, timeout_s)
+        for g in groups:
+            codes.update(self.stop_group(g, timeout_s))
         for p in self.procs.values():  # anything left over (its process group too)
             if p.poll() is None:
                 self._kill(p)
