@@ -1,6 +1,7 @@
 import fcntl
 import os
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -40,6 +41,7 @@ class _Machine:
 
     def __init__(self):
         self.hold = None  # the open lock file while this worker holds the machine
+        self.waited = {True: 0.0, False: 0.0}  # seconds blocked on the lock, for an exclusive and a shared hold
         self.exclusive = False
         self.in_test = False
         self.guard = threading.Lock()
@@ -49,6 +51,7 @@ class _Machine:
             if self.hold is not None and self.exclusive == exclusive:
                 return
             self.release_locked()
+            t0 = time.monotonic()
             gate = _flock("turnstile", fcntl.LOCK_EX)
             if exclusive:
                 self.hold = _flock("machine", fcntl.LOCK_EX)
@@ -57,6 +60,7 @@ class _Machine:
                 gate.close()
                 self.hold = _flock("machine", fcntl.LOCK_SH)
             self.exclusive = exclusive
+            self.waited[exclusive] += time.monotonic() - t0
 
     def release_locked(self) -> None:
         if self.hold is not None:
@@ -122,6 +126,27 @@ def pytest_unconfigure(config):
 
 def pytest_sessionfinish(session, exitstatus):
     _MACHINE.release()
+    out = getattr(session.config, "workeroutput", None)
+    if out is not None:  # a pytest-xdist worker: what the lock cost it, for the controller's summary
+        out["machine_waited"] = (_MACHINE.waited[True], _MACHINE.waited[False], time.time())
+
+
+_WAITED: dict = {}
+
+
+def pytest_testnodedown(node, error):
+    got = getattr(node, "workeroutput", {}).get("machine_waited")
+    if got is not None:
+        _WAITED[node.gateway.id] = got
+
+
+def pytest_terminal_summary(terminalreporter):
+    """One line: how long each worker waited for the machine, and for how long at the end it had no tests left."""
+    if _WAITED:
+        last = max(end for _, _, end in _WAITED.values())
+        terminalreporter.write_line("machine lock: " + "; ".join(
+            f"{w} waited {ex:.0f} s to run alone, {sh:.0f} s to start processes, idle for the last {last - end:.0f} s"
+            for w, (ex, sh, end) in sorted(_WAITED.items())))
 
 
 @pytest.hookimpl(tryfirst=True)
