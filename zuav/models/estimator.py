@@ -264,6 +264,7 @@ class Ekf:
         self._reset_mask = np.zeros(n, dtype=bool)
         self.newly_bad = np.zeros(n, dtype=bool)  # declared bad_acc_vertical in the last check
         self.any_newly_bad = False
+        self.any_height_reset = False  # some vehicle's height was reset in the last check
         self._inflate = False  # some vehicle's next prediction takes BADACC_BIAS_PNOISE
         self.rates = np.zeros((n, 3))
         self._euler = np.zeros((n, 3))
@@ -507,7 +508,8 @@ class Ekf:
             p.bad_acc_probation_s, p.bad_acc_reset_delay_s, p.hgt_fusion_timeout_s)
         self.any_newly_bad = bool(flags & 2)
         self._inflate = bool(flags & 4)
-        if not flags & 1:
+        self.any_height_reset = bool(flags & 1)
+        if not self.any_height_reset:
             return self._no_reset
         reset = self._reset_mask.copy()
         self._reset_height(reset, t)

@@ -32,9 +32,9 @@
 from __future__ import annotations
 
 import collections
+import functools
 
 import numpy as np
-from scipy.special import chdtri  # chi2.ppf(1 - a, k) = chdtri(k, a), without importing scipy.stats (~0.3 s, ~40 MB)
 
 from zuav.models.propagation import free_space_path_loss_db
 from zuav.remoteid.broadcast import BAND_HZ, FAST_FADING_DB, SHADOWING_CORRELATION_M, SHADOWING_DB, TX_POWER_DBM
@@ -44,7 +44,13 @@ RSSI_WINDOW = 10  # [D] frames averaged per receiver (shadowing 6 dB -> 1.9 dB)
 GEOMETRY_ALPHA = 1e-7  # [D] per check: tracks are checked every second, so false alarms stay rare over hours
 POWER_SPREAD_DB = 6.0  # [D] one receiver: a transmitter's power is known to +-6 dB (module settings differ)
 RANGE_SIGMAS = 3.2  # [D] ... and its mean residual may stray this many of its own sigmas beyond that
-GEOMETRY_LIMIT = {n: float(chdtri(n - 1, GEOMETRY_ALPHA)) for n in range(2, 101)}
+@functools.cache
+def geometry_limit(n: int) -> float:
+    """chi2.ppf(1 - GEOMETRY_ALPHA, n - 1), as scipy.special's chdtri (not scipy.stats: ~0.3 s, ~40 MB), imported
+    only by an observer that checks geometry (a UAV process imports this module for its constants)."""
+    from scipy.special import chdtri
+
+    return float(chdtri(n - 1, GEOMETRY_ALPHA))
 SPEED_MISMATCH_M_S = 5.0  # [D] implied vs reported horizontal speed
 MAX_SPEED_M_S = 60.0  # [D] beyond any small UAS (F3411 encodes up to 254 m/s)
 TIMESTAMP_S = 2.0  # [D] Location time mark against reception (FAA latency <= 1 s, plus the 0.1 s resolution)
@@ -127,7 +133,7 @@ class TrackChecks:
             return
         r = toa_s[idx] - np.linalg.norm(receivers[idx] - claimed, axis=1) / SPEED_OF_LIGHT
         stat = float(((r - r.mean()) ** 2).sum()) / sigma_s ** 2
-        self._tdoa_run = self._tdoa_run + 1 if stat > GEOMETRY_LIMIT[idx.size] else 0
+        self._tdoa_run = self._tdoa_run + 1 if stat > geometry_limit(int(idx.size)) else 0
         if self._tdoa_run >= TDOA_RUN:
             self.flag("tdoa", t)
 
@@ -151,7 +157,7 @@ class TrackChecks:
                     self.flag("localisation", t)
         means = np.array([np.mean(r) for r in self.residuals if len(r) >= RSSI_WINDOW])
         if means.size and s is not None:
-            if means.size >= 2 and float(((means - means.mean()) ** 2).sum()) / s ** 2 > GEOMETRY_LIMIT[means.size]:
+            if means.size >= 2 and float(((means - means.mean()) ** 2).sum()) / s ** 2 > geometry_limit(int(means.size)):
                 self.flag("rssi_geometry", t)
             if abs(float(np.mean(means))) > POWER_SPREAD_DB + RANGE_SIGMAS * s / means.size ** 0.5:
                 self.flag("rssi_range", t)

@@ -360,7 +360,7 @@ class VehicleStack:
             self.detectors.alarm(ekf.newly_bad.copy(), "bad_acc_vertical", t, "vertical innovations say the inertial solution is "
                                  "falling (EKF2 bad_acc_vertical)")
             self._detector_events()
-        if reset is not ekf._no_reset:
+        if ekf.any_height_reset:
             self.autopilot.events.extend(
                 Event(t, int(i), "height_reset", f"height reset to the {ekf.height_reset_to[i]} height: the vertical "
                                                  "solution failed (EKF2 isHeightResetRequired)")

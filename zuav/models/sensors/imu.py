@@ -260,7 +260,7 @@ class Imu:
         moved by the vehicle's clock error (nominal: as the datasheet's part, without it)."""
         p = self.params
         f = np.asarray(freq_hz, float)[:, None]
-        scale = (1.0 + (0.0 * self.clock_error if nominal else self.clock_error))[:, None]
+        scale = 1.0 if nominal else (1.0 + self.clock_error)[:, None]
         if p.gyro_alias == "demodulation":
             return np.abs(f - np.asarray(p.gyro_resonance_hz, float)[None, :] * scale)
         fs = p.internal_sample_hz * scale
