@@ -44,13 +44,6 @@ RSSI_WINDOW = 10  # [D] frames averaged per receiver (shadowing 6 dB -> 1.9 dB)
 GEOMETRY_ALPHA = 1e-7  # [D] per check: tracks are checked every second, so false alarms stay rare over hours
 POWER_SPREAD_DB = 6.0  # [D] one receiver: a transmitter's power is known to +-6 dB (module settings differ)
 RANGE_SIGMAS = 3.2  # [D] ... and its mean residual may stray this many of its own sigmas beyond that
-@functools.cache
-def geometry_limit(n: int) -> float:
-    """chi2.ppf(1 - GEOMETRY_ALPHA, n - 1), as scipy.special's chdtri (not scipy.stats: ~0.3 s, ~40 MB), imported
-    only by an observer that checks geometry (a UAV process imports this module for its constants)."""
-    from scipy.special import chdtri
-
-    return float(chdtri(n - 1, GEOMETRY_ALPHA))
 SPEED_MISMATCH_M_S = 5.0  # [D] implied vs reported horizontal speed
 MAX_SPEED_M_S = 60.0  # [D] beyond any small UAS (F3411 encodes up to 254 m/s)
 TIMESTAMP_S = 2.0  # [D] Location time mark against reception (FAA latency <= 1 s, plus the 0.1 s resolution)
@@ -63,6 +56,15 @@ LOCALISATION_M_PER_DB = 1.5 * 200.0 / 1.9
 LOCALISATION_RUN = 5  # [D] ... in this many consecutive checks
 TDOA_RUN = 3  # [D] frames in a row whose arrival times the claimed position does not explain
 SPEED_OF_LIGHT = 299_792_458.0
+
+
+@functools.cache
+def geometry_limit(n: int) -> float:
+    """chi2.ppf(1 - GEOMETRY_ALPHA, n - 1), as scipy.special's chdtri (not scipy.stats: ~0.3 s, ~40 MB), imported
+    only by an observer that checks geometry (a UAV process imports this module for its constants)."""
+    from scipy.special import chdtri
+
+    return float(chdtri(n - 1, GEOMETRY_ALPHA))
 
 
 def sigma_of_mean_db(claimed: np.ndarray) -> float:

@@ -117,7 +117,8 @@ def stop_event() -> threading.Event:
 
 
 def serve(args: argparse.Namespace, make_agent, on_close=None) -> int:
-    """Join the bus, start one agent, serve until told to stop, then leave cleanly."""
+    """Join the bus, start one agent, serve until told to stop, then leave cleanly: the process ends here
+    (os._exit) once the agent and its session are closed."""
     scn = load(args.scenario, args) if getattr(args, "scenario", None) else None
     world = world_of(args, scn)
     stop = stop_event()
