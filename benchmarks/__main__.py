@@ -71,6 +71,14 @@ def main(argv: list[str]) -> int:
          note="one UAV process in lockstep, bus and publications included; ratio: what the process and bus add")
     emit("uav_process_rss_mb", u["rss_mb"], "MB", u["floor_rss_mb"], baseline_name="python_importing_numpy_and_zenoh",
          note="resident memory of one UAV process after 20 s of flight; issue #20 target <= 100 MB")
+    a = bus.agent_start(4)
+    emit("agent_start_cpu_s", a["forked"]["cpu_s"], "s CPU", a["command"]["cpu_s"], baseline_name="started_from_its_command",
+         note="CPU of one of 4 UAV processes started at once until it joined its world; forked from the warm zygote")
+    emit("agent_start_wall_s_n4", a["forked"]["wall_s"], "s", a["command"]["wall_s"], baseline_name="started_from_their_commands",
+         note="wall time until 4 UAV processes started at once have all joined")
+    emit("uav_process_pss_mb", a["forked"]["pss_mb"], "MB", a["command"]["pss_mb"], baseline_name="started_from_its_command",
+         note=f"proportional memory of a just-joined UAV process, one of 4 (resident: {a['forked']['rss_mb']:.0f} MB "
+              f"forked, {a['command']['rss_mb']:.0f} MB from its command)")
     cold, warm = bus.first_run_compile()
     emit("first_run_compile_s", cold, "s", warm, baseline_name="same_kernels_loaded_from_the_cache",
          note="every kernel compiled with an empty numba cache (the first run after an install), in a fresh process")

@@ -227,6 +227,79 @@ def uav_process(steps: int = 500) -> dict:
             "floor_rss_mb": floor_rss}
 
 
+AGENT_START_PROBE = r"""
+import json, os, sys, time
+from zuav.runtime.agentproc import AgentSpec
+from zuav.runtime.warmup import warm_up
+warm_up()
+from zuav.runtime import zygote
+z = zygote.Zygote(("zuav.agents.uav",)) if sys.argv[3] == "forked" else None
+ep, path, n = sys.argv[1], sys.argv[2], int(sys.argv[4])
+env = dict(os.environ, PYTHONUNBUFFERED="1", ZUAV_ORCHESTRATOR_PID=str(os.getpid()))
+import subprocess
+procs = []
+t0 = time.perf_counter()
+for i in range(1, n + 1):
+    spec = AgentSpec("uav", str(i), "bench-start", (ep,), {"scenario": path})
+    if z is not None:
+        procs.append(z.spawn("uav", spec.argv(), spec.command(), env))
+    else:
+        procs.append(subprocess.Popen(spec.command(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                      env=env, start_new_session=True))
+def cpu(pid):
+    f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+def pss(pid):
+    for line in open(f"/proc/{pid}/smaps_rollup"):
+        if line.startswith("Pss:"):
+            return int(line.split()[1]) / 1024
+def rss(pid):
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+out = {"cpu_s": [], "pss_mb": [], "rss_mb": []}
+for p in procs:
+    while "joined world" not in p.stdout.readline():
+        pass
+out["wall_s"] = time.perf_counter() - t0
+for p in procs:
+    out["cpu_s"].append(cpu(p.pid)); out["pss_mb"].append(pss(p.pid)); out["rss_mb"].append(rss(p.pid))
+import signal
+for p in procs:
+    os.killpg(p.pid, signal.SIGTERM)
+for p in procs:
+    p.wait(30)
+if z is not None:
+    z.close()
+print(json.dumps(out))
+"""
+
+
+def agent_start(n: int = 4) -> dict:
+    """n UAV processes started at once, forked from a warm zygote (zuav.runtime.zygote, what `zuav run` does)
+    and each from its command: wall seconds until all joined, and per process its CPU seconds until it joined,
+    its proportional and its resident memory then."""
+    import json
+
+    router, ep = _router()
+    out = {}
+    try:
+        with tempfile.TemporaryDirectory() as d:
+            path = Path(d) / "start.toml"
+            path.write_text(swarm_toml(n, 3600.0).replace(f"bench-swarm-{n}", "bench-start"))
+            for mode in ("forked", "command"):
+                p = subprocess.run([sys.executable, "-c", AGENT_START_PROBE, ep, str(path), mode, str(n)],
+                                   capture_output=True, text=True, timeout=300)
+                if p.returncode != 0:
+                    raise RuntimeError(f"agent start probe ({mode}) failed: {p.stderr[-2000:]}")
+                r = json.loads(p.stdout.strip().splitlines()[-1])
+                out[mode] = {"wall_s": r["wall_s"], "cpu_s": statistics.median(r["cpu_s"]),
+                             "pss_mb": statistics.median(r["pss_mb"]), "rss_mb": statistics.median(r["rss_mb"])}
+    finally:
+        _stop(router)
+    return out
+
+
 def first_run_compile() -> tuple[float, float]:
     """(seconds to compile every kernel with an empty numba cache, seconds to load them from the cache just
     written), each in a fresh process: what the first `zuav run` after an install pays, and every later one."""

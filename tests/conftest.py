@@ -188,13 +188,13 @@ def procs():
     p.cleanup()
 
 
-def zuav_run(*args, timeout=300):
+def zuav_run(*args, timeout=300, env=None):
     import os
     import subprocess
     import sys
 
     return subprocess.run([sys.executable, "-m", "zuav.cli", "run", *args], capture_output=True, text=True,
-                          timeout=timeout, env=os.environ | {"PYTHONUNBUFFERED": "1"}, cwd=ROOT)
+                          timeout=timeout, env=os.environ | {"PYTHONUNBUFFERED": "1"} | (env or {}), cwd=ROOT)
 
 
 def payloads_by_channel(path):

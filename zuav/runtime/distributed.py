@@ -21,7 +21,7 @@ from zuav.bus import codec, keys
 from zuav.bus import messages as m
 from zuav.bus.session import free_tcp_port, open_session, wait_for_tcp
 from zuav.recording.repair import readable, repair
-from zuav.runtime.agentproc import (EXIT_ABORTED, EXIT_FAILED, EXIT_INCOMPLETE, EXIT_INTERRUPTED,  # noqa: F401
+from zuav.runtime.agentproc import (AGENT_KINDS, EXIT_ABORTED, EXIT_FAILED, EXIT_INCOMPLETE, EXIT_INTERRUPTED,  # noqa: F401
                                     EXIT_OK, EXIT_SHUTDOWN_HUNG, SHUTDOWN_GRACE_S, AgentSpec)
 from zuav.runtime.metrics import format_table, summary_text
 from zuav.runtime.supervisor import Supervisor, describe_exit
@@ -42,14 +42,46 @@ def warm_up_compiled_kernels(scn: Scenario | None = None) -> None:
     warm_up(announce=lambda text: print(text, flush=True))
 
 
+def start_zygote():
+    """The zygote every agent of a run is forked from, or None where agents start from their commands."""
+    from zuav.runtime import zygote
+
+    if not zygote.available():
+        return None
+    try:
+        return zygote.Zygote(tuple(dict.fromkeys(k.module for k in AGENT_KINDS.values())))
+    except OSError as e:
+        print(f"[zuav] agents start from their commands: {e}", flush=True)
+        return None
+
+
+def _messages_on(path: Path, wanted):
+    """(parsed key, message) of a recording's channels whose key ``wanted`` takes, in log order: only
+    the chunks that hold them are read (the summary's chunk and message indexes), not the whole file."""
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        try:
+            summary = reader.get_summary()
+        except Exception:  # noqa: BLE001 - no readable summary: every message is looked at
+            summary = None
+        if summary is None:
+            topics = None
+        else:
+            topics = [c.topic for c in summary.channels.values() if (i := keys.parse(c.topic)) and wanted(i)]
+            if not topics:
+                return
+        for _s, channel, message in reader.iter_messages(topics=topics):
+            info = keys.parse(channel.topic)
+            if info and wanted(info):
+                yield info, message
+
+
 def summaries_from_recording(path: Path) -> list[dict]:
     out = {}
-    with open(path, "rb") as f:
-        for _s, channel, message in make_reader(f).iter_messages():
-            info = keys.parse(channel.topic)
-            if info and info.section == "uav" and len(info.rest) == 2 and info.rest[1] == "summary":
-                s = codec.decode(message.data, m.UavSummary)
-                out[s.id] = msgspec.to_builtins(s)
+    for info, message in _messages_on(path, lambda i: i.section == "uav" and len(i.rest) == 2
+                                      and i.rest[1] == "summary"):
+        s = codec.decode(message.data, m.UavSummary)
+        out[s.id] = msgspec.to_builtins(s)
     return [out[k] for k in sorted(out)]
 
 
@@ -57,28 +89,22 @@ def attacker_reports(path: Path) -> list[dict]:
     """What attackers report of their own at the end of a run (a link attacker's frames sent and what it
     eavesdropped: its ``link_attack`` event), for summary.json's ``attackers``."""
     out = []
-    with open(path, "rb") as f:
-        for _s, channel, message in make_reader(f).iter_messages():
-            info = keys.parse(channel.topic)
-            if info and info.section == "event" and info.rest[:1] in (("attacker",), ("jammer",)):
-                try:
-                    ev = codec.decode(message.data, m.Event)
-                except codec.DecodeError:
-                    continue
-                if ev.kind == "link_attack":
-                    out.append({"attacker": ev.source, "t_s": round(ev.t, 6), "report": ev.detail})
+    for _info, message in _messages_on(path, lambda i: i.section == "event" and i.rest[:1] in (("attacker",), ("jammer",))):
+        try:
+            ev = codec.decode(message.data, m.Event)
+        except codec.DecodeError:
+            continue
+        if ev.kind == "link_attack":
+            out.append({"attacker": ev.source, "t_s": round(ev.t, 6), "report": ev.detail})
     return out
 
 
 def observer_summaries(path: Path) -> list[dict]:
     """The Remote ID observers' end-of-run reconstructions in a recording."""
     out = {}
-    with open(path, "rb") as f:
-        for _s, channel, message in make_reader(f).iter_messages():
-            info = keys.parse(channel.topic)
-            if info and info.section == "rid" and len(info.rest) == 2 and info.rest[1] == "summary":
-                s = codec.decode(message.data, m.RidObserverSummary)
-                out[s.observer] = msgspec.to_builtins(s)
+    for _info, message in _messages_on(path, lambda i: i.section == "rid" and len(i.rest) == 2 and i.rest[1] == "summary"):
+        s = codec.decode(message.data, m.RidObserverSummary)
+        out[s.observer] = msgspec.to_builtins(s)
     return [out[k] for k in sorted(out)]
 
 
@@ -135,9 +161,10 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
         except (OSError, ValueError):
             return {}
 
-    sup = Supervisor(out, on_line)
-    sup.tty = sup.tty and progress
     warm_up_compiled_kernels(scn)
+    zygote = start_zygote()  # now, while this process is one thread (zuav.runtime.zygote)
+    sup = Supervisor(out, on_line, zygote)
+    sup.tty = sup.tty and progress
     if listen:
         ep = listen
     else:
@@ -159,7 +186,7 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
     lost: set[str] = set()  # agents that died under --policy drop
     try:
         for spec in specs:
-            sup.start(_label(spec), spec.command())
+            sup.start(_label(spec), spec.command(), spec)
             if spec.kind == "router" and not wait_for_tcp(host.strip("[]"), int(port), 15.0):
                 raise RunFailed(f"router: not listening on {ep} after 15 s")
         session = open_session([ep])
@@ -213,6 +240,8 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
         if session is not None:
             session.close()
         codes = sup.stop_all(order)
+        if zygote is not None:
+            zygote.close()
         clock_result = read_clock_result()
         result_path.unlink(missing_ok=True)
     summary: dict = {"scenario": scn.name, "source": scn_path, "runtime": "distributed", "seed": seed if seed is not None else scn.seed,
@@ -238,6 +267,8 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
         "sim_time_s": sim, "wall_time_s": round(time.perf_counter() - t_wall0, 3),
         "realtime_factor": round(sim / step_wall, 2) if step_wall else 0.0,
         "processes": {n: c for n, c in codes.items()},
+        # how the agents were started: forked from the warm zygote, or each from its command
+        "agents_started": "forked" if zygote is not None else "from commands",
     })
     if lost or clock_result.get("dropped"):
         summary["dropped"] = {a: clock_result.get("dropped_at", {}).get(a) for a in

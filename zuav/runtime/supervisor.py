@@ -29,20 +29,25 @@ def _die_with_parent() -> None:
 
 
 class Supervisor:
-    def __init__(self, out=None, on_line=None) -> None:
+    def __init__(self, out=None, on_line=None, zygote=None) -> None:
         self.out = out or sys.stdout
         self.on_line = on_line  # (name, line) -> bool: True if the line was consumed
+        self.zygote = zygote  # zuav.runtime.zygote.Zygote: agents are forked from it (None: started by command)
         self.procs: dict[str, subprocess.Popen] = {}
         self._lock = threading.Lock()
         self._status = ""
         self.tty = hasattr(self.out, "isatty") and self.out.isatty()
 
-    def start(self, name: str, command: list[str]) -> subprocess.Popen:
-        """Start one agent process from its command (zuav.runtime.agentproc.AgentSpec.command())."""
+    def start(self, name: str, command: list[str], agent=None) -> subprocess.Popen:
+        """Start one agent process from its command (zuav.runtime.agentproc.AgentSpec.command()); with
+        agent, its AgentSpec, and a zygote, fork it from the zygote instead (the same program)."""
         env = os.environ | {"PYTHONUNBUFFERED": "1", ORCHESTRATOR_ENV: str(os.getpid())}
-        p = subprocess.Popen(command, stdout=subprocess.PIPE,
-                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
-                             text=True, bufsize=1, env=env, preexec_fn=_die_with_parent)
+        if agent is not None and self.zygote is not None:
+            p = self.zygote.spawn(agent.kind, agent.argv(), command, dict(env))
+        else:
+            p = subprocess.Popen(command, stdout=subprocess.PIPE,
+                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
+                                 text=True, bufsize=1, env=env, preexec_fn=_die_with_parent)
         self.procs[name] = p
         threading.Thread(target=self._pump, args=(name, p), daemon=True).start()
         return p

@@ -30,14 +30,21 @@ def cache_is_cold() -> bool:
     return not any(any(d.rglob("*.nbi")) for d in where if d.is_dir())
 
 
+_warm = False  # this interpreter has flown the warm-up (an agent forked from a warm zygote inherits it)
+
+
 def warm_up(announce=None) -> None:
-    """Compile or load every kernel. With announce (a print-like callable), a cold cache is said out loud
-    first, with what it costs, and how long it took after."""
+    """Compile or load every kernel, once per interpreter. With announce (a print-like callable), a cold
+    cache is said out loud first, with what it costs, and how long it took after."""
+    global _warm
+    if _warm:
+        return
     cold = announce is not None and cache_is_cold()
     if cold:
         announce(f"zuav: compiling the numerical kernels (once per install, about {FIRST_COMPILE_S} s on two cores)")
     t0 = time.perf_counter()
     _fly()
+    _warm = True
     if cold:
         announce(f"zuav: kernels compiled in {time.perf_counter() - t0:.0f} s; later runs load them from the cache")
 

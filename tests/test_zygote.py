@@ -1,0 +1,114 @@
+"""Agents forked from the zygote (zuav.runtime.zygote): the same programs as their commands start, adopted by
+the orchestrator, their own process groups and command lines, their exit codes and output, and the same
+recording as agents started from their commands."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+from conftest import payloads_by_channel, zuav_run
+
+# Run in a process of its own: a zygote is forked from a process with one thread (pytest's workers run
+# several), exactly as `zuav run` does it.
+PROBE = textwrap.dedent(r"""
+    import json, os, signal, sys, time
+    from zuav.runtime.agentproc import AgentSpec
+    from zuav.runtime.zygote import Zygote, available
+    from zuav.bus.session import free_tcp_port
+
+    assert available(), "one thread, Linux: the zygote can be used"
+    z = Zygote(("zuav.agents.router", "zuav.agents.uav"))
+    out = {"orchestrator": os.getpid()}
+
+    def lines_until(p, text, timeout=60):
+        got, deadline = [], time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            line = p.stdout.readline()
+            if not line:
+                break
+            got.append(line.rstrip("\n"))
+            if text in line:
+                break
+        return got
+
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    spec = AgentSpec("router", "0", "w", (ep,))
+    env = dict(os.environ, PYTHONUNBUFFERED="1", ZUAV_ORCHESTRATOR_PID=str(os.getpid()), ZUAV_PROBE="seen")
+    r = z.spawn(spec.kind, spec.argv(), spec.command(), env)
+    out["router_lines"] = lines_until(r, "listening on")
+    with open(f"/proc/{r.pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    out["router_ppid"], out["router_pgid"] = int(fields[1]), int(fields[2])
+    out["router_pid"] = r.pid
+    out["router_cmdline"] = open(f"/proc/{r.pid}/cmdline", "rb").read().replace(b"\0", b" ").decode().strip()
+    out["router_running"] = r.poll() is None
+    os.killpg(r.pid, signal.SIGTERM)
+    out["router_code"] = r.wait(20)
+
+    # refused arguments: the parser's usage message and exit code 2, as from the command
+    bad = z.spawn("uav", ["--world", "w"], [sys.executable, "-P", "-m", "zuav.agents.uav", "--world", "w"], env)
+    out["bad_code"] = bad.wait(30)
+    out["bad_output"] = bad.stdout.read()
+
+    # a scenario that is not there: zuav's own error message, exit 2
+    spec = AgentSpec("uav", "1", "w", (ep,), {"scenario": "/nonexistent/s.toml"})
+    gone = z.spawn(spec.kind, spec.argv(), spec.command(), env)
+    out["missing_code"] = gone.wait(30)
+    out["missing_output"] = gone.stdout.read()
+    z.close()
+    print(json.dumps(out))
+""")
+
+
+def test_the_zygote_forks_agents_that_are_their_commands_own_programs(tmp_path):
+    p = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=180,
+                       cwd=tmp_path, env=os.environ | {"PYTHONUNBUFFERED": "1"})
+    assert p.returncode == 0, p.stdout + p.stderr
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    assert any("listening on" in line for line in out["router_lines"]), out["router_lines"]
+    assert out["router_ppid"] == out["orchestrator"], "adopted by the orchestrator (its subreaper)"
+    assert out["router_pgid"] == out["router_pid"], "a process group of its own, as start_new_session gives"
+    assert out["router_cmdline"].endswith(f"-P -m zuav.agents.router --listen {out['router_lines'][-1].split()[-1]}")
+    assert out["router_running"]
+    assert out["router_code"] in (0, 130), out
+    assert out["bad_code"] == 2 and "the following arguments are required: --id" in out["bad_output"], out
+    assert out["missing_code"] == 2 and "zuav: error:" in out["missing_output"], out
+
+
+def test_forked_and_command_started_agents_record_the_same_world(tmp_path):
+    """The same short run with agents forked (the default) and started from their commands: every truth,
+    estimate and sensor message identical."""
+    scn = tmp_path / "two.toml"
+    scn.write_text(textwrap.dedent("""
+        name = "zygote-two"
+        duration_s = 6.0
+        seed = 11
+        [[vehicles]]
+        id = 1
+        start = [0.0, 0.0, 0.0]
+        takeoff_time_s = 0.5
+        mission = [[4.0, 0.0, 3.0]]
+        [[vehicles]]
+        id = 2
+        start = [6.0, 0.0, 0.0]
+        takeoff_time_s = 0.5
+        mission = [[6.0, 4.0, 3.0]]
+    """))
+    runs = {}
+    for mode in ("1", "0"):
+        out = tmp_path / f"fork{mode}"
+        p = zuav_run(str(scn), "--out", str(out), "--no-progress", env={"ZUAV_FORK_AGENTS": mode})
+        assert p.returncode == 0, p.stdout + p.stderr
+        runs[mode] = payloads_by_channel(out / "run.mcap")
+        summary = json.loads((out / "summary.json").read_text())
+        assert [v["id"] for v in summary["vehicles"]] == [1, 2]
+        assert summary["agents_started"] == ("forked" if mode == "1" else "from commands")
+    forked, started = runs["1"], runs["0"]
+    compared = [c for c in started if "/uav/" in c and not c.endswith("/summary")]
+    assert len(compared) >= 10, sorted(started)
+    for c in compared:
+        assert forked[c] == started[c], c
