@@ -110,5 +110,9 @@ def test_a_second_clock_on_a_running_world_is_refused(procs, tmp_path):
     again = procs.start("clock2", "clock", "--scenario", scn, "--connect", ep)
     assert again.wait(60) == 4, again.output
     assert "uav/1 failed: refused step" in again.output and "follows clock" in again.output, again.output
-    assert first.wait(240) == 0, first.output  # the world's own clock goes on to the end
-    assert uav.wait(30) == 0  # and its agent, started by hand, leaves with the world
+    # the world's own clock goes on stepping (20 s of simulated time more; a hand-started agent leaving with
+    # its world's end is test_trust_exits' test)
+    t_refused = wait_for_sim_time(ep, world, 0.0)
+    wait_for_sim_time(ep, world, t_refused + 20.0)
+    assert first.p.poll() is None and uav.p.poll() is None, first.output + uav.output
+    assert "Traceback" not in first.output + uav.output

@@ -8,9 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -90,25 +87,17 @@ def test_a_parked_vehicle_sits_in_still_air_and_climbs_into_the_wind():
     assert w[low].max() < w[high].min()  # slower air near the ground, in gusts too
 
 
-def _runs(scenario: Path, seeds, tmp: Path, *extra: str) -> list[tuple[dict, Path]]:
-    """`zuav run --batch` per seed, two at a time; (summary, out dir) per seed."""
-    todo, done = list(seeds), []
-    while todo:
-        batch = [todo.pop(0) for _ in range(min(2, len(todo)))]
-        procs = [(s, subprocess.Popen([sys.executable, "-m", "zuav.cli", "run", str(scenario), "--batch", "--seed",
-                                       str(s), "--out", str(tmp / str(s)), "--no-progress", *extra], cwd=ROOT,
-                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                      env=os.environ | {"PYTHONUNBUFFERED": "1"})) for s in batch]
-        try:
-            for s, p in procs:
-                out, _ = p.communicate(timeout=300)
-                assert p.returncode in (0, 1), out
-                done.append((json.loads((tmp / str(s) / "summary.json").read_text()), tmp / str(s)))
-        finally:  # a failure or a timeout leaves nothing running: end what this started, by its pid
-            for _, p in procs:
-                if p.poll() is None:
-                    p.kill()
-                    p.wait()
+def _runs(scenario: Path, seeds, tmp: Path) -> list[tuple[dict, Path]]:
+    """The batch runtime per seed, in this process (what `zuav run --batch --seed S` runs: no process to
+    start, so no wait for the machine while a real-time test runs); (summary, out dir) per seed."""
+    from zuav.runtime.batch import run_batch
+
+    done = []
+    for s in seeds:
+        scn = load_scenario(scenario)
+        scn.seed = s
+        run_batch(scn, tmp / str(s), progress=False, quiet=True)
+        done.append((json.loads((tmp / str(s) / "summary.json").read_text()), tmp / str(s)))
     return done
 
 

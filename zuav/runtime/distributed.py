@@ -161,10 +161,9 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
         except (OSError, ValueError):
             return {}
 
-    warm_up_compiled_kernels(scn)
-    zygote = start_zygote()  # now, while this process is one thread (zuav.runtime.zygote)
-    sup = Supervisor(out, on_line, zygote)
+    sup = Supervisor(out, on_line)
     sup.tty = sup.tty and progress
+    warm_up_compiled_kernels(scn)
     if listen:
         ep = listen
     else:
@@ -184,6 +183,7 @@ def run_distributed(scn: Scenario, scn_path: str, out_dir: Path, *, ideal: bool 
     order = [n for n in labels if n == "clock"] + [[n for n in labels if n not in ("clock", *last)]] + last
     session = None
     lost: set[str] = set()  # agents that died under --policy drop
+    zygote = sup.zygote = start_zygote()  # now, while this process is one thread (zuav.runtime.zygote)
     try:
         for spec in specs:
             sup.start(_label(spec), spec.command(), spec)
