@@ -71,6 +71,12 @@ def main(argv: list[str]) -> int:
          note="one UAV process in lockstep, bus and publications included; ratio: what the process and bus add")
     emit("uav_process_rss_mb", u["rss_mb"], "MB", u["floor_rss_mb"], baseline_name="python_importing_numpy_and_zenoh",
          note="resident memory of one UAV process after 20 s of flight; issue #20 target <= 100 MB")
+    f = bus.forked_uav_flight()
+    emit("uav_step_us_forked", f["step_us"], "us CPU/physics step", u["step_us"], baseline_name="uav_process_started_from_its_command",
+         note="the same lockstep flight of a UAV process forked from the warm zygote, as zuav run starts it")
+    emit("uav_process_pss_mb_forked", f["pss_mb"], "MB", u["rss_mb"], baseline_name="uav_process_rss_started_from_its_command",
+         note=f"proportional memory of a forked UAV process after 20 s of flight (its resident size: {f['rss_mb']:.0f} MB, "
+              "most of it shared with the zygote and its other agents); issue #20 target <= 100 MB")
     a = bus.agent_start(4)
     emit("agent_start_cpu_s", a["forked"]["cpu_s"], "s CPU", a["command"]["cpu_s"], baseline_name="started_from_its_command",
          note="CPU of one of 4 UAV processes started at once until it joined its world; forked from the warm zygote")

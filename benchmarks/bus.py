@@ -275,6 +275,65 @@ print(json.dumps(out))
 """
 
 
+FORKED_FLIGHT_PROBE = r"""
+import json, os, sys
+from zuav.runtime.agentproc import AgentSpec
+from zuav.runtime.warmup import warm_up
+warm_up()
+from zuav.runtime import zygote
+z = zygote.Zygote(("zuav.agents.uav",))
+from zuav.bus.session import open_session
+from zuav.runtime.clock import Clock
+ep, path, steps = sys.argv[1], sys.argv[2], int(sys.argv[3])
+env = dict(os.environ, PYTHONUNBUFFERED="1", ZUAV_ORCHESTRATOR_PID=str(os.getpid()))
+spec = AgentSpec("uav", "1", "bench-forked", (ep,), {"scenario": path})
+p = z.spawn("uav", spec.argv(), spec.command(), env)
+def cpu(pid):
+    f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+def mem(pid, file, field):
+    for line in open(f"/proc/{pid}/{file}"):
+        if line.startswith(field):
+            return int(line.split()[1]) / 1024
+session = open_session([ep])
+clock = Clock(session, "bench-forked", 0.04, ["uav/1"], status_period_s=1e9)
+clock.wait_for_agents()
+wm = {}
+for i in range(100):
+    clock.k, clock.t = i, i * 0.04
+    clock.step_once("step", wm)
+c0 = cpu(p.pid)
+for i in range(100, 100 + steps):
+    clock.k, clock.t = i, i * 0.04
+    clock.step_once("step", wm)
+out = {"step_us": (cpu(p.pid) - c0) / (steps * 10) * 1e6, "rss_mb": mem(p.pid, "status", "VmRSS:"),
+       "pss_mb": mem(p.pid, "smaps_rollup", "Pss:")}
+clock.close(); session.close()
+import signal
+os.killpg(p.pid, signal.SIGTERM); p.wait(30); z.close()
+print(json.dumps(out))
+"""
+
+
+def forked_uav_flight(steps: int = 500) -> dict:
+    """One UAV process forked from a warm zygote, as `zuav run` starts it, stepped in lockstep for 20 s of
+    flight after its first 4 s: its CPU per physics step and its resident and proportional memory then."""
+    import json
+
+    router, ep = _router()
+    try:
+        with tempfile.TemporaryDirectory() as d:
+            path = Path(d) / "one.toml"
+            path.write_text(swarm_toml(1, 3600.0).replace("bench-swarm-1", "bench-forked"))
+            p = subprocess.run([sys.executable, "-c", FORKED_FLIGHT_PROBE, ep, str(path), str(steps)],
+                               capture_output=True, text=True, timeout=600)
+            if p.returncode != 0:
+                raise RuntimeError(f"forked flight probe failed: {p.stderr[-2000:]}")
+            return json.loads(p.stdout.strip().splitlines()[-1])
+    finally:
+        _stop(router)
+
+
 def agent_start(n: int = 4) -> dict:
     """n UAV processes started at once, forked from a warm zygote (zuav.runtime.zygote, what `zuav run` does)
     and each from its command: wall seconds until all joined, and per process its CPU seconds until it joined,
