@@ -166,6 +166,20 @@ def distributed_scaling(n: int, duration_s: float) -> tuple[float, float, float]
     return summary["realtime_factor"], batch["realtime_factor"], wall
 
 
+def fly_lockstep(clock: Clock, pid: int, steps: int) -> float:
+    """Step one lockstep world 100 steps (past take-off, caches warm), then `steps` more: the CPU seconds
+    process pid spent in those."""
+    watermarks: dict[str, int] = {}
+    for i in range(100):
+        clock.k, clock.t = i, i * 0.04
+        clock.step_once("step", watermarks)
+    cpu0 = _proc_cpu_s(pid)
+    for i in range(100, 100 + steps):
+        clock.k, clock.t = i, i * 0.04
+        clock.step_once("step", watermarks)
+    return _proc_cpu_s(pid) - cpu0
+
+
 def _proc_cpu_s(pid: int) -> float:
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
@@ -199,16 +213,8 @@ def uav_process(steps: int = 500) -> dict:
             clock = Clock(session, world, 0.04, ["uav/1"], status_period_s=1e9)
             clock.wait_for_agents()
             assert floor.stdout.readline().strip() == "ready"
-            watermarks: dict[str, int] = {}
             per_step = round(0.04 * 250)
-            for i in range(100):  # past take-off, caches warm
-                clock.k, clock.t = i, i * 0.04
-                clock.step_once("step", watermarks)
-            cpu0 = _proc_cpu_s(uav.pid)
-            for i in range(100, 100 + steps):
-                clock.k, clock.t = i, i * 0.04
-                clock.step_once("step", watermarks)
-            cpu = _proc_cpu_s(uav.pid) - cpu0
+            cpu = fly_lockstep(clock, uav.pid, steps)
             rss, floor_rss = _proc_rss_mb(uav.pid), _proc_rss_mb(floor.pid)
             clock.close()
             session.close()
@@ -246,16 +252,10 @@ for i in range(1, n + 1):
     else:
         procs.append(subprocess.Popen(spec.command(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                       env=env, start_new_session=True))
-def cpu(pid):
-    f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
-    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+from benchmarks.bus import _proc_cpu_s as cpu, _proc_rss_mb as rss
 def pss(pid):
     for line in open(f"/proc/{pid}/smaps_rollup"):
         if line.startswith("Pss:"):
-            return int(line.split()[1]) / 1024
-def rss(pid):
-    for line in open(f"/proc/{pid}/status"):
-        if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024
 out = {"cpu_s": [], "pss_mb": [], "rss_mb": []}
 for p in procs:
@@ -288,9 +288,6 @@ ep, path, steps = sys.argv[1], sys.argv[2], int(sys.argv[3])
 env = dict(os.environ, PYTHONUNBUFFERED="1", ZUAV_ORCHESTRATOR_PID=str(os.getpid()))
 spec = AgentSpec("uav", "1", "bench-forked", (ep,), {"scenario": path})
 p = z.spawn("uav", spec.argv(), spec.command(), env)
-def cpu(pid):
-    f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
-    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
 def mem(pid, file, field):
     for line in open(f"/proc/{pid}/{file}"):
         if line.startswith(field):
@@ -298,15 +295,8 @@ def mem(pid, file, field):
 session = open_session([ep])
 clock = Clock(session, "bench-forked", 0.04, ["uav/1"], status_period_s=1e9)
 clock.wait_for_agents()
-wm = {}
-for i in range(100):
-    clock.k, clock.t = i, i * 0.04
-    clock.step_once("step", wm)
-c0 = cpu(p.pid)
-for i in range(100, 100 + steps):
-    clock.k, clock.t = i, i * 0.04
-    clock.step_once("step", wm)
-out = {"step_us": (cpu(p.pid) - c0) / (steps * 10) * 1e6, "rss_mb": mem(p.pid, "status", "VmRSS:"),
+from benchmarks.bus import fly_lockstep
+out = {"step_us": fly_lockstep(clock, p.pid, steps) / (steps * 10) * 1e6, "rss_mb": mem(p.pid, "status", "VmRSS:"),
        "pss_mb": mem(p.pid, "smaps_rollup", "Pss:")}
 clock.close(); session.close()
 import signal
