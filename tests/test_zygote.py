@@ -59,6 +59,23 @@ PROBE = textwrap.dedent(r"""
     gone = z.spawn(spec.kind, spec.argv(), spec.command(), env)
     out["missing_code"] = gone.wait(30)
     out["missing_output"] = gone.stdout.read()
+    # a zygote that is gone: the supervisor says so and starts the agent from its command instead
+    from zuav.runtime.supervisor import Supervisor
+    os.kill(z.pid, signal.SIGKILL)
+    os.waitpid(z.pid, 0)
+    said = []
+    sup = Supervisor(on_line=lambda n, line: said.append(line) or True, zygote=z)
+    sup.say = said.append
+    ep2 = f"tcp/127.0.0.1:{free_tcp_port()}"
+    spec = AgentSpec("router", "0", "w", (ep2,))
+    p = sup.start("router", spec.command(), spec)
+    out["fallback_said"] = said[:1]
+    out["fallback_popen"] = type(p).__name__
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not any("listening on" in x for x in said):
+        time.sleep(0.05)
+    out["fallback_lines"] = said[1:]
+    sup.stop_all()
     z.close()
     print(json.dumps(out))
 """)
@@ -77,6 +94,8 @@ def test_the_zygote_forks_agents_that_are_their_commands_own_programs(tmp_path):
     assert out["router_code"] in (0, 130), out
     assert out["bad_code"] == 2 and "the following arguments are required: --id" in out["bad_output"], out
     assert out["missing_code"] == 2 and "zuav: error:" in out["missing_output"], out
+    assert "could not fork it" in out["fallback_said"][0] and out["fallback_popen"] == "Popen", out
+    assert any("listening on" in line for line in out["fallback_lines"]), out
 
 
 def test_forked_and_command_started_agents_record_the_same_world(tmp_path):

@@ -42,9 +42,14 @@ class Supervisor:
         """Start one agent process from its command (zuav.runtime.agentproc.AgentSpec.command()); with
         agent, its AgentSpec, and a zygote, fork it from the zygote instead (the same program)."""
         env = os.environ | {"PYTHONUNBUFFERED": "1", ORCHESTRATOR_ENV: str(os.getpid())}
+        p = None
         if agent is not None and self.zygote is not None:
-            p = self.zygote.spawn(agent.kind, agent.argv(), command, dict(env))
-        else:
+            try:
+                p = self.zygote.spawn(agent.kind, agent.argv(), command, dict(env))
+            except OSError as e:  # the zygote is gone or could not fork: the command starts the same program
+                self.say(f"[zuav] {name}: could not fork it ({e}); starting it and the rest from their commands")
+                self.zygote = None
+        if p is None:
             p = subprocess.Popen(command, stdout=subprocess.PIPE,
                                  stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
                                  text=True, bufsize=1, env=env, preexec_fn=_die_with_parent)
