@@ -11,21 +11,14 @@ import time
 
 
 from zuav.runtime.agentproc import ORCHESTRATOR_ENV  # a child knows its orchestrator by this, and stops without it
-
-_PR_SET_PDEATHSIG = 1  # linux/prctl.h
-
+from zuav.runtime.zygote import PR_SET_PDEATHSIG, prctl
 
 def _die_with_parent() -> None:
     """In the child, before exec: SIGTERM when the parent dies, even by SIGKILL (Linux prctl
     PR_SET_PDEATHSIG; it fires when the *thread* that forked exits, so the orchestrator starts children
     from its main thread; the child's own parent watch covers the rest)."""
     if sys.platform.startswith("linux"):
-        import ctypes
-
-        try:
-            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-        except (OSError, AttributeError):
-            pass
+        prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 class Supervisor:

@@ -36,12 +36,13 @@ import threading
 import time
 
 FORK_ENV = "ZUAV_FORK_AGENTS"  # "0": start every agent from its command (no zygote)
-_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
 _PR_SET_CHILD_SUBREAPER = 36  # linux/prctl.h
 _MAX_REQUEST = 1 << 20
 
 
-def _prctl(option: int, value: int) -> bool:
+def prctl(option: int, value: int) -> bool:
+    """Linux prctl(option, value); False where it failed or does not exist."""
     import ctypes
 
     try:
@@ -91,7 +92,7 @@ class Zygote:
     """The orchestrator's end: fork the zygote now (call it while this process is one thread)."""
 
     def __init__(self, preload: tuple[str, ...] = ()) -> None:
-        if not _prctl(_PR_SET_CHILD_SUBREAPER, 1):
+        if not prctl(_PR_SET_CHILD_SUBREAPER, 1):
             raise OSError("this kernel will not make the orchestrator a child subreaper")
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         orchestrator = os.getpid()
@@ -147,7 +148,7 @@ class Zygote:
 def _serve(sock: socket.socket, orchestrator: int, preload: tuple[str, ...]) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for the orchestrator, which stops the agents
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    _prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
     if os.getppid() != orchestrator:  # it died before the line above
         os._exit(0)
     import importlib
@@ -215,6 +216,11 @@ def _fork_agent(sock: socket.socket, req: dict, fds: list[int], orchestrator: in
     return struct.unpack("=i", data)[0]
 
 
+def _line_stream(fd: int) -> io.TextIOWrapper:
+    return io.TextIOWrapper(io.FileIO(fd, "w", closefd=False), encoding="utf-8", errors="backslashreplace",
+                            line_buffering=True, write_through=True)
+
+
 def _become_agent(sock: socket.socket, req: dict, out_fd: int, orchestrator: int) -> None:
     code = 1
     try:
@@ -236,10 +242,7 @@ def _become_agent(sock: socket.socket, req: dict, out_fd: int, orchestrator: int
         os.environ.update(req["env"])
         os.chdir(req["cwd"])
         # its output as PYTHONUNBUFFERED gives a command: every line reaches the orchestrator when written
-        sys.stdout = io.TextIOWrapper(io.FileIO(1, "w", closefd=False), encoding="utf-8", errors="backslashreplace",
-                                      line_buffering=True, write_through=True)
-        sys.stderr = io.TextIOWrapper(io.FileIO(2, "w", closefd=False), encoding="utf-8", errors="backslashreplace",
-                                      line_buffering=True, write_through=True)
+        sys.stdout, sys.stderr = _line_stream(1), _line_stream(2)
         sys.stdin = open(0, closefd=False)
         deadline = time.monotonic() + 5.0
         while os.getppid() != orchestrator and time.monotonic() < deadline:  # adopted once the middle one exits
@@ -249,10 +252,12 @@ def _become_agent(sock: socket.socket, req: dict, out_fd: int, orchestrator: int
         sys.argv = [req["command"][0], *req["argv"]]
         try:
             code = agent_main(req["kind"], list(req["argv"]))
-        except SystemExit as e:
-            code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
-            if not isinstance(e.code, int) and e.code is not None:
+        except SystemExit as e:  # as the interpreter ends on it: an int is the code, anything else is printed
+            if e.code is None or isinstance(e.code, int):
+                code = e.code or 0
+            else:
                 print(e.code, file=sys.stderr)
+                code = 1
     except BaseException:  # noqa: BLE001 - as an uncaught exception ends a command: its traceback, exit 1
         import traceback
 
