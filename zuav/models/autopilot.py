@@ -141,6 +141,41 @@ def stretch_time(t_start, p_ref, v_ref, pos, armed, mode, dt, err_max):
 
 
 @numba.njit(cache=True)
+def quiet_tick(t, dt, lim, armed, leg_active, t_start, duration, failsafe, mode, ready, ready_since, takeoff_time,
+               est_ok, est_eph, failsafe_since, est_pos, est_vel, target, post_vel, steered, touchdown, collective,
+               land_timer, new_timer):
+    """True when no vehicle meets any condition of Autopilot.update's mode logic in this tick (nearly every
+    tick): the tick then only advances the land detector's timers (new_timer). The conditions are the
+    update's own, in its terms; lim holds its limits (Autopilot._tick_limits)."""
+    leg_timeout, disarm_s, fs_eph, fs_hold, acc, land_vz, land_collective, land_trigger = (
+        lim[0], lim[1], lim[2], lim[3], lim[4], lim[5], lim[6], lim[7])
+    quiet = True
+    for i in range(armed.shape[0]):
+        a = armed[i]
+        if a and leg_active[i] and t > t_start[i] + duration[i] + leg_timeout and not failsafe[i] and mode[i] != LAND:
+            quiet = False
+        if ready[i] and t - ready_since[i] >= disarm_s and takeoff_time[i] > t:
+            quiet = False
+        if not a and t >= takeoff_time[i] and est_ok[i]:
+            quiet = False
+        if a and not failsafe[i] and (est_eph[i] > fs_eph or not est_ok[i]):
+            quiet = False
+        if failsafe[i] and a and mode[i] == HOLD and t - failsafe_since[i] >= fs_hold:
+            quiet = False
+        if a and leg_active[i] and t_start[i] + duration[i] <= t and not steered[i]:
+            d0, d1, d2 = est_pos[i, 0] - target[i, 0], est_pos[i, 1] - target[i, 1], est_pos[i, 2] - target[i, 2]
+            near = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) <= acc or (mode[i] == LAND and abs(d2) <= acc)
+            through = abs(post_vel[i, 0]) + abs(post_vel[i, 1]) + abs(post_vel[i, 2]) > 0.0
+            if near or (through and mode[i] != LAND):
+                quiet = False
+        contact = a and touchdown[i] and abs(est_vel[i, 2]) < land_vz and collective[i] < land_collective
+        new_timer[i] = land_timer[i] + dt if contact else 0.0
+        if new_timer[i] >= land_trigger:
+            quiet = False
+    return quiet
+
+
+@numba.njit(cache=True)
 def average_wind(wind_sum, wind_var, weight, wind_estimate, armed, height, min_height, a, limit2, min_weight, strong,
                  matured):
     """Advance every vehicle's mean wind and gust variance (exponentially weighted, with their weight, by
@@ -185,6 +220,7 @@ class Autopilot:
         self.terrain = terrain if terrain is not None and not terrain.flat else None
         self.n = n
         self.hover_thrust = hover_thrust
+        self._limits_of: tuple | None = None  # (params, hover thrust, their limits for quiet_tick)
         self.home = home.copy()
         self.mode = np.full(n, ON_GROUND, dtype=np.int64)
         self.armed = np.zeros(n, dtype=bool)  # flying a task (motors under control)
@@ -221,6 +257,7 @@ class Autopilot:
         self.takeoff_then_mission = np.ones(n, dtype=bool)  # a take-off command ends in hold (PX4), the scenario's in its mission
         self.events: list[Event] = []
         self.saturated_for = np.zeros(n)
+        self._new_timer = np.zeros(n)
         self.wind_estimate = np.zeros((n, 3))  # ENU m/s, set by the runtime: the controller's disturbance estimate
         self.max_airspeed = np.inf  # set by the runtime: g tan(planning tilt) m / KDV
         self.hold_airspeed = np.inf  # set by the runtime: g tan(MPC_TILTMAX_AIR) m / KDV, the strongest wind held
@@ -689,6 +726,15 @@ class Autopilot:
         self.gamma[i] = prim.gamma[row]
 
     # -- the periodic tick -----------------------------------------------------------------------
+    @property
+    def _tick_limits(self) -> np.ndarray:
+        p, hover = self.params, self.hover_thrust
+        if self._limits_of is None or self._limits_of[0] is not p or self._limits_of[1] != hover:
+            lim = np.array([p.leg_timeout_s, p.disarm_preflight_s, p.failsafe_eph_m, p.failsafe_hold_s,
+                            p.acceptance_radius, p.land_max_vz, p.land_thrust_ratio * hover, p.land_trigger_s], float)
+            self._limits_of = (p, hover, lim)
+        return self._limits_of[2]
+
     def update(self, t: float, est_pos: np.ndarray, est_vel: np.ndarray, est_eph: np.ndarray,
                est_ok: np.ndarray, collective_cmd: np.ndarray, dt: float, saturated: np.ndarray | None = None) -> None:
         """Run the mode logic at time t (called at the autopilot rate, every dt seconds).
@@ -721,6 +767,13 @@ class Autopilot:
                 self.events.append(Event(t, i, "saturated", f"tilt limit held for {p.saturation_timeout_s:.0f} s: "
                                                            "no headway (wind too strong, or a wrong estimate); landing here"))
                 self._land(i, t, here=est_pos[i])
+        if quiet_tick(t, dt, self._tick_limits, self.armed, self.leg_active, self.t_start, self.duration, self.failsafe,
+                      self.mode, self.ready, self.ready_since, self.takeoff_time, np.asarray(est_ok, bool), est_eph,
+                      self.failsafe_since, est_pos, est_vel, self.target, self.post_vel, self.steered, self.touchdown,
+                      np.asarray(collective_cmd, float), self.land_timer, self._new_timer):
+            self.land_timer[:] = self._new_timer  # what the loops below would do, and nothing else
+            self._plan_pending(t)
+            return
         overdue = self.armed & self.leg_active & (t > self.t_start + self.duration + p.leg_timeout_s) & ~self.failsafe
         for i in np.flatnonzero(overdue & (self.mode != LAND)):
             self.failsafe[i] = True

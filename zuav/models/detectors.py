@@ -36,8 +36,10 @@ NIS is the sum of per-axis terms.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.special import chdtri  # chi2.ppf(1 - a, k) = chdtri(k, a), without importing scipy.stats (~0.3 s, ~40 MB)
 
@@ -86,6 +88,7 @@ STATISTICS = ("nis_window", "cusum", "gnss_imu", "cn0_drop", "cn0_rise", "gnss_f
 THRESHOLDS = {"nis_window": "nis_threshold", "cusum": "cusum_h", "gnss_imu": "gnss_imu_z", "cn0_drop": "cn0_drop_db",
               "cn0_rise": "cn0_rise_db", "gnss_flow": "gnss_flow_bound_m_s", "baro_gnss": "baro_gnss_bound_m",
               "range_gnss": "range_gnss_bound_m"}
+_C_BARO = 6  # the barometer's column of the filter's innovations (zuav.models.estimator.C_BARO; a test keeps them equal)
 ENVELOPE_STEP = 0.01  # [D] a running maximum is recorded when it grows by 1 % (a crossing of a threshold
                       # between two recorded values is dated to the later one)
 
@@ -94,10 +97,149 @@ def _sum0(a: np.ndarray) -> np.ndarray:
     """The sum over the first axis, added in order: the same bits for a vehicle whatever the number of
     vehicles beside it (numpy's reductions pick their order from the array's shape, and batch and
     distributed runs must agree to the last bit)."""
+    a = np.asarray(a, dtype=np.float64)
+    flat = np.ascontiguousarray(a).reshape(a.shape[0], -1)
+    return _sum_rows(flat).reshape(a.shape[1:])
+
+
+@numba.njit(cache=True)
+def _sum_rows(a):
     out = a[0].copy()
-    for row in a[1:]:
-        out += row
+    for r in range(1, a.shape[0]):
+        for j in range(a.shape[1]):
+            out[j] += a[r, j]
     return out
+
+
+@numba.njit(cache=True)
+def _update_statistic(t, value, live, attack_start, latest, top, top_before, env_top, grew):
+    """One statistic of every vehicle (Statistics.update): its latest value where live, its maxima, and
+    which vehicles' running maximum after their first attack grew by ENVELOPE_STEP (``grew``; returns
+    how many). Each vehicle on its own, as the numpy expression it replaces."""
+    count = 0
+    for i in range(value.shape[0]):
+        grew[i] = False
+        if not live[i]:
+            continue
+        v = value[i]
+        latest[i] = v
+        if not math.isnan(top[i]) and (math.isnan(v) or v > top[i]):  # np.maximum: NaN wins
+            top[i] = v
+        if t < attack_start[i]:
+            if not math.isnan(top_before[i]) and (math.isnan(v) or v > top_before[i]):
+                top_before[i] = v
+        elif math.isfinite(v):
+            e = env_top[i]
+            if not math.isfinite(e) or v > e + ENVELOPE_STEP * abs(e):
+                grew[i] = True
+                count += 1
+    return count
+
+
+@numba.njit(cache=True)
+def _fix_checks(t, present, fix_type, vel_ned, cn0, time_s, jamming_state, nominal, drop_db, rise_db, jump_s, drift_s,
+                gnss_vel, gnss_t, clock, clock0, mean, drop, d, flags):
+    """Detectors.update_gnss on the receiver's report: the last GNSS velocity (ENU) and its time, the mean
+    C/N0 over every channel in view (added in order) and its drop below open sky, GNSS time against the
+    local clock. flags columns 0-3: C/N0 low, C/N0 high, jamming critical, GNSS time off; returns the
+    bitmask of columns some vehicle set."""
+    raised = 0
+    s = cn0.shape[1]
+    for v in range(present.shape[0]):
+        fresh = present[v] and fix_type[v] >= 3
+        if fresh:
+            gnss_vel[v, 0], gnss_vel[v, 1], gnss_vel[v, 2] = vel_ned[v, 1], vel_ned[v, 0], -vel_ned[v, 2]
+            gnss_t[v] = t
+        acc = cn0[v, 0]
+        for c in range(1, s):
+            acc += cn0[v, c]
+        mean[v] = acc / s
+        drop[v] = nominal - mean[v]
+        flags[v, 0] = present[v] and drop[v] >= drop_db
+        flags[v, 1] = present[v] and -drop[v] >= rise_db
+        flags[v, 2] = present[v] and jamming_state[v] >= 3
+        d[v] = time_s[v] - t if fresh else np.nan
+        if math.isnan(clock0[v]):
+            clock0[v] = d[v]
+        flags[v, 3] = fresh and (abs(d[v] - clock[v]) > jump_s or abs(d[v] - clock0[v]) > drift_s)
+        if fresh:
+            clock[v] = d[v]
+        for j in range(4):
+            if flags[v, j]:
+                raised |= 1 << j
+    return raised
+
+
+@numba.njit(cache=True)
+def _innovation_checks(live, innov, innov_var, accepted, resets_now, resets, nis_buf, nis_count, nis_sum, nis_epochs,
+                       vinn, vvar, nis_threshold, imu_z, cusum_pos, cusum_neg, kappa, cusum_h,
+                       nis, mean_v, bound, gnss_imu, cusum, flags):
+    """Detectors.update_gnss on the filter's GNSS innovations (columns 0-5: position, velocity): the
+    windowed NIS, the mean velocity innovation against its standard error, Page's CUSUM; every sum added
+    in order. flags columns 0-4: gate rejection, position reset, NIS, GNSS-IMU, CUSUM; returns the bitmask
+    of columns some vehicle set."""
+    raised = 0
+    w = nis_buf.shape[0]
+    cols = (0, 1, 3, 4)
+    for v in range(live.shape[0]):
+        for j in range(5):
+            flags[v, j] = False
+        flags[v, 1] = resets_now[v] != resets[v]
+        resets[v] = resets_now[v]
+        if live[v]:
+            flags[v, 0] = not accepted[v, 0]
+            slot = nis_count[v] % w
+            acc = 0.0
+            for c in range(6):
+                var = max(innov_var[v, c], 1e-12)
+                z2 = innov[v, c] * innov[v, c] / var
+                acc = z2 if c == 0 else acc + z2
+            nis_buf[slot, v] = acc
+            nis_sum[v] += acc
+            nis_epochs[v] += 1
+            for a in range(2):
+                vinn[slot, v, a] = innov[v, 3 + a]
+                vvar[slot, v, a] = max(innov_var[v, 3 + a], 1e-12)
+            nis_count[v] += 1
+        full = nis_count[v] >= w
+        acc = nis_buf[0, v]
+        for r in range(1, w):
+            acc += nis_buf[r, v]
+        nis[v] = acc if full else 0.0
+        flags[v, 2] = live[v] and full and nis[v] > nis_threshold
+        worst = -np.inf
+        beyond = False
+        for a in range(2):
+            m, q = vinn[0, v, a], vvar[0, v, a]
+            for r in range(1, w):
+                m += vinn[r, v, a]
+                q += vvar[r, v, a]
+            m /= w
+            se = math.sqrt(q / w / w)  # the standard error of the mean over the window
+            mean_v[v, a] = m
+            bound[v, a] = imu_z * se
+            ratio = abs(m) / se
+            worst = ratio if (math.isnan(ratio) or ratio > worst) and not math.isnan(worst) else worst
+            beyond = beyond or abs(m) > bound[v, a]
+        gnss_imu[v] = worst
+        flags[v, 3] = live[v] and full and beyond
+        top = -np.inf
+        for j in range(4):
+            c = cols[j]
+            if live[v]:
+                z = innov[v, c] / math.sqrt(max(innov_var[v, c], 1e-12))
+                x = cusum_pos[v, j] + z - kappa
+                cusum_pos[v, j] = 0.0 if x < 0.0 else x
+                x = cusum_neg[v, j] - z - kappa
+                cusum_neg[v, j] = 0.0 if x < 0.0 else x
+            g = cusum_pos[v, j] if (math.isnan(cusum_pos[v, j]) or cusum_pos[v, j] > cusum_neg[v, j]) else cusum_neg[v, j]
+            top = g if (math.isnan(g) or g > top) and not math.isnan(top) else top
+        cusum[v] = top
+        flags[v, 4] = live[v] and top > cusum_h
+        for j in range(5):
+            if flags[v, j]:
+                raised |= 1 << j
+    return raised
 
 
 class Statistics:
@@ -107,24 +249,28 @@ class Statistics:
     the bus."""
 
     def __init__(self, n: int) -> None:
-        self.value = {s: np.full(n, np.nan) for s in STATISTICS}
-        self.max = {s: np.full(n, -np.inf) for s in STATISTICS}
-        self.max_before = {s: np.full(n, -np.inf) for s in STATISTICS}
-        self._env_max = {s: np.full(n, -np.inf) for s in STATISTICS}
+        m = len(STATISTICS)
+        # one row per statistic (the dicts hold views of the rows)
+        self._value, self._max = np.full((m, n), np.nan), np.full((m, n), -np.inf)
+        self._max_before, self._top = np.full((m, n), -np.inf), np.full((m, n), -np.inf)
+        self._row = {s: j for j, s in enumerate(STATISTICS)}
+        self.value = {s: self._value[j] for j, s in enumerate(STATISTICS)}
+        self.max = {s: self._max[j] for j, s in enumerate(STATISTICS)}
+        self.max_before = {s: self._max_before[j] for j, s in enumerate(STATISTICS)}
+        self._env_max = {s: self._top[j] for j, s in enumerate(STATISTICS)}
         self.envelope = {s: [[] for _ in range(n)] for s in STATISTICS}
+        self._grew = np.zeros(n, dtype=np.bool_)
 
     def update(self, name: str, t: float, value: np.ndarray, live: np.ndarray, attack_start: np.ndarray) -> None:
-        v = np.where(live, value, -np.inf)
-        np.copyto(self.value[name], value, where=live)
-        np.maximum(self.max[name], v, out=self.max[name])
-        before = t < attack_start
-        np.maximum(self.max_before[name], np.where(before, v, -np.inf), out=self.max_before[name])
-        top = self._env_max[name]
-        known = np.isfinite(top)
-        grew = ~before & live & np.isfinite(v) & (~known | (v > top + ENVELOPE_STEP * np.abs(np.where(known, top, 0.0))))
-        for i in np.flatnonzero(grew):
-            self.envelope[name][i].append([round(t, 6), float(v[i])])
-            top[i] = v[i]
+        j = self._row[name]
+        value = np.asarray(value, dtype=np.float64)
+        grew = self._grew
+        if _update_statistic(t, value, np.asarray(live, dtype=np.bool_), attack_start, self._value[j], self._max[j],
+                             self._max_before[j], self._top[j], grew):
+            top = self._top[j]
+            for i in np.flatnonzero(grew):
+                self.envelope[name][i].append([round(t, 6), float(value[i])])
+                top[i] = value[i]
 
     def summary(self, i: int) -> dict:
         out = {}
@@ -170,6 +316,7 @@ class Detectors:
         self.stats = Statistics(n)
         self.nis_sum = np.zeros(n)  # the GNSS NIS (6 axes) summed over every epoch, for its mean
         self.nis_epochs = np.zeros(n, dtype=np.int64)
+        self._flags = np.zeros((n, 8), dtype=np.bool_)  # per vehicle, the alarms a kernel found (Detectors._raise)
 
     def alarm(self, mask: np.ndarray, name: str, t: float, detail) -> None:
         """Raise detector ``name`` for the vehicles in mask (once each; again after their first attack)."""
@@ -199,69 +346,52 @@ class Detectors:
         return min(times) if times else None
 
     def update_gnss(self, t: float, ekf, fix, used: np.ndarray) -> None:
-        """After the EKF fused a GNSS epoch: ``used`` (N,) the vehicles whose epoch had a 3D fix."""
+        """After the EKF fused a GNSS epoch: ``used`` (N,) the vehicles whose epoch had a 3D fix. The
+        arithmetic is in two kernels (_fix_checks, _innovation_checks); they return which alarms some
+        vehicle raised, in the order raised here."""
         p = self.params
         live = used & ekf.initialised
+        flags = self._flags
         if fix is not None:
-            fresh = fix.present & (fix.fix_type >= 3)
-            vel = np.stack([fix.vel_ned[:, 1], fix.vel_ned[:, 0], -fix.vel_ned[:, 2]], axis=1)  # NED -> ENU
-            self._gnss_vel = np.where(fresh[:, None], vel, self._gnss_vel)
-            self._gnss_t = np.where(fresh, t, self._gnss_t)
-            mean = _sum0(fix.cn0_dbhz.T) / fix.cn0_dbhz.shape[1]  # over every channel in view
-            drop = self.nominal_cn0 - mean
+            mean, drop, d = np.empty(self.n), np.empty(self.n), np.empty(self.n)
+            raised = _fix_checks(t, fix.present, fix.fix_type, fix.vel_ned, fix.cn0_dbhz, fix.time_s, fix.jamming_state,
+                                 self.nominal_cn0, p.cn0_drop_db, p.cn0_rise_db, p.time_jump_s, p.time_drift_s,
+                                 self._gnss_vel, self._gnss_t, self._clock, self._clock0, mean, drop, d, flags)
             self.stats.update("cn0_drop", t, drop, fix.present, self.attack_start)
             self.stats.update("cn0_rise", t, -drop, fix.present, self.attack_start)
-            self._alarm(fix.present & (drop >= p.cn0_drop_db), "cn0", t,
-                        lambda i: f"mean C/N0 {mean[i]:.1f} dB-Hz, {drop[i]:.1f} dB below open sky")
-            self._alarm(fix.present & (-drop >= p.cn0_rise_db), "cn0", t,
-                        lambda i: f"mean C/N0 {mean[i]:.1f} dB-Hz, {-drop[i]:.1f} dB above open sky")
-            self._alarm(fix.present & (fix.jamming_state >= 3), "jamming", t, "receiver jamming state critical")
-            d = np.where(fresh, fix.time_s - t, np.nan)
-            self._clock0 = np.where(np.isnan(self._clock0), d, self._clock0)
-            jump, drift = np.abs(d - self._clock), np.abs(d - self._clock0)
-            with np.errstate(invalid="ignore"):
-                odd = fresh & ((jump > p.time_jump_s) | (drift > p.time_drift_s))
-            self._alarm(odd, "gnss_time", t, lambda i: f"GNSS time {d[i]:+.4f} s off the local clock")
-            self._clock = np.where(fresh, d, self._clock)
+            if raised:
+                self._raise(raised, t, (
+                    ("cn0", lambda i: f"mean C/N0 {mean[i]:.1f} dB-Hz, {drop[i]:.1f} dB below open sky"),
+                    ("cn0", lambda i: f"mean C/N0 {mean[i]:.1f} dB-Hz, {-drop[i]:.1f} dB above open sky"),
+                    ("jamming", "receiver jamming state critical"),
+                    ("gnss_time", lambda i: f"GNSS time {d[i]:+.4f} s off the local clock")))
         if not live.any():
             return
-        innov, var = ekf.innov[:, 0:6], np.maximum(ekf.innov_var[:, 0:6], 1e-12)
-        z2 = innov * innov / var
-        self._alarm(live & ~ekf.accepted[:, 0], "ekf_gate", t,
-                    lambda i: f"GNSS position rejected (test ratio {ekf.test_ratio[i, 0:3].max():.1f})")
-        reset = ekf.gnss_pos_resets != self._resets
-        self._alarm(reset, "ekf_reset", t, "position reset to GNSS after 7 s of rejection")
-        self._resets = ekf.gnss_pos_resets.copy()
-        slot = self._nis_count % p.nis_window
-        rows = np.flatnonzero(live)
-        self._nis[slot[rows], rows] = _sum0(z2[rows].T)
-        self.nis_sum[rows] += self._nis[slot[rows], rows]
-        self.nis_epochs[rows] += 1
-        self._vinn[slot[rows], rows] = innov[rows, 3:5]
-        self._vvar[slot[rows], rows] = var[rows, 3:5]
-        self._nis_count[rows] += 1
+        nis, cusum, gnss_imu = np.empty(self.n), np.empty(self.n), np.empty(self.n)
+        mean_v, bound = np.empty((self.n, 2)), np.empty((self.n, 2))
+        raised = _innovation_checks(live, ekf.innov, ekf.innov_var, ekf.accepted, ekf.gnss_pos_resets, self._resets,
+                                    self._nis, self._nis_count, self.nis_sum, self.nis_epochs, self._vinn, self._vvar,
+                                    self.nis_threshold, p.gnss_imu_z, self.cusum_pos, self.cusum_neg, p.cusum_kappa,
+                                    p.cusum_h, nis, mean_v, bound, gnss_imu, cusum, flags)
+        self.nis, self.cusum = nis, cusum
         full = self._nis_count >= p.nis_window
-        self.nis = np.where(full, _sum0(self._nis), 0.0)
-        self.stats.update("nis_window", t, self.nis, live & full, self.attack_start)
-        self._alarm(live & full & (self.nis > self.nis_threshold), "nis_window", t,
-                    lambda i: f"windowed NIS {self.nis[i]:.0f} > {self.nis_threshold:.0f}")
-        w = p.nis_window
-        mean_v = _sum0(self._vinn) / w
-        se = np.sqrt(_sum0(self._vvar) / w / w)  # the standard error of the mean over the window
-        bound = p.gnss_imu_z * se
-        self.stats.update("gnss_imu", t, (np.abs(mean_v) / se).max(axis=1), live & full, self.attack_start)
-        self._alarm(live & full & (np.abs(mean_v) > bound).any(axis=1), "gnss_imu", t,
-                    lambda i: f"mean GNSS velocity innovation {np.round(mean_v[i], 2).tolist()} m/s beyond "
-                              f"{np.round(bound[i], 2).tolist()}")
-        cols = [0, 1, 3, 4]
-        z = innov[:, cols] / np.sqrt(var[:, cols])
-        k = p.cusum_kappa
-        self.cusum_pos = np.where(live[:, None], np.maximum(0.0, self.cusum_pos + z - k), self.cusum_pos)
-        self.cusum_neg = np.where(live[:, None], np.maximum(0.0, self.cusum_neg - z - k), self.cusum_neg)
-        self.cusum = np.maximum(self.cusum_pos, self.cusum_neg).max(axis=1)
-        self.stats.update("cusum", t, self.cusum, live, self.attack_start)
-        self._alarm(live & (self.cusum > p.cusum_h), "cusum", t,
-                    lambda i: f"CUSUM {self.cusum[i]:.0f} > {p.cusum_h:g}")
+        self.stats.update("nis_window", t, nis, live & full, self.attack_start)
+        self.stats.update("gnss_imu", t, gnss_imu, live & full, self.attack_start)
+        self.stats.update("cusum", t, cusum, live, self.attack_start)
+        if raised:
+            self._raise(raised, t, (
+                ("ekf_gate", lambda i: f"GNSS position rejected (test ratio {ekf.test_ratio[i, 0:3].max():.1f})"),
+                ("ekf_reset", "position reset to GNSS after 7 s of rejection"),
+                ("nis_window", lambda i: f"windowed NIS {nis[i]:.0f} > {self.nis_threshold:.0f}"),
+                ("gnss_imu", lambda i: f"mean GNSS velocity innovation {np.round(mean_v[i], 2).tolist()} m/s beyond "
+                                       f"{np.round(bound[i], 2).tolist()}"),
+                ("cusum", lambda i: f"CUSUM {cusum[i]:.0f} > {p.cusum_h:g}")))
+
+    def _raise(self, raised: int, t: float, alarms) -> None:
+        """The alarms of a kernel's bitmask (bit j: column j of self._flags has a vehicle), in order."""
+        for j, (name, detail) in enumerate(alarms):
+            if raised & (1 << j):
+                self._alarm(self._flags[:, j].copy(), name, t, detail)
 
     def update_flow(self, t: float, dt: float, flow, distance: np.ndarray, used: np.ndarray, rot: np.ndarray) -> None:
         """After a flow sample the filter could use (``used`` (N,)): compare it with the last GNSS velocity."""
@@ -281,14 +411,12 @@ class Detectors:
 
     def update_baro(self, t: float, dt: float, ekf, used: np.ndarray) -> None:
         """After the filter fused a barometer sample (``used`` (N,) the vehicles that had one)."""
-        from zuav.models.estimator import C_BARO
-
         p = self.params
         live = used & ekf.initialised
         if not live.any():
             return
         k = min(dt / p.baro_gnss_tau_s, 1.0)
-        innov = ekf.innov[:, C_BARO]
+        innov = ekf.innov[:, _C_BARO]
         self.baro_residual = np.where(live, self.baro_residual + k * (innov - self.baro_residual), self.baro_residual)
         off = np.abs(self.baro_residual)
         self.stats.update("baro_gnss", t, off, live, self.attack_start)

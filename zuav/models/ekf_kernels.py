@@ -267,3 +267,75 @@ def fuse_group(pos, vel, rot, bg, ba, cov, h_rows, innov, var_r, gate, has_data,
                 if p[i, i] < 1e-12:
                     p[i, i] = 1e-12
             _inject(v, dx, pos, vel, rot, bg, ba)
+
+
+# -- one aiding source each: its observation rows built per vehicle and fused in the same call ----------
+@numba.njit(cache=True)
+def fuse_mag(pos, vel, rot, bg, ba, cov, mag_body, field, noise, gate, use,
+             out_innov, out_var, out_ratio, out_accepted, col0):
+    """Three-axis magnetometer against the Earth field m (zuav.models.estimator.Ekf.fuse_mag): predicted
+    h = R^T m, dh/dtheta = R^T [m]x; noise (N,) its standard deviation; one gate for the three axes,
+    each accepted on its own."""
+    n = pos.shape[0]
+    h = np.zeros((n, 3, NX))
+    innov = np.zeros((n, 3))
+    var = np.zeros((n, 3))
+    skew = np.array([[0.0, -field[2], field[1]], [field[2], 0.0, -field[0]], [-field[1], field[0], 0.0]])
+    for v in range(n):
+        if not use[v]:
+            continue
+        r = rot[v]
+        for i in range(3):
+            for j in range(3):
+                h[v, i, IA + j] = r[0, i] * skew[0, j] + r[1, i] * skew[1, j] + r[2, i] * skew[2, j]
+            innov[v, i] = mag_body[v, i] - (r[0, i] * field[0] + r[1, i] * field[1] + r[2, i] * field[2])
+            var[v, i] = noise[v] * noise[v]
+    fuse_group(pos, vel, rot, bg, ba, cov, h, innov, var, np.full(3, gate), use, out_innov, out_var, out_ratio,
+               out_accepted, col0, np.zeros(3, dtype=np.int64))
+
+
+@numba.njit(cache=True)
+def fuse_flow(pos, vel, rot, bg, ba, cov, flow, distance, noise, gate, use,
+              out_innov, out_var, out_ratio, out_accepted, col0):
+    """Translational optical flow (R^T v)_xy / d at the rangefinder's distance d (Ekf.fuse_flow); noise
+    (N,) rad/s; the two axes accepted together or not at all."""
+    n = pos.shape[0]
+    h = np.zeros((n, 2, NX))
+    innov = np.zeros((n, 2))
+    var = np.zeros((n, 2))
+    for v in range(n):
+        if not use[v]:
+            continue
+        r = rot[v]
+        d = distance[v]
+        for a in range(2):
+            v_body = r[0, a] * vel[v, 0] + r[1, a] * vel[v, 1] + r[2, a] * vel[v, 2]
+            innov[v, a] = flow[v, a] - v_body / d
+            for j in range(3):
+                h[v, a, IV + j] = r[j, a] / d
+            var[v, a] = noise[v] * noise[v]
+    fuse_group(pos, vel, rot, bg, ba, cov, h, innov, var, np.full(2, gate), use, out_innov, out_var, out_ratio,
+               out_accepted, col0, np.zeros(2, dtype=np.int64))
+
+
+@numba.njit(cache=True)
+def fuse_height(pos, vel, rot, bg, ba, cov, height, noise, gate, use, out_innov, out_var, out_ratio, out_accepted,
+                col0, t, innov_t, last_hgt_fused_t):
+    """A height measurement (ENU up, m) of the position's z (barometer, rangefinder); noise (N,) m. Marks
+    when the source was heard and, where accepted, when a height was fused (EKF2's height timeouts)."""
+    n = pos.shape[0]
+    h = np.zeros((n, 1, NX))
+    innov = np.zeros((n, 1))
+    var = np.zeros((n, 1))
+    for v in range(n):
+        h[v, 0, IP + 2] = 1.0
+        if use[v]:
+            innov[v, 0] = height[v] - pos[v, 2]
+            var[v, 0] = noise[v] * noise[v]
+    fuse_group(pos, vel, rot, bg, ba, cov, h, innov, var, np.full(1, gate), use, out_innov, out_var, out_ratio,
+               out_accepted, col0, np.zeros(1, dtype=np.int64))
+    for v in range(n):
+        if use[v]:
+            innov_t[v, col0] = t
+            if out_accepted[v, col0]:
+                last_hgt_fused_t[v] = t

@@ -454,10 +454,11 @@ class Ekf:
 
     def fuse_baro(self, baro_alt: np.ndarray, has_data: np.ndarray, t: float = 0.0) -> None:
         p = self.params
-        innov = (baro_alt - self.baro_offset - self.pos[:, 2])[:, None]
-        var = (self.q.baro_noise ** 2)[:, None]
-        self._fuse(self._h(1, ((0, 2, 1.0),)), innov, var, (p.baro_gate,), (0,), has_data, C_BARO)
-        self._heard(has_data & self.initialised, t, C_BARO)
+        k.fuse_height(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov,
+                      baro_alt - self.baro_offset, self.q.baro_noise, p.baro_gate, has_data & self.initialised,
+                      self.innov, self.innov_var, self.test_ratio, self.accepted, C_BARO, t, self.innov_t,
+                      self.last_hgt_fused_t)
+        self._euler_stale = True
 
     def fuse_mag(self, mag_body: np.ndarray, field_enu: np.ndarray, has_data: np.ndarray) -> None:
         """Three-axis magnetometer against the known Earth field: h = R^T m, dh/dtheta = R^T [m]x.
@@ -465,15 +466,10 @@ class Ekf:
         Fusing the vector (not a heading computed with the estimated tilt) keeps tilt errors from
         leaking into heading unmodelled, which at an inclination of ~64 deg doubles them.
         """
-        p = self.params
-        m = field_enu
-        skew = np.array([[0.0, -m[2], m[1]], [m[2], 0.0, -m[0]], [-m[1], m[0], 0.0]])
-        rt = np.transpose(self.rot, (0, 2, 1))
-        h = np.zeros((self.n, 3, k.NX))
-        h[:, :, 6:9] = rt @ skew
-        innov = mag_body - rt @ m
-        var = np.repeat((self.q.mag_noise ** 2)[:, None], 3, axis=1)
-        self._fuse(h, innov, var, (p.mag_gate,) * 3, (0, 0, 0), has_data, C_MAG)
+        k.fuse_mag(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov, mag_body,
+                   np.asarray(field_enu, float), self.q.mag_noise, self.params.mag_gate, has_data & self.initialised,
+                   self.innov, self.innov_var, self.test_ratio, self.accepted, C_MAG)
+        self._euler_stale = True
 
     def fuse_range(self, distance: np.ndarray, valid: np.ndarray, ground: np.ndarray | None = None,
                    t: float = 0.0) -> None:
@@ -484,10 +480,11 @@ class Ekf:
         p = self.params
         height = distance * self.rot[:, 2, 2]
         use = valid & (height < p.range_max_height)
-        innov = ((height if ground is None else height + ground) - self.pos[:, 2])[:, None]
-        var = (self.q.range_noise ** 2)[:, None]
-        self._fuse(self._h(1, ((0, 2, 1.0),)), innov, var, (p.range_gate,), (0,), use, C_RANGE)
-        self._heard(use & self.initialised, t, C_RANGE)
+        k.fuse_height(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov,
+                      height if ground is None else height + ground, self.q.range_noise, p.range_gate,
+                      use & self.initialised, self.innov, self.innov_var, self.test_ratio, self.accepted, C_RANGE, t,
+                      self.innov_t, self.last_hgt_fused_t)
+        self._euler_stale = True
 
     # -- vertical-acceleration health (the kernel: _vertical_accel_check) --------------------------
     def check_vertical_accel(self, t: float, dt: float, clipping: np.ndarray | None = None) -> np.ndarray:
@@ -549,15 +546,11 @@ class Ekf:
     def fuse_flow(self, flow: np.ndarray, quality: np.ndarray, distance: np.ndarray, range_valid: np.ndarray):
         """Translational flow = (R^T v)_xy / distance; fused with the rangefinder's distance."""
         p = self.params
-        use = self.flow_usable(quality, distance, range_valid)
-        d = np.where(use, distance, 1.0)
-        v_body = np.einsum("nji,nj->ni", self.rot, self.vel)
-        innov = flow - v_body[:, 0:2] / d[:, None]
-        h = np.zeros((self.n, 2, k.NX))
-        h[:, 0, 3:6] = self.rot[:, :, 0] / d[:, None]
-        h[:, 1, 3:6] = self.rot[:, :, 1] / d[:, None]
-        var = np.repeat((self.q.flow_noise ** 2)[:, None], 2, axis=1)
-        self._fuse(h, innov, var, (p.flow_gate,) * 2, (0, 0), use, C_FLOW)
+        use = self.flow_usable(quality, distance, range_valid) & self.initialised
+        k.fuse_flow(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov, flow, distance,
+                    self.q.flow_noise, p.flow_gate, use, self.innov, self.innov_var, self.test_ratio, self.accepted,
+                    C_FLOW)
+        self._euler_stale = True
 
     def flow_aided(self, t: float, used: np.ndarray) -> None:
         """After fuse_flow at t: the vehicles whose flow was used and accepted were aided."""

@@ -144,6 +144,7 @@ class Referee:
         self.fence = fence
         self.groups = np.zeros(n, dtype=np.int64) if groups is None else np.asarray(groups, dtype=np.int64)
         self.crashed = np.zeros(n, dtype=bool)
+        self.any_crashed = False  # some vehicle is down (kept with crashed: set by _crash, revive)
         self.crash: list[dict | None] = [None] * n
         self.collisions: list[list[dict]] = [[] for _ in range(n)]
         self.near_misses: list[list[dict]] = [[] for _ in range(n)]
@@ -161,6 +162,7 @@ class Referee:
         """Vehicle i is flying again (the simulator put it back in the air: zuav.gym): not crashed, in
         contact with nothing. What it met before stays on its record."""
         self.crashed[i] = False
+        self.any_crashed = bool(self.crashed.any())
         self._touching[i] = set()
         self._hit_kind[i] = 0
 
@@ -189,6 +191,7 @@ class Referee:
         if self.crashed[i]:
             return
         self.crashed[i] = True
+        self.any_crashed = True
         self.crash[i] = {"cause": cause, "with": with_, "t_s": round(t, 6), "speed_m_s": round(speed, 6)}
         self.new_crashes.append((int(i), f"{cause}: {detail} ({with_}) at {speed:.1f} m/s"))
 

@@ -48,24 +48,30 @@ class FlightMetrics:
     def consistency(self, truth_pos: np.ndarray, est_pos: np.ndarray, cov: np.ndarray, live: np.ndarray) -> None:
         """Accumulate the position NEES; cov (N, 3, 3). The 3x3 inverse is written out so each vehicle's
         number is the same alone and in a batch (no library picks an order by the batch's shape)."""
-        e = truth_pos - est_pos
-        a, b, c = cov[:, 0, 0], cov[:, 0, 1], cov[:, 0, 2]
-        d, f, i = cov[:, 1, 1], cov[:, 1, 2], cov[:, 2, 2]
-        # symmetric adjugate
-        A, B, C = d * i - f * f, c * f - b * i, b * f - c * d
-        D, F, I = a * i - c * c, b * c - a * f, a * d - b * b
-        det = a * A + b * B + c * C
-        q = (e[:, 0] * (A * e[:, 0] + B * e[:, 1] + C * e[:, 2]) + e[:, 1] * (B * e[:, 0] + D * e[:, 1] + F * e[:, 2])
-             + e[:, 2] * (C * e[:, 0] + F * e[:, 1] + I * e[:, 2]))
-        ok = live & (det > 0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            self.nees_sum += np.where(ok, q / np.where(ok, det, 1.0), 0.0)
-        self.nees_count += ok
+        _consistency(truth_pos, est_pos, cov, live, self.nees_sum, self.nees_count)
 
     def update(self, truth_pos: np.ndarray, est_pos: np.ndarray, plan_pos: np.ndarray, tracking: np.ndarray,
                estimating: np.ndarray, saturated: np.ndarray, dt: float) -> None:
         _update(self.max_tracking_error_m, self.max_estimation_error_m, self.path_length_m, self._last, truth_pos,
                 est_pos, plan_pos, tracking, estimating, self.tilt_limited_s, saturated, dt)
+
+
+@numba.njit(cache=True)
+def _consistency(truth_pos, est_pos, cov, live, nees_sum, nees_count):
+    """FlightMetrics.consistency, one vehicle at a time: e^T P^-1 e through P's symmetric adjugate."""
+    for v in range(truth_pos.shape[0]):
+        if not live[v]:
+            continue
+        e0, e1, e2 = truth_pos[v, 0] - est_pos[v, 0], truth_pos[v, 1] - est_pos[v, 1], truth_pos[v, 2] - est_pos[v, 2]
+        a, b, c = cov[v, 0, 0], cov[v, 0, 1], cov[v, 0, 2]
+        d, f, i = cov[v, 1, 1], cov[v, 1, 2], cov[v, 2, 2]
+        A, B, C = d * i - f * f, c * f - b * i, b * f - c * d
+        D, F, I = a * i - c * c, b * c - a * f, a * d - b * b
+        det = a * A + b * B + c * C
+        if det > 0:
+            q = e0 * (A * e0 + B * e1 + C * e2) + e1 * (B * e0 + D * e1 + F * e2) + e2 * (C * e0 + F * e1 + I * e2)
+            nees_sum[v] += q / det
+            nees_count[v] += 1
 
 
 class AttackLog:

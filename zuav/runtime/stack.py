@@ -385,7 +385,7 @@ class VehicleStack:
     def control(self) -> None:
         if self.external_control is not None:  # an external autopilot (zuav.mavlink.hil) flies it
             self.thrust_cmd[:] = self.external_control(self)
-            if self.referee.crashed.any():
+            if self.referee.any_crashed:
                 self.thrust_cmd[self.referee.crashed] = 0.0
             return
         ap, p = self.autopilot, self.params
@@ -421,7 +421,7 @@ class VehicleStack:
         track(self.gain, p.mass, p.gravity, p.drag_linear, self.limits, pos, vel, euler, rates, ap.p_ref, ap.v_ref, ap.a_ref,
               ap.yaw_ref, ap.armed, self.integral, self.saturated, self.dt, self.wind_estimate, self.wrench)
         mix(self.wrench, self._p, self.thrust_cmd)
-        if self.referee.crashed.any():  # a crashed vehicle stays down, whoever flies it
+        if self.referee.any_crashed:  # a crashed vehicle stays down, whoever flies it
             self.thrust_cmd[self.referee.crashed] = 0.0
 
     def advance(self) -> None:

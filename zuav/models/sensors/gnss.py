@@ -238,6 +238,19 @@ class GnssReceiver:
         self.hdop_nominal, self.vdop_nominal = (float(x[0]) for x in dops(self.los_enu, all_tracked))
         self.code_noise_nominal = float(code_noise_m(np.mean(self.cn0_nominal)))
         self._err: np.ndarray | None = None  # the correlated error state (unit variance)
+        self._dops_of: tuple | None = None  # (solution, hdop, vdop) of the last epoch
+        self._phi: tuple | None = None  # _correlated's coefficients
+
+    def _dops(self, solution: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """dops() of the satellites in the solution, kept while the set stays the same (nearly every epoch:
+        the sky is fixed). The arrays are read-only: fixes share them."""
+        last = self._dops_of
+        if last is not None and last[0].shape == solution.shape and np.array_equal(last[0], solution):
+            return last[1], last[2]
+        hdop, vdop = dops(self.los_enu, solution)
+        hdop.flags.writeable = vdop.flags.writeable = False
+        self._dops_of = (solution.copy(), hdop, vdop)
+        return hdop, vdop
 
     def _correlated(self, w: np.ndarray) -> np.ndarray:
         """Unit-variance Gauss-Markov errors (N, 6) advanced by one epoch from white draws w; the
@@ -248,10 +261,13 @@ class GnssReceiver:
         if self._err is None:
             self._err = w.copy()
         else:
-            dt = 1.0 / p.rate_hz
-            phi = np.repeat([math.exp(-dt / p.pos_error_tau_s) if p.pos_error_tau_s > 0 else 0.0,
-                             math.exp(-dt / p.vel_error_tau_s) if p.vel_error_tau_s > 0 else 0.0], 3)
-            self._err = phi * self._err + np.sqrt(1.0 - phi * phi) * w
+            if self._phi is None or self._phi[0] is not p:  # the epoch's decay and the white part's weight
+                dt = 1.0 / p.rate_hz
+                phi = np.repeat([math.exp(-dt / p.pos_error_tau_s) if p.pos_error_tau_s > 0 else 0.0,
+                                 math.exp(-dt / p.vel_error_tau_s) if p.vel_error_tau_s > 0 else 0.0], 3)
+                self._phi = (p, phi, np.sqrt(1.0 - phi * phi))
+            _, phi, white = self._phi
+            self._err = phi * self._err + white * w
         return self._err
 
     def measure(self, truth: Truth, effects: Effects) -> GnssFix:
@@ -259,7 +275,8 @@ class GnssReceiver:
         p = self.params
         pos_enu, vel_enu = truth.pos_enu, truth.vel_enu
         n = pos_enu.shape[0]
-        cn0 = np.broadcast_to(self.cn0_nominal, (n, self.cn0_nominal.size)).copy()
+        cn0 = np.empty((n, self.cn0_nominal.size))
+        cn0[:] = self.cn0_nominal
         spoofed = np.zeros(n, dtype=bool)
         excluded = None  # (N, S) channels left out of the solution (the other side's, or unlocked at capture)
         if effects.gnss_spoofed and p.capture != "per-satellite":
@@ -306,7 +323,7 @@ class GnssReceiver:
         self.tracked = tracked
         solution = tracked if excluded is None else tracked & ~excluded
         used = solution.sum(axis=1)
-        hdop, vdop = dops(self.los_enu, solution)
+        hdop, vdop = self._dops(solution)
         mean_cn0 = np.where(used > 0, (cn0 * solution).sum(axis=1) / np.maximum(used, 1), 0.0)
         code_factor = code_noise_m(mean_cn0) / self.code_noise_nominal
         sigma_h = p.sigma_h_m * hdop / self.hdop_nominal * code_factor
@@ -340,8 +357,10 @@ class GnssReceiver:
             sacc_m_s=np.where(has_fix, sigma_vel, big), hdop=hdop, vdop=vdop, cn0_dbhz=cn0,
             present=present,
             spoofed=spoofed,
-            jamming_indicator=np.clip(np.round(jam_db * JAM_INDICATOR_PER_DB), 0, 255).astype(np.int64),
-            jamming_state=np.where(jam_db >= JAM_CRITICAL_DB, 3, np.where(jam_db >= JAM_WARNING_DB, 2, 1)),
+            jamming_indicator=np.clip(np.round(jam_db * JAM_INDICATOR_PER_DB), 0, 255).astype(np.int64)
+            if effects.gnss_jammed else np.zeros(n, dtype=np.int64),
+            jamming_state=np.where(jam_db >= JAM_CRITICAL_DB, 3, np.where(jam_db >= JAM_WARNING_DB, 2, 1))
+            if effects.gnss_jammed else np.ones(n, dtype=np.int64),
             time_s=truth.t + (np.where(spoofed, effects.gnss_spoof_time_offset_s, 0.0) if effects.gnss_spoofed
                               else np.zeros(n)),
         )

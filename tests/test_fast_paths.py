@@ -1,0 +1,175 @@
+"""The compiled fast paths of the one-vehicle step (issue #20) against the numpy code they replaced.
+
+Each kernel must give the numbers the vectorised expression gave, to the bit, on random inputs with
+NaNs, alarms and vehicles that sit out (the distributed and batch runtimes agree to the last bit, and a
+detector's alarm time must not move). The references below are the replaced code, kept here only."""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import pytest
+
+from zuav.models import detectors as det
+from zuav.models.estimator import C_BARO
+
+
+def test_the_detectors_read_the_barometers_column_of_the_filter():
+    assert det._C_BARO == C_BARO
+
+
+class ReferenceStatistic:
+    """Statistics.update as numpy expressions (the code before the kernel)."""
+
+    def __init__(self, n: int) -> None:
+        self.value, self.max = np.full(n, np.nan), np.full(n, -np.inf)
+        self.max_before, self.top = np.full(n, -np.inf), np.full(n, -np.inf)
+        self.envelope = [[] for _ in range(n)]
+
+    def update(self, t, value, live, attack_start):
+        v = np.where(live, value, -np.inf)
+        np.copyto(self.value, value, where=live)
+        np.maximum(self.max, v, out=self.max)
+        before = t < attack_start
+        np.maximum(self.max_before, np.where(before, v, -np.inf), out=self.max_before)
+        known = np.isfinite(self.top)
+        with np.errstate(invalid="ignore"):
+            grew = ~before & live & np.isfinite(v) & (~known | (v > self.top + det.ENVELOPE_STEP
+                                                                 * np.abs(np.where(known, self.top, 0.0))))
+        for i in np.flatnonzero(grew):
+            self.envelope[i].append([round(t, 6), float(v[i])])
+            self.top[i] = v[i]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_statistics_kernel_keeps_the_maxima_and_envelopes_of_the_numpy_expression(seed):
+    rng = np.random.default_rng(seed)
+    for _ in range(60):
+        n = int(rng.integers(1, 6))
+        ref, fast = ReferenceStatistic(n), det.Statistics(n)
+        attack = np.where(rng.random(n) < 0.5, rng.uniform(0, 5, n), np.inf)
+        for k in range(30):
+            value = rng.normal(size=n) * rng.choice([1, 10, 100])
+            value[rng.random(n) < 0.1] = np.nan
+            value[rng.random(n) < 0.05] = np.inf
+            live = rng.random(n) < 0.7
+            ref.update(0.2 * k, value, live, attack)
+            fast.update("cusum", 0.2 * k, value, live, attack)
+        for a, b in ((ref.value, fast.value["cusum"]), (ref.max, fast.max["cusum"]),
+                     (ref.max_before, fast.max_before["cusum"]), (ref.top, fast._env_max["cusum"])):
+            assert np.array_equal(a, b, equal_nan=True)
+        assert ref.envelope == fast.envelope["cusum"]
+
+
+class ReferenceDetectors(det.Detectors):
+    """Detectors.update_gnss as numpy expressions (the code before the kernels)."""
+
+    def update_gnss(self, t, ekf, fix, used):
+        _sum0 = det._sum0
+        p = self.params
+        live = used & ekf.initialised
+        if fix is not None:
+            fresh = fix.present & (fix.fix_type >= 3)
+            vel = np.stack([fix.vel_ned[:, 1], fix.vel_ned[:, 0], -fix.vel_ned[:, 2]], axis=1)
+            self._gnss_vel = np.where(fresh[:, None], vel, self._gnss_vel)
+            self._gnss_t = np.where(fresh, t, self._gnss_t)
+            mean = _sum0(fix.cn0_dbhz.T) / fix.cn0_dbhz.shape[1]
+            drop = self.nominal_cn0 - mean
+            self.stats.update("cn0_drop", t, drop, fix.present, self.attack_start)
+            self.stats.update("cn0_rise", t, -drop, fix.present, self.attack_start)
+            self._alarm(fix.present & (drop >= p.cn0_drop_db), "cn0", t,
+                        lambda i: f"mean C/N0 {mean[i]:.1f} dB-Hz, {drop[i]:.1f} dB below open sky")
+            self._alarm(fix.present & (-drop >= p.cn0_rise_db), "cn0", t,
+                        lambda i: f"mean C/N0 {mean[i]:.1f} dB-Hz, {-drop[i]:.1f} dB above open sky")
+            self._alarm(fix.present & (fix.jamming_state >= 3), "jamming", t, "receiver jamming state critical")
+            d = np.where(fresh, fix.time_s - t, np.nan)
+            self._clock0 = np.where(np.isnan(self._clock0), d, self._clock0)
+            jump, drift = np.abs(d - self._clock), np.abs(d - self._clock0)
+            with np.errstate(invalid="ignore"):
+                odd = fresh & ((jump > p.time_jump_s) | (drift > p.time_drift_s))
+            self._alarm(odd, "gnss_time", t, lambda i: f"GNSS time {d[i]:+.4f} s off the local clock")
+            self._clock = np.where(fresh, d, self._clock)
+        if not live.any():
+            return
+        innov, var = ekf.innov[:, 0:6], np.maximum(ekf.innov_var[:, 0:6], 1e-12)
+        z2 = innov * innov / var
+        self._alarm(live & ~ekf.accepted[:, 0], "ekf_gate", t,
+                    lambda i: f"GNSS position rejected (test ratio {ekf.test_ratio[i, 0:3].max():.1f})")
+        self._alarm(ekf.gnss_pos_resets != self._resets, "ekf_reset", t, "position reset to GNSS after 7 s of rejection")
+        self._resets = ekf.gnss_pos_resets.copy()
+        slot = self._nis_count % p.nis_window
+        rows = np.flatnonzero(live)
+        self._nis[slot[rows], rows] = _sum0(z2[rows].T)
+        self.nis_sum[rows] += self._nis[slot[rows], rows]
+        self.nis_epochs[rows] += 1
+        self._vinn[slot[rows], rows] = innov[rows, 3:5]
+        self._vvar[slot[rows], rows] = var[rows, 3:5]
+        self._nis_count[rows] += 1
+        full = self._nis_count >= p.nis_window
+        self.nis = np.where(full, _sum0(self._nis), 0.0)
+        self.stats.update("nis_window", t, self.nis, live & full, self.attack_start)
+        self._alarm(live & full & (self.nis > self.nis_threshold), "nis_window", t,
+                    lambda i: f"windowed NIS {self.nis[i]:.0f} > {self.nis_threshold:.0f}")
+        w = p.nis_window
+        mean_v = _sum0(self._vinn) / w
+        se = np.sqrt(_sum0(self._vvar) / w / w)
+        bound = p.gnss_imu_z * se
+        self.stats.update("gnss_imu", t, (np.abs(mean_v) / se).max(axis=1), live & full, self.attack_start)
+        self._alarm(live & full & (np.abs(mean_v) > bound).any(axis=1), "gnss_imu", t,
+                    lambda i: f"mean GNSS velocity innovation {np.round(mean_v[i], 2).tolist()} m/s beyond "
+                              f"{np.round(bound[i], 2).tolist()}")
+        cols = [0, 1, 3, 4]
+        z = innov[:, cols] / np.sqrt(var[:, cols])
+        k = p.cusum_kappa
+        self.cusum_pos = np.where(live[:, None], np.maximum(0.0, self.cusum_pos + z - k), self.cusum_pos)
+        self.cusum_neg = np.where(live[:, None], np.maximum(0.0, self.cusum_neg - z - k), self.cusum_neg)
+        self.cusum = np.maximum(self.cusum_pos, self.cusum_neg).max(axis=1)
+        self.stats.update("cusum", t, self.cusum, live, self.attack_start)
+        self._alarm(live & (self.cusum > p.cusum_h), "cusum", t, lambda i: f"CUSUM {self.cusum[i]:.0f} > {p.cusum_h:g}")
+
+
+STATE = ("nis", "cusum", "cusum_pos", "cusum_neg", "_nis", "_vinn", "_vvar", "_clock", "_clock0", "_gnss_vel",
+         "_gnss_t", "nis_sum", "nis_epochs", "_resets", "_nis_count")
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_gnss_detector_kernels_raise_the_alarms_of_the_numpy_expressions_at_the_same_times(seed):
+    rng = np.random.default_rng(100 + seed)
+    raised = 0
+    for _ in range(40):
+        n = int(rng.integers(1, 5))
+        ref, fast = ReferenceDetectors(n, nominal_cn0_dbhz=42.0), det.Detectors(n, nominal_cn0_dbhz=42.0)
+        attack = np.where(rng.random(n) < 0.5, rng.uniform(0, 3, n), np.inf)
+        ref.attack_start[:] = fast.attack_start[:] = attack
+        initialised = rng.random(n) < 0.9
+        resets = np.zeros(n, dtype=np.int64)
+        for k in range(40):
+            t = 0.1 * k
+            fix = types.SimpleNamespace(
+                present=rng.random(n) < 0.9, fix_type=rng.choice([0, 2, 3, 3, 3], n), vel_ned=rng.normal(size=(n, 3)),
+                cn0_dbhz=rng.normal(40, 5, (n, 8)), time_s=t + rng.normal(0, 1e-3, n) * (rng.random(n) < 0.2),
+                jamming_state=rng.choice([1, 2, 3], n, p=[0.8, 0.15, 0.05]))
+            resets = resets + (rng.random(n) < 0.05)
+            ekf = types.SimpleNamespace(
+                initialised=initialised, innov=rng.normal(size=(n, 13)) * rng.choice([0.5, 3, 30]),
+                innov_var=rng.uniform(0.0, 2, (n, 13)), accepted=rng.random((n, 13)) < 0.9,
+                test_ratio=rng.random((n, 13)), gnss_pos_resets=resets.copy())
+            if rng.random() < 0.05:
+                ekf.innov[0, 1] = np.nan
+            used = rng.random(n) < 0.85
+            epoch = None if rng.random() < 0.1 else fix
+            ref.update_gnss(t, ekf, epoch, used)
+            fast.update_gnss(t, ekf, epoch, used)
+        for name in STATE:
+            assert np.array_equal(getattr(ref, name), getattr(fast, name), equal_nan=True), name
+        for d in det.DETECTORS:
+            assert np.array_equal(ref.first_alarm[d], fast.first_alarm[d], equal_nan=True), d
+            assert np.array_equal(ref.first_alarm_after[d], fast.first_alarm_after[d], equal_nan=True), d
+        assert ref.new_alarms == fast.new_alarms
+        raised += len(ref.new_alarms)
+        for s in det.STATISTICS:
+            assert np.array_equal(ref.stats.max[s], fast.stats.max[s], equal_nan=True), s
+            assert np.array_equal(ref.stats.max_before[s], fast.stats.max_before[s], equal_nan=True), s
+            assert ref.stats.envelope[s] == fast.stats.envelope[s], s
+    assert raised > 50  # the inputs do raise alarms: the comparison covers them
