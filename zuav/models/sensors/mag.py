@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from zuav.models.effects import Effects, FaultState
@@ -37,6 +38,19 @@ class MagReading:
     present: np.ndarray  # (N,) bool
 
 
+@numba.njit(cache=True)
+def _body_field(rot, earth, coil, magnetic, noise, sigma, out):
+    """Magnetometer.measure per vehicle: R^T m of the Earth's field, plus R^T of a coil's field at the
+    sensor (magnetic), plus noise * sigma per axis."""
+    for v in range(rot.shape[0]):
+        for i in range(3):
+            b = rot[v, 0, i] * earth[0] + rot[v, 1, i] * earth[1] + rot[v, 2, i] * earth[2]
+            if magnetic:
+                b = b + (rot[v, 0, i] * coil[v, 0] + rot[v, 1, i] * coil[v, 1] + rot[v, 2, i] * coil[v, 2])
+            out[v, i] = b + noise[v, i] * sigma[i]
+    return out
+
+
 class Magnetometer:
     name = "mag"
 
@@ -46,14 +60,20 @@ class Magnetometer:
         self.noise = noise  # dim 3
         self.field_enu = field_enu
         self.faults = faults
+        self._sigma: tuple | None = None  # (params, field_enu, and those as arrays)
 
     def measure(self, truth: Truth, effects: Effects) -> MagReading:
         """Body-frame field [T] (N, 3) for the body-to-world rotations."""
-        body = np.einsum("nji,j->ni", truth.rotation, self.field_enu)
-        if effects.magnetic:  # a coil's field adds to the Earth's where the sensor is
-            body = body + np.einsum("nji,nj->ni", truth.rotation, effects.mag_field_enu_t)
-        field_flu = body + self.noise.draw() * np.asarray(self.params.noise_t)
-        present = np.ones(body.shape[0], dtype=bool)
+        rot = truth.rotation
+        n = rot.shape[0]
+        if self._sigma is None or self._sigma[0] is not self.params or self._sigma[1] is not self.field_enu:
+            self._sigma = (self.params, self.field_enu, np.asarray(self.params.noise_t, float),
+                           np.asarray(self.field_enu, float))
+        _, _, sigma, earth = self._sigma
+        # a coil's field adds to the Earth's where the sensor is
+        coil = effects.mag_field_enu_t if effects.magnetic else earth[None, :]
+        field_flu = _body_field(rot, earth, coil, effects.magnetic, self.noise.draw(), sigma, np.empty((n, 3)))
+        present = np.ones(n, dtype=bool)
         fault = effects.fault("mag")
         if fault is not None or self.faults.tracking:
             field_flu, present = self.faults.apply(fault, field_flu, present)

@@ -15,12 +15,27 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from zuav.models.effects import Effects, FaultState
 from zuav.models.noise import NoiseBank
 from zuav.models.scene import ray_down
 from zuav.models.sensors.base import Truth
+
+
+@numba.njit(cache=True)
+def _level_distance(height, rot, noise, sigma, out):
+    """(N,) height over the level ground seen along the body -z axis (cos tilt floored at 1e-3), plus
+    noise * sigma: down_distance over the plane, with the sensor's noise, one vehicle at a time."""
+    for v in range(height.shape[0]):
+        c = rot[v, 2, 2]
+        out[v] = height[v] / (c if c > 1e-3 else 1e-3) + noise[v] * sigma
+    return out
+
+
+def _sees_plane_only(scene) -> bool:
+    return scene is None or (not len(scene) and scene.terrain.flat)
 
 
 def down_distance(scene, truth: Truth, cos_tilt: np.ndarray) -> np.ndarray:
@@ -83,7 +98,11 @@ class Rangefinder:
         """Distance along the body -z axis to the ground plane or an obstacle."""
         p = self.params
         cos_tilt = truth.rotation[:, 2, 2]
-        distance = down_distance(self.scene, truth, cos_tilt) + self.noise.draw()[:, 0] * p.noise_m
+        w = self.noise.draw()[:, 0]
+        if _sees_plane_only(self.scene):
+            distance = _level_distance(truth.pos_enu[:, 2], truth.rotation, w, p.noise_m, np.empty(w.shape[0]))
+        else:
+            distance = down_distance(self.scene, truth, cos_tilt) + w * p.noise_m
         if effects.range_spoofed:  # pulses lit inside its field of view's footprint move the distance it reports
             distance = np.where(self._sees_spoofer(truth, effects),
                                 np.maximum(distance + effects.range_spoof_offset_m, 0.0), distance)
@@ -118,6 +137,20 @@ class FlowReading:
     present: np.ndarray  # (N,) bool
 
 
+@numba.njit(cache=True)
+def _flow(rot, vel, distance, dazzled, noise, sigma, min_d, max_d, flow, valid):
+    """OpticalFlow.measure per vehicle: the body-frame velocity (R^T v)_xy over the distance where the
+    reading is valid (tilt within acos 0.7, distance in range, not dazzled; else over 1 m), plus noise."""
+    for v in range(rot.shape[0]):
+        d = distance[v]
+        ok = rot[v, 2, 2] > 0.7 and d >= min_d and d <= max_d and not dazzled[v]
+        valid[v] = ok
+        safe = d if ok else 1.0
+        for a in range(2):
+            v_body = rot[v, 0, a] * vel[v, 0] + rot[v, 1, a] * vel[v, 1] + rot[v, 2, a] * vel[v, 2]
+            flow[v, a] = v_body / safe + noise[v, a] * sigma
+
+
 class OpticalFlow:
     """Rotation-compensated translational flow: body-frame horizontal velocity over distance [rad/s]."""
 
@@ -129,21 +162,30 @@ class OpticalFlow:
         self.noise = noise  # dim 2
         self.faults = faults
         self.scene = None  # as the rangefinder's
+        self._zeros = np.zeros(0)
+
+    def _no_noise(self, n: int) -> np.ndarray:
+        if self._zeros.shape[0] != n:
+            self._zeros = np.zeros(n)
+        return self._zeros
 
     def measure(self, truth: Truth, effects: Effects) -> FlowReading:
         p = self.params
         rotations = truth.rotation
         cos_tilt = rotations[:, 2, 2]
-        distance = down_distance(self.scene, truth, cos_tilt)
+        n = cos_tilt.shape[0]
+        if _sees_plane_only(self.scene):
+            distance = _level_distance(truth.pos_enu[:, 2], rotations, self._no_noise(n), 0.0, np.empty(n))
+        else:
+            distance = down_distance(self.scene, truth, cos_tilt)
         vel = truth.vel_enu
+        dazzled = self._no_noise(n) > 0.0
         if effects.optical:
             vel = vel - effects.flow_pattern_vel_enu
-        v_body = np.einsum("nji,nj->ni", rotations, vel)
-        valid = (cos_tilt > 0.7) & (distance >= p.min_distance_m) & (distance <= p.max_distance_m)
-        if effects.optical:
-            valid = valid & (effects.flow_laser_irradiance_w_m2 < p.dazzle_irradiance_w_m2)
-        safe = np.where(valid, distance, 1.0)
-        flow = v_body[:, 0:2] / safe[:, None] + self.noise.draw() * p.noise_rad_s
+            dazzled = ~(effects.flow_laser_irradiance_w_m2 < p.dazzle_irradiance_w_m2)  # NaN: dazzled, as before
+        flow, valid = np.empty((n, 2)), np.empty(n, dtype=np.bool_)
+        _flow(rotations, vel, distance, dazzled, self.noise.draw(), p.noise_rad_s, p.min_distance_m, p.max_distance_m,
+              flow, valid)
         present = np.ones(distance.shape[0], dtype=bool)
         fault = effects.fault("flow")
         if fault is not None or self.faults.tracking:
