@@ -62,11 +62,18 @@ def test_a_statistics_kernel_keeps_the_maxima_and_envelopes_of_the_numpy_express
         assert ref.envelope == fast.envelope["cusum"]
 
 
+def _sum0(a):
+    """The sum over the first axis, added in order (the detectors' order, whatever the batch's size)."""
+    out = a[0].copy()
+    for row in a[1:]:
+        out += row
+    return out
+
+
 class ReferenceDetectors(det.Detectors):
     """Detectors.update_gnss as numpy expressions (the code before the kernels)."""
 
     def update_gnss(self, t, ekf, fix, used):
-        _sum0 = det._sum0
         p = self.params
         live = used & ekf.initialised
         if fix is not None:

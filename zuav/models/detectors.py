@@ -93,24 +93,6 @@ ENVELOPE_STEP = 0.01  # [D] a running maximum is recorded when it grows by 1 % (
                       # between two recorded values is dated to the later one)
 
 
-def _sum0(a: np.ndarray) -> np.ndarray:
-    """The sum over the first axis, added in order: the same bits for a vehicle whatever the number of
-    vehicles beside it (numpy's reductions pick their order from the array's shape, and batch and
-    distributed runs must agree to the last bit)."""
-    a = np.asarray(a, dtype=np.float64)
-    flat = np.ascontiguousarray(a).reshape(a.shape[0], -1)
-    return _sum_rows(flat).reshape(a.shape[1:])
-
-
-@numba.njit(cache=True)
-def _sum_rows(a):
-    out = a[0].copy()
-    for r in range(1, a.shape[0]):
-        for j in range(a.shape[1]):
-            out[j] += a[r, j]
-    return out
-
-
 @numba.njit(cache=True)
 def _update_statistic(t, value, live, attack_start, latest, top, top_before, env_top, grew):
     """One statistic of every vehicle (Statistics.update): its latest value where live, its maxima, and

@@ -162,12 +162,12 @@ class OpticalFlow:
         self.noise = noise  # dim 2
         self.faults = faults
         self.scene = None  # as the rangefinder's
-        self._zeros = np.zeros(0)
+        self._zero_buf = np.zeros(0)
 
-    def _no_noise(self, n: int) -> np.ndarray:
-        if self._zeros.shape[0] != n:
-            self._zeros = np.zeros(n)
-        return self._zeros
+    def _zeros(self, n: int) -> np.ndarray:
+        if self._zero_buf.shape[0] != n:
+            self._zero_buf = np.zeros(n)
+        return self._zero_buf
 
     def measure(self, truth: Truth, effects: Effects) -> FlowReading:
         p = self.params
@@ -175,11 +175,11 @@ class OpticalFlow:
         cos_tilt = rotations[:, 2, 2]
         n = cos_tilt.shape[0]
         if _sees_plane_only(self.scene):
-            distance = _level_distance(truth.pos_enu[:, 2], rotations, self._no_noise(n), 0.0, np.empty(n))
+            distance = _level_distance(truth.pos_enu[:, 2], rotations, self._zeros(n), 0.0, np.empty(n))  # no noise
         else:
             distance = down_distance(self.scene, truth, cos_tilt)
         vel = truth.vel_enu
-        dazzled = self._no_noise(n) > 0.0
+        dazzled = np.zeros(n, dtype=bool)
         if effects.optical:
             vel = vel - effects.flow_pattern_vel_enu
             dazzled = ~(effects.flow_laser_irradiance_w_m2 < p.dazzle_irradiance_w_m2)  # NaN: dazzled, as before
