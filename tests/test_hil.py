@@ -186,7 +186,7 @@ autopilot = "ardupilot-json"
     try:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.settimeout(0.2)
-        frame, last, got_first = 0, None, False
+        frame, last, got_first, send = 0, None, False, True
         deadline = time.monotonic() + 120
         pwm_hover = int(1000 + 1000 * HOVER_U)
         while time.monotonic() < deadline and p.poll() is None:
@@ -194,7 +194,9 @@ autopilot = "ardupilot-json"
             vz = 0.0 if not replies else -replies[-1]["velocity"][2]
             pwm = int(min(max(pwm_hover + 60 * (2.0 - h) - 120 * vz, 1000), 2000)) if frame > 200 else 1000
             pkt = struct.pack("<HHI16H", 18458, 250, frame, *([pwm] * 4 + [0] * 12))
-            sock.sendto(pkt, ("127.0.0.1", port))
+            if send:
+                sock.sendto(pkt, ("127.0.0.1", port))
+            send = True
             try:
                 data, _ = sock.recvfrom(4096)
             except socket.timeout:
@@ -202,6 +204,11 @@ autopilot = "ardupilot-json"
             text = data.decode()
             assert text.startswith("\n") and text.endswith("\n")
             reply = json.loads(text)
+            if last is not None and reply == last:
+                # the second answer to a frame sent twice (its first answer came after the timeout, under
+                # load): the same state, not a second step; the answer to the frame just sent follows
+                send = False
+                continue
             if frame == 300 and last is not None and resends == 0:  # resend one frame: no second step
                 sock.sendto(pkt, ("127.0.0.1", port))
                 again = json.loads(sock.recvfrom(4096)[0].decode())
