@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from zuav.models.effects import Effects, FaultState
@@ -26,6 +27,24 @@ def isa_pressure(alt_msl_m: np.ndarray) -> np.ndarray:
 def isa_altitude(pressure_pa: np.ndarray) -> np.ndarray:
     """Pressure altitude [m] for a static pressure [Pa] (inverse of :func:`isa_pressure`)."""
     return T0_K / LAPSE_K_PER_M * (1.0 - (pressure_pa / P0_PA) ** (1.0 / ISA_EXPONENT))
+
+
+@numba.njit(cache=True)
+def _sample(z, origin_alt, offset, noise, sigma, pressure, temperature):
+    """Barometer.measure per vehicle: the ISA pressure at the vehicle's altitude plus its offset and
+    noise, and the temperature there (isa_pressure, one vehicle at a time)."""
+    for v in range(z.shape[0]):
+        alt = origin_alt + z[v]
+        pressure[v] = P0_PA * (1.0 - LAPSE_K_PER_M * alt / T0_K) ** ISA_EXPONENT + offset[v] + noise[v] * sigma
+        temperature[v] = T0_K - LAPSE_K_PER_M * alt
+
+
+@numba.njit(cache=True)
+def _altitude(pressure, out):
+    """isa_altitude, one vehicle at a time."""
+    for v in range(pressure.shape[0]):
+        out[v] = T0_K / LAPSE_K_PER_M * (1.0 - (pressure[v] / P0_PA) ** (1.0 / ISA_EXPONENT))
+    return out
 
 
 @dataclass(frozen=True)
@@ -68,16 +87,20 @@ class Barometer:
 
     def measure(self, truth: Truth, effects: Effects) -> BaroReading:
         """Pressure, temperature and pressure altitude for vehicle heights z above the origin."""
-        alt = self.origin_alt_m + truth.pos_enu[:, 2]
+        z = truth.pos_enu[:, 2]
+        n = z.shape[0]
         w = self.noise.draw()
         p = self.params
         if p.drift_pa_per_sqrt_s:
             self.offset_pa = self.offset_pa + w[:, 1] * p.drift_pa_per_sqrt_s * (1.0 / p.rate_hz) ** 0.5
-        pressure = isa_pressure(alt) + self.offset_pa + w[:, 0] * p.pressure_noise_pa
-        present = np.ones(alt.shape[0], dtype=bool)
+        pressure, temperature = np.empty(n), np.empty(n)
+        offset = np.asarray(self.offset_pa, float)
+        if offset.shape != (n,):  # one offset for every vehicle (built without turn-on draws)
+            offset = np.broadcast_to(offset, (n,)).copy()
+        _sample(z, float(self.origin_alt_m), offset, w[:, 0], p.pressure_noise_pa, pressure, temperature)
+        present = np.ones(n, dtype=bool)
         fault = effects.fault("baro")
         if fault is not None or self.faults.tracking:
             values, present = self.faults.apply(fault, pressure[:, None], present)
-            pressure = values[:, 0]
-        temperature = T0_K - LAPSE_K_PER_M * alt
-        return BaroReading(pressure, temperature, isa_altitude(pressure), present)
+            pressure = np.ascontiguousarray(values[:, 0], dtype=float)
+        return BaroReading(pressure, temperature, _altitude(pressure, np.empty(n)), present)
