@@ -180,3 +180,105 @@ def test_the_gnss_detector_kernels_raise_the_alarms_of_the_numpy_expressions_at_
             assert np.array_equal(ref.stats.max_before[s], fast.stats.max_before[s], equal_nan=True), s
             assert ref.stats.envelope[s] == fast.stats.envelope[s], s
     assert raised > 50  # the inputs do raise alarms: the comparison covers them
+
+
+class ReferenceResiduals(det.Detectors):
+    """Detectors.update_flow, update_baro and update_range as numpy expressions (the code before the kernels)."""
+
+    def update_flow(self, t, dt, flow, distance, used, rot):
+        p = self.params
+        live = used & (t - self._gnss_t <= p.gnss_fresh_s)
+        if not live.any():
+            return
+        v_flow = flow.flow_rad_s * distance[:, None]
+        v_gnss = np.einsum("nji,nj->ni", rot, self._gnss_vel)[:, 0:2]
+        k = min(dt / p.gnss_flow_tau_s, 1.0)
+        self.flow_residual = np.where(live[:, None], self.flow_residual + k * (v_flow - v_gnss - self.flow_residual),
+                                      self.flow_residual)
+        off = np.linalg.norm(self.flow_residual, axis=1)
+        self.stats.update("gnss_flow", t, off, live, self.attack_start)
+        self._alarm(live & (off > p.gnss_flow_bound_m_s), "gnss_flow", t,
+                    lambda i: f"flow and GNSS velocities differ by {off[i]:.2f} m/s")
+
+    def update_baro(self, t, dt, ekf, used):
+        p = self.params
+        live = used & ekf.initialised
+        if not live.any():
+            return
+        k = min(dt / p.baro_gnss_tau_s, 1.0)
+        innov = ekf.innov[:, C_BARO]
+        self.baro_residual = np.where(live, self.baro_residual + k * (innov - self.baro_residual), self.baro_residual)
+        off = np.abs(self.baro_residual)
+        self.stats.update("baro_gnss", t, off, live, self.attack_start)
+        self._alarm(live & (off > p.baro_gnss_bound_m), "baro_gnss", t,
+                    lambda i: f"barometer {self.baro_residual[i]:+.1f} m off the height GNSS holds")
+
+    def update_range(self, t, dt, ekf, distance, valid, max_height_m, ground=None):
+        p = self.params
+        height = distance * ekf.rot[:, 2, 2]
+        above = ekf.pos[:, 2] if ground is None else ekf.pos[:, 2] - ground
+        live = valid & ekf.initialised & (above > max_height_m)
+        if not live.any():
+            return
+        k = min(dt / p.range_gnss_tau_s, 1.0)
+        r = above - height
+        self.range_residual = np.where(live, self.range_residual + k * (r - self.range_residual), self.range_residual)
+        off = np.abs(self.range_residual)
+        self.stats.update("range_gnss", t, off, live, self.attack_start)
+        self._alarm(live & (off > p.range_gnss_bound_m), "range_gnss", t,
+                    lambda i: f"estimated height {self.range_residual[i]:+.1f} m off the rangefinder's")
+
+
+def _rotations(rng, n):
+    """n random rotation matrices (from normalised quaternions)."""
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    w, x, y, z = q.T
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_flow_baro_and_range_detector_kernels_keep_the_numpy_expressions(seed):
+    rng = np.random.default_rng(200 + seed)
+    raised = 0
+    for _ in range(50):
+        n = int(rng.integers(1, 6))
+        ref, fast = ReferenceResiduals(n), det.Detectors(n)
+        attack = np.where(rng.random(n) < 0.5, rng.uniform(0, 3, n), np.inf)
+        ref.attack_start[:] = fast.attack_start[:] = attack
+        scale = rng.choice([0.3, 3.0, 30.0])
+        for k in range(40):
+            t = 0.02 * k
+            if rng.random() < 0.3:  # a GNSS velocity, sometimes long ago
+                gv, gt = rng.normal(size=(n, 3)) * 3, np.where(rng.random(n) < 0.8, t, t - 5.0)
+                ref._gnss_vel, ref._gnss_t = gv.copy(), gt.copy()
+                fast._gnss_vel[:], fast._gnss_t[:] = gv, gt
+            rot = _rotations(rng, n)
+            pos = rng.normal(size=(n, 3)) * [5, 5, 10] + [0, 0, 8]
+            innov = rng.normal(size=(n, 13)) * scale
+            if rng.random() < 0.05:
+                innov[0, C_BARO] = np.nan
+            ekf = types.SimpleNamespace(initialised=rng.random(n) < 0.9, innov=innov, rot=rot, pos=pos)
+            distance = rng.uniform(0.1, 20, n) + rng.normal(size=n) * scale
+            valid, used = rng.random(n) < 0.85, rng.random(n) < 0.85
+            ground = None if rng.random() < 0.5 else rng.normal(size=n)
+            flow = types.SimpleNamespace(flow_rad_s=rng.normal(size=(n, 2)) * scale)
+            for d in (ref, fast):
+                d.update_baro(t, 0.02, ekf, used)
+                d.update_range(t, 0.02, ekf, distance, valid, 5.0, ground)
+                d.update_flow(t, 0.02, flow, distance, used, rot)
+        for name in ("flow_residual", "baro_residual", "range_residual"):
+            assert np.array_equal(getattr(ref, name), getattr(fast, name), equal_nan=True), name
+        for d in det.DETECTORS:
+            assert np.array_equal(ref.first_alarm[d], fast.first_alarm[d], equal_nan=True), d
+            assert np.array_equal(ref.first_alarm_after[d], fast.first_alarm_after[d], equal_nan=True), d
+        assert ref.new_alarms == fast.new_alarms
+        raised += len(ref.new_alarms)
+        for s in ("gnss_flow", "baro_gnss", "range_gnss"):
+            assert np.array_equal(ref.stats.value[s], fast.stats.value[s], equal_nan=True), s
+            assert np.array_equal(ref.stats.max[s], fast.stats.max[s], equal_nan=True), s
+            assert np.array_equal(ref.stats.max_before[s], fast.stats.max_before[s], equal_nan=True), s
+            assert ref.stats.envelope[s] == fast.stats.envelope[s], s
+    assert raised > 50  # the inputs do raise alarms: the comparison covers them

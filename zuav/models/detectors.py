@@ -224,6 +224,90 @@ def _innovation_checks(live, innov, innov_var, accepted, resets_now, resets, nis
     return raised
 
 
+@numba.njit(cache=True)
+def _residual_statistic(t, live, residual, off, bound, flags, attack_start, latest, top, top_before, env_top, grew):
+    """|residual| into ``off``, the alarm column 0 of ``flags`` where live and beyond bound, and the
+    statistic's update (_update_statistic). Returns bit 0: an alarm; bit 1: an envelope grew."""
+    raised = 0
+    for v in range(off.shape[0]):
+        off[v] = abs(residual[v])
+        flags[v, 0] = live[v] and off[v] > bound
+        if flags[v, 0]:
+            raised = 1
+    if _update_statistic(t, off, live, attack_start, latest, top, top_before, env_top, grew):
+        raised |= 2
+    return raised
+
+
+@numba.njit(cache=True)
+def _residual_check(t, used, initialised, x, k, residual, off, bound, flags, attack_start, latest, top, top_before,
+                    env_top, grew):
+    """Detectors.update_baro: the running mean r += k (x - r) of the vehicles that are live (used and
+    initialised); nothing at all when none is."""
+    n = off.shape[0]
+    live = np.empty(n, dtype=np.bool_)
+    anyone = False
+    for v in range(n):
+        live[v] = used[v] and initialised[v]
+        anyone = anyone or live[v]
+    if not anyone:
+        return 0
+    for v in range(n):
+        if live[v]:
+            residual[v] = residual[v] + k * (x[v] - residual[v])
+    return _residual_statistic(t, live, residual, off, bound, flags, attack_start, latest, top, top_before, env_top,
+                               grew)
+
+
+@numba.njit(cache=True)
+def _range_check(t, valid, initialised, distance, rot, pos, has_ground, ground, max_height, k, residual, off, bound,
+                 flags, attack_start, latest, top, top_before, env_top, grew):
+    """Detectors.update_range: height = distance R[2, 2], above = z (- ground), live where valid,
+    initialised and above max_height; r += k ((above - height) - r)."""
+    n = off.shape[0]
+    live = np.empty(n, dtype=np.bool_)
+    anyone = False
+    for v in range(n):
+        above = pos[v, 2] - ground[v] if has_ground else pos[v, 2]
+        live[v] = valid[v] and initialised[v] and above > max_height
+        if live[v]:
+            anyone = True
+            height = distance[v] * rot[v, 2, 2]
+            residual[v] = residual[v] + k * ((above - height) - residual[v])
+    if not anyone:
+        return 0
+    return _residual_statistic(t, live, residual, off, bound, flags, attack_start, latest, top, top_before, env_top,
+                               grew)
+
+
+@numba.njit(cache=True)
+def _flow_check(t, used, gnss_t, fresh_s, flow, distance, rot, gnss_vel, k, residual, off, bound, flags,
+                attack_start, latest, top, top_before, env_top, grew):
+    """Detectors.update_flow: live where used and the last GNSS velocity is fresh; the body-frame GNSS
+    velocity Rᵀ v (its x and y), r += k ((flow d - v_body) - r) per axis, off = |r|."""
+    n = off.shape[0]
+    live = np.empty(n, dtype=np.bool_)
+    anyone = False
+    for v in range(n):
+        live[v] = used[v] and t - gnss_t[v] <= fresh_s
+        anyone = anyone or live[v]
+    if not anyone:
+        return 0
+    raised = 0
+    for v in range(n):
+        if live[v]:
+            for a in range(2):
+                vb = rot[v, 0, a] * gnss_vel[v, 0] + rot[v, 1, a] * gnss_vel[v, 1] + rot[v, 2, a] * gnss_vel[v, 2]
+                residual[v, a] = residual[v, a] + k * ((flow[v, a] * distance[v] - vb) - residual[v, a])
+        off[v] = math.sqrt(residual[v, 0] * residual[v, 0] + residual[v, 1] * residual[v, 1])
+        flags[v, 0] = live[v] and off[v] > bound
+        if flags[v, 0]:
+            raised = 1
+    if _update_statistic(t, off, live, attack_start, latest, top, top_before, env_top, grew):
+        raised |= 2
+    return raised
+
+
 class Statistics:
     """Per vehicle and statistic: its largest value before the vehicle's first attack and over the run,
     and after the attack began, the envelope of its running maximum as [[t, value], ...] (when it first
@@ -249,10 +333,15 @@ class Statistics:
         grew = self._grew
         if _update_statistic(t, value, np.asarray(live, dtype=np.bool_), attack_start, self._value[j], self._max[j],
                              self._max_before[j], self._top[j], grew):
-            top = self._top[j]
-            for i in np.flatnonzero(grew):
-                self.envelope[name][i].append([round(t, 6), float(value[i])])
-                top[i] = value[i]
+            self.grown(name, t, value)
+
+    def grown(self, name: str, t: float, value: np.ndarray) -> None:
+        """The vehicles whose running maximum after their first attack grew (``_grew``, from the kernel):
+        a point of their envelope."""
+        top = self._top[self._row[name]]
+        for i in np.flatnonzero(self._grew):
+            self.envelope[name][i].append([round(t, 6), float(value[i])])
+            top[i] = value[i]
 
     def summary(self, i: int) -> dict:
         out = {}
@@ -299,6 +388,7 @@ class Detectors:
         self.nis_sum = np.zeros(n)  # the GNSS NIS (6 axes) summed over every epoch, for its mean
         self.nis_epochs = np.zeros(n, dtype=np.int64)
         self._flags = np.zeros((n, 8), dtype=np.bool_)  # per vehicle, the alarms a kernel found (Detectors._raise)
+        self._zero = np.zeros(n)  # the ground's height where no terrain is given
 
     def alarm(self, mask: np.ndarray, name: str, t: float, detail) -> None:
         """Raise detector ``name`` for the vehicles in mask (once each; again after their first attack)."""
@@ -376,53 +466,56 @@ class Detectors:
                 self._alarm(self._flags[:, j].copy(), name, t, detail)
 
     def update_flow(self, t: float, dt: float, flow, distance: np.ndarray, used: np.ndarray, rot: np.ndarray) -> None:
-        """After a flow sample the filter could use (``used`` (N,)): compare it with the last GNSS velocity."""
+        """After a flow sample the filter could use (``used`` (N,)): compare it with the last GNSS velocity
+        (flow × distance against the GNSS velocity turned into the body frame; _flow_check)."""
         p = self.params
-        live = used & (t - self._gnss_t <= p.gnss_fresh_s)
-        if not live.any():
-            return
-        v_flow = flow.flow_rad_s * distance[:, None]
-        v_gnss = np.einsum("nji,nj->ni", rot, self._gnss_vel)[:, 0:2]
-        k = min(dt / p.gnss_flow_tau_s, 1.0)
-        self.flow_residual = np.where(live[:, None], self.flow_residual + k * (v_flow - v_gnss - self.flow_residual),
-                                      self.flow_residual)
-        off = np.linalg.norm(self.flow_residual, axis=1)
-        self.stats.update("gnss_flow", t, off, live, self.attack_start)
-        self._alarm(live & (off > p.gnss_flow_bound_m_s), "gnss_flow", t,
-                    lambda i: f"flow and GNSS velocities differ by {off[i]:.2f} m/s")
+        st = self.stats
+        j = st._row["gnss_flow"]
+        off = np.empty(self.n)
+        out = _flow_check(t, used, self._gnss_t, p.gnss_fresh_s, flow.flow_rad_s, distance, rot, self._gnss_vel,
+                          min(dt / p.gnss_flow_tau_s, 1.0), self.flow_residual, off, p.gnss_flow_bound_m_s, self._flags,
+                          self.attack_start, st._value[j], st._max[j], st._max_before[j], st._top[j], st._grew)
+        self._residual_done(out, "gnss_flow", t, off, lambda i: f"flow and GNSS velocities differ by {off[i]:.2f} m/s")
 
     def update_baro(self, t: float, dt: float, ekf, used: np.ndarray) -> None:
-        """After the filter fused a barometer sample (``used`` (N,) the vehicles that had one)."""
+        """After the filter fused a barometer sample (``used`` (N,) the vehicles that had one): the running
+        mean of its innovation (_residual_check)."""
         p = self.params
-        live = used & ekf.initialised
-        if not live.any():
-            return
-        k = min(dt / p.baro_gnss_tau_s, 1.0)
-        innov = ekf.innov[:, _C_BARO]
-        self.baro_residual = np.where(live, self.baro_residual + k * (innov - self.baro_residual), self.baro_residual)
-        off = np.abs(self.baro_residual)
-        self.stats.update("baro_gnss", t, off, live, self.attack_start)
-        self._alarm(live & (off > p.baro_gnss_bound_m), "baro_gnss", t,
-                    lambda i: f"barometer {self.baro_residual[i]:+.1f} m off the height GNSS holds")
+        st = self.stats
+        j = st._row["baro_gnss"]
+        off = np.empty(self.n)
+        out = _residual_check(t, used, ekf.initialised, ekf.innov[:, _C_BARO], min(dt / p.baro_gnss_tau_s, 1.0),
+                              self.baro_residual, off, p.baro_gnss_bound_m, self._flags, self.attack_start,
+                              st._value[j], st._max[j], st._max_before[j], st._top[j], st._grew)
+        self._residual_done(out, "baro_gnss", t, off,
+                            lambda i: f"barometer {self.baro_residual[i]:+.1f} m off the height GNSS holds")
 
     def update_range(self, t: float, dt: float, ekf, distance: np.ndarray, valid: np.ndarray, max_height_m: float,
                      ground: np.ndarray | None = None) -> None:
         """After a rangefinder sample: ``valid`` (N,) the vehicles whose reading is inside the sensor's
         limits; compared only above ``max_height_m`` (EKF2_RNG_A_HMAX), where the filter does not fuse it.
-        ground (N,): the terrain's height under the estimate on the vehicle's map (None: z = 0)."""
+        ground (N,): the terrain's height under the estimate on the vehicle's map (None: z = 0). The
+        height is the distance along the body -z axis turned to the vertical by the estimated tilt
+        (_range_check)."""
         p = self.params
-        height = distance * ekf.rot[:, 2, 2]  # along the body -z axis to the vertical (the estimated tilt)
-        above = ekf.pos[:, 2] if ground is None else ekf.pos[:, 2] - ground
-        live = valid & ekf.initialised & (above > max_height_m)
-        if not live.any():
-            return
-        k = min(dt / p.range_gnss_tau_s, 1.0)
-        r = above - height
-        self.range_residual = np.where(live, self.range_residual + k * (r - self.range_residual), self.range_residual)
-        off = np.abs(self.range_residual)
-        self.stats.update("range_gnss", t, off, live, self.attack_start)
-        self._alarm(live & (off > p.range_gnss_bound_m), "range_gnss", t,
-                    lambda i: f"estimated height {self.range_residual[i]:+.1f} m off the rangefinder's")
+        st = self.stats
+        j = st._row["range_gnss"]
+        off = np.empty(self.n)
+        out = _range_check(t, valid, ekf.initialised, distance, ekf.rot, ekf.pos, ground is not None,
+                           self._zero if ground is None else ground, float(max_height_m),
+                           min(dt / p.range_gnss_tau_s, 1.0), self.range_residual, off, p.range_gnss_bound_m,
+                           self._flags, self.attack_start, st._value[j], st._max[j], st._max_before[j], st._top[j],
+                           st._grew)
+        self._residual_done(out, "range_gnss", t, off,
+                            lambda i: f"estimated height {self.range_residual[i]:+.1f} m off the rangefinder's")
+
+    def _residual_done(self, out: int, name: str, t: float, off: np.ndarray, detail) -> None:
+        """After a residual kernel: bit 1 of ``out``, some vehicle's envelope grew (Statistics.grown); bit 0,
+        some vehicle crossed the bound (column 0 of self._flags)."""
+        if out & 2:
+            self.stats.grown(name, t, off)
+        if out & 1:
+            self._alarm(self._flags[:, 0].copy(), name, t, detail)
 
     def thresholds(self) -> dict[str, float]:
         """Each statistic's threshold (STATISTICS order)."""

@@ -135,6 +135,22 @@ class _Noises:
 
 
 @numba.njit(cache=True)
+def _flow_usable(quality, distance, range_valid, max_height, also, out):
+    """Ekf.flow_usable per vehicle (quality > 0, the range valid, 0.3 m < distance < max_height), and with
+    ``also`` (N,) bool."""
+    for v in range(out.shape[0]):
+        out[v] = quality[v] > 0 and range_valid[v] and distance[v] < max_height and distance[v] > 0.3 and also[v]
+    return out
+
+
+@numba.njit(cache=True)
+def _mark_aided(t, used, initialised, accepted, col, last_aiding_t):
+    for v in range(used.shape[0]):
+        if used[v] and initialised[v] and accepted[v, col]:
+            last_aiding_t[v] = t
+
+
+@numba.njit(cache=True)
 def _euler_all(rot, out):
     for v in range(rot.shape[0]):
         r, p, y = rotation_to_euler(rot[v])
@@ -260,7 +276,10 @@ class Ekf:
         self.height_resets = np.zeros(n, dtype=np.int64)
         self.height_reset_to = np.full(n, "", dtype=object)  # "GNSS" or "barometer": the last reset's source
         self._no_clipping = np.zeros(n, dtype=bool)
+        self._all = np.ones(n, dtype=bool)  # every vehicle (read only)
+        self._all.flags.writeable = False
         self._no_reset = np.zeros(n, dtype=bool)
+        self._clip_dt, self._clip_limit = None, 1
         self._reset_mask = np.zeros(n, dtype=bool)
         self.newly_bad = np.zeros(n, dtype=bool)  # declared bad_acc_vertical in the last check
         self.any_newly_bad = False
@@ -497,7 +516,9 @@ class Ekf:
             self.accel_clipping = self._no_clipping
         else:
             self.accel_clipping = np.asarray(clipping, bool)
-        limit = max(1, int(round(1.0 / dt)))  # more than half of the last second's samples: bad_acc_clipping
+        if dt != self._clip_dt:  # more than half of the last second's samples: bad_acc_clipping
+            self._clip_dt, self._clip_limit = dt, max(1, int(round(1.0 / dt)))
+        limit = self._clip_limit
         flags = _vertical_accel_check(
             t, self.innov, self.innov_var, self.innov_t, self.accel_clipping, self.initialised, self.clip_counter,
             self.time_bad_vert_accel, self.time_good_vert_accel, self.last_hgt_fused_t, self.bad_acc_vertical,
@@ -539,14 +560,16 @@ class Ekf:
         self.height_resets[idx] += 1
         self.height_reset_to[idx] = np.where(gps, "GNSS", "barometer")
 
-    def flow_usable(self, quality: np.ndarray, distance: np.ndarray, range_valid: np.ndarray) -> np.ndarray:
-        p = self.params
-        return (quality > 0) & range_valid & (distance < p.range_max_height) & (distance > 0.3)
+    def flow_usable(self, quality: np.ndarray, distance: np.ndarray, range_valid: np.ndarray,
+                    also: np.ndarray | None = None) -> np.ndarray:
+        """(N,) the vehicles whose flow sample the filter can use (and, given ``also``, those of it)."""
+        return _flow_usable(quality, distance, range_valid, float(self.params.range_max_height),
+                            self._all if also is None else also, np.empty(self.n, dtype=np.bool_))
 
     def fuse_flow(self, flow: np.ndarray, quality: np.ndarray, distance: np.ndarray, range_valid: np.ndarray):
         """Translational flow = (R^T v)_xy / distance; fused with the rangefinder's distance."""
         p = self.params
-        use = self.flow_usable(quality, distance, range_valid) & self.initialised
+        use = self.flow_usable(quality, distance, range_valid, self.initialised)
         k.fuse_flow(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov, flow, distance,
                     self.q.flow_noise, p.flow_gate, use, self.innov, self.innov_var, self.test_ratio, self.accepted,
                     C_FLOW)
@@ -554,7 +577,7 @@ class Ekf:
 
     def flow_aided(self, t: float, used: np.ndarray) -> None:
         """After fuse_flow at t: the vehicles whose flow was used and accepted were aided."""
-        self.last_aiding_t[used & self.initialised & self.accepted[:, C_FLOW]] = t
+        _mark_aided(t, used, self.initialised, self.accepted, C_FLOW, self.last_aiding_t)
 
     def aiding_timed_out(self, t: float) -> np.ndarray:
         """(N,) no aiding fusion for longer than EKF2_NOAID_TOUT: the horizontal solution is invalid."""

@@ -51,8 +51,10 @@ def _ground_and_obstacles(state, mode, armed, crashed, kinds, geo, poly, nverts,
     """Per vehicle not yet crashed: hit_kind 1 a hard touchdown, 2 contact while flying, 3 an obstacle
     (hit_obstacle its index); 0 nothing. geo (M, 10): cx, cy, cz, a, b, cos yaw, sin yaw, base, top, -.
     The ground is the terrain (tgrid, thdr; zuav.models.scene.terrain_at): the height above it is measured
-    along its normal (on a slope the feet, in the body's plane through its centre, rest on it)."""
+    along its normal (on a slope the feet, in the body's plane through its centre, rest on it). Returns
+    how many vehicles hit something."""
     flat = tgrid.shape[0] == 1 and tgrid.shape[1] == 1
+    hits = 0
     for v in range(state.shape[0]):
         hit_kind[v] = 0
         if crashed[v]:
@@ -66,9 +68,11 @@ def _ground_and_obstacles(state, mode, armed, crashed, kinds, geo, poly, nverts,
             tilt = math.cos(state[v, 3]) * math.cos(state[v, 4])
             if state[v, 8] < -CRASH_SPEED_M_S or tilt < cos_tilt:
                 hit_kind[v] = 1
+                hits += 1
                 continue
             if z < CONTACT_M and armed[v] and mode[v] != 0 and mode[v] != 1 and mode[v] != 4:
                 hit_kind[v] = 2
+                hits += 1
                 continue
         for o in range(kinds.shape[0]):
             q = int(geo[o, 9])
@@ -77,7 +81,24 @@ def _ground_and_obstacles(state, mode, armed, crashed, kinds, geo, poly, nverts,
             if d < radius:
                 hit_kind[v] = 3
                 hit_obstacle[v] = o
+                hits += 1
                 break
+    return hits
+
+
+@numba.njit(cache=True)
+def _fence(pos, starts, max_horizontal, max_altitude, outside, d, alt, new):
+    """Each vehicle's horizontal distance d and height alt from its start; ``outside`` becomes whether it
+    is beyond either limit, ``new`` whether it went out in this tick. Returns how many did."""
+    count = 0
+    for v in range(pos.shape[0]):
+        d[v] = math.hypot(pos[v, 0] - starts[v, 0], pos[v, 1] - starts[v, 1])
+        alt[v] = pos[v, 2] - starts[v, 2]
+        out = d[v] > max_horizontal or alt[v] > max_altitude
+        new[v] = out and not outside[v]
+        count += new[v]
+        outside[v] = out
+    return count
 
 
 @numba.njit(cache=True)
@@ -153,6 +174,7 @@ class Referee:
         self._open_miss: list[dict[int, dict]] = [{} for _ in range(n)]  # other id -> its open encounter
         self._touching: list[set[int]] = [set() for _ in range(n)]  # other ids in contact (one record each)
         self._outside = np.zeros(n, dtype=bool)
+        self._fence_d, self._fence_alt, self._fence_new = np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool)
         self._hit_kind = np.zeros(n, dtype=np.int64)
         self._hit_obstacle = np.zeros(n, dtype=np.int64)
         self._cos_tilt = math.cos(math.radians(CRASH_TILT_DEG))
@@ -169,9 +191,9 @@ class Referee:
     # -- every physics step -----------------------------------------------------------------------
     def check(self, t: float, state: np.ndarray, mode: np.ndarray, armed: np.ndarray) -> None:
         obs = self.obstacles
-        _ground_and_obstacles(state, mode, armed, self.crashed, obs.kinds, obs.at(t), obs.poly, obs.nverts, self.radius,
-                              self._cos_tilt, self._hit_kind, self._hit_obstacle, obs.terrain.grid, obs.terrain.hdr)
-        if not self._hit_kind.any():
+        if not _ground_and_obstacles(state, mode, armed, self.crashed, obs.kinds, obs.at(t), obs.poly, obs.nverts,
+                                     self.radius, self._cos_tilt, self._hit_kind, self._hit_obstacle, obs.terrain.grid,
+                                     obs.terrain.hdr):
             return
         for i in np.flatnonzero(self._hit_kind):
             kind = self._hit_kind[i]
@@ -200,14 +222,13 @@ class Referee:
         f = self.fence
         if f is None:
             return
-        d = np.hypot(pos[:, 0] - self.starts[:, 0], pos[:, 1] - self.starts[:, 1])
-        alt = pos[:, 2] - self.starts[:, 2]
-        out = (d > f.max_horizontal_m) | (alt > f.max_altitude_m)
-        for i in np.flatnonzero(out & ~self._outside):
+        d, alt, new = self._fence_d, self._fence_alt, self._fence_new
+        if not _fence(pos, self.starts, float(f.max_horizontal_m), float(f.max_altitude_m), self._outside, d, alt, new):
+            return
+        for i in np.flatnonzero(new):
             what = (f"{d[i]:.0f} m from its start (fence {f.max_horizontal_m:.0f} m)" if d[i] > f.max_horizontal_m
                     else f"{alt[i]:.0f} m above its start (fence {f.max_altitude_m:.0f} m)")
             self.geofence_breaches[i].append({"t_s": round(t, 6), "detail": what})
-        self._outside = out
 
     # -- every lockstep step ----------------------------------------------------------------------
     def pair(self, i: int, other: int, t0: float, t1: float, p0_i, p1_i, p0_o, p1_o) -> None:

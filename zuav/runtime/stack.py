@@ -344,7 +344,7 @@ class VehicleStack:
             self._detector_events()
         if flow is not None and rng is not None:
             ekf.fuse_flow(flow.flow_rad_s, flow.quality, rng.distance_m, rng.valid)
-            used = ekf.flow_usable(flow.quality, rng.distance_m, rng.valid) & flow.present
+            used = ekf.flow_usable(flow.quality, rng.distance_m, rng.valid, flow.present)
             ekf.flow_aided(t, used)
             self.detectors.update_flow(t, self.dividers["flow"] * self.dt, flow, rng.distance_m, used, ekf.rot)
             self._detector_events()

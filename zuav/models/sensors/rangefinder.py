@@ -111,7 +111,8 @@ class Rangefinder:
         if fault is not None or self.faults.tracking:
             values, present = self.faults.apply(fault, distance[:, None], present)
             distance = values[:, 0]
-        valid = (cos_tilt > p.max_tilt_cos) & (distance >= p.min_m) & (distance <= p.max_m) & present
+        valid = _in_limits(cos_tilt, distance, present, p.max_tilt_cos, p.min_m, p.max_m, np.empty(present.shape[0],
+                                                                                                   dtype=np.bool_))
         return RangeReading(distance, valid, present)
 
 
@@ -135,6 +136,22 @@ class FlowReading:
     distance_m: np.ndarray  # (N,) the sensor's own distance to the ground
     quality: np.ndarray  # (N,) 0-255
     present: np.ndarray  # (N,) bool
+
+
+@numba.njit(cache=True)
+def _in_limits(cos_tilt, distance, present, max_tilt_cos, min_m, max_m, out):
+    """The rangefinder's valid readings: tilt within its limit, distance in range, delivered."""
+    for v in range(out.shape[0]):
+        out[v] = cos_tilt[v] > max_tilt_cos and distance[v] >= min_m and distance[v] <= max_m and present[v]
+    return out
+
+
+@numba.njit(cache=True)
+def _quality(valid, present, out):
+    """The flow's quality: 255 where valid and delivered, else 0."""
+    for v in range(out.shape[0]):
+        out[v] = 255 if valid[v] and present[v] else 0
+    return out
 
 
 @numba.njit(cache=True)
@@ -190,5 +207,5 @@ class OpticalFlow:
         fault = effects.fault("flow")
         if fault is not None or self.faults.tracking:
             flow, present = self.faults.apply(fault, flow, present)
-        quality = np.where(valid & present, 255, 0).astype(np.int64)
+        quality = _quality(valid, present, np.empty(n, dtype=np.int64))
         return FlowReading(flow, distance, quality, present)
