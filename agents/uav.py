@@ -40,6 +40,8 @@ def default_scenario(world: str, vehicle_id: int) -> Scenario:
 
 
 def _l(a) -> list[float]:
+    if type(a) is np.ndarray and a.dtype == np.float64:
+        return a.tolist()  # the same floats, converted in one call
     return [float(x) for x in a]
 
 
@@ -713,18 +715,18 @@ class UavAgent(BusAgent):
             t=t, id=i, pos_enu=_l(s[0:3]), vel_enu=_l(s[6:9]), roll_pitch_yaw=_l(s[3:6]), rates_flu=_l(s[9:12]),
             lat_deg=float(lat[0]), lon_deg=float(lon[0]), alt_m=float(alt[0]), landed=bool(st.landed[0]),
             rotor_thrust=_l(st.motors[0]), crashed=bool(st.referee.crashed[0])), t)
-        innov = {name: m.Innovation(value=float(e.innov[0, j]), variance=float(e.innov_var[0, j]),
-                                    test_ratio=float(e.test_ratio[0, j]), accepted=bool(e.accepted[0, j]))
-                 for j, name in enumerate(INNOVATION_NAMES)}
+        innov = {name: m.Innovation(value=v, variance=var, test_ratio=r, accepted=a)
+                 for name, v, var, r, a in zip(INNOVATION_NAMES, e.innov[0].tolist(), e.innov_var[0].tolist(),
+                                               e.test_ratio[0].tolist(), e.accepted[0].tolist())}
         self.publish(self.k_est, m.UavEstimate(
             t=t, id=i, initialised=bool(e.initialised[0]), pos_enu=_l(e.pos[0]), vel_enu=_l(e.vel[0]),
             roll_pitch_yaw=_l(e.euler[0]), gyro_bias=_l(e.gyro_bias[0]), accel_bias=_l(e.accel_bias[0]),
             pos_sigma_h=float(e.pos_sigma_h[0]), pos_sigma_v=float(e.pos_sigma_v[0]),
             gnss_pos_resets=int(e.gnss_pos_resets[0]), gnss_vel_resets=int(e.gnss_vel_resets[0]),
             innovations=innov, rates_flu=_l(e.rates[0])), t)
-        values = st.detectors.stats.value  # every step, as the estimate
+        stats = st.detectors.stats  # every step, as the estimate
         self.publish(self.k_det, m.UavDetectors(
-            t=t, id=i, statistics={k: float(v[0]) for k, v in values.items() if np.isfinite(v[0])},
+            t=t, id=i, statistics={k: v for k, v in zip(stats.value, stats._value[:, 0].tolist()) if math.isfinite(v)},
             thresholds=self._det_thresholds), t)
         # sample the setpoint at t into our own arrays: the autopilot's must stay as the model left them
         sample_setpoints(t, ap.t_start, ap.duration, ap.p0, ap.v0, ap.a0, ap.alpha, ap.beta, ap.gamma, ap.post_vel,

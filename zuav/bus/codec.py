@@ -7,6 +7,7 @@ per-(publisher, key) sequence number and its simulation time, which lockstep and
 
 from __future__ import annotations
 
+import functools
 import struct
 import sys
 import threading
@@ -29,6 +30,7 @@ def encode(msg: msgspec.Struct) -> bytes:
     return _ENCODERS.encode(msg)
 
 
+@functools.cache
 def encoding_of(cls: type) -> str:
     return JSON_PREFIX + m.schema_name(cls)
 
