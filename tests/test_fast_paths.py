@@ -136,6 +136,23 @@ class ReferenceDetectors(det.Detectors):
         self._alarm(live & (self.cusum > p.cusum_h), "cusum", t, lambda i: f"CUSUM {self.cusum[i]:.0f} > {p.cusum_h:g}")
 
 
+def _same_state_alarms_and_statistics(ref, fast, state, statistics) -> int:
+    """Assert the reference and the kernels left the same state arrays, alarms (times and list, in order)
+    and statistics (latest, maxima, envelopes); return how many alarms were raised."""
+    for name in state:
+        assert np.array_equal(getattr(ref, name), getattr(fast, name), equal_nan=True), name
+    for d in det.DETECTORS:
+        assert np.array_equal(ref.first_alarm[d], fast.first_alarm[d], equal_nan=True), d
+        assert np.array_equal(ref.first_alarm_after[d], fast.first_alarm_after[d], equal_nan=True), d
+    assert ref.new_alarms == fast.new_alarms
+    for s in statistics:
+        assert np.array_equal(ref.stats.value[s], fast.stats.value[s], equal_nan=True), s
+        assert np.array_equal(ref.stats.max[s], fast.stats.max[s], equal_nan=True), s
+        assert np.array_equal(ref.stats.max_before[s], fast.stats.max_before[s], equal_nan=True), s
+        assert ref.stats.envelope[s] == fast.stats.envelope[s], s
+    return len(ref.new_alarms)
+
+
 STATE = ("nis", "cusum", "cusum_pos", "cusum_neg", "_nis", "_vinn", "_vvar", "_clock", "_clock0", "_gnss_vel",
          "_gnss_t", "nis_sum", "nis_epochs", "_resets", "_nis_count")
 
@@ -168,17 +185,7 @@ def test_the_gnss_detector_kernels_raise_the_alarms_of_the_numpy_expressions_at_
             epoch = None if rng.random() < 0.1 else fix
             ref.update_gnss(t, ekf, epoch, used)
             fast.update_gnss(t, ekf, epoch, used)
-        for name in STATE:
-            assert np.array_equal(getattr(ref, name), getattr(fast, name), equal_nan=True), name
-        for d in det.DETECTORS:
-            assert np.array_equal(ref.first_alarm[d], fast.first_alarm[d], equal_nan=True), d
-            assert np.array_equal(ref.first_alarm_after[d], fast.first_alarm_after[d], equal_nan=True), d
-        assert ref.new_alarms == fast.new_alarms
-        raised += len(ref.new_alarms)
-        for s in det.STATISTICS:
-            assert np.array_equal(ref.stats.max[s], fast.stats.max[s], equal_nan=True), s
-            assert np.array_equal(ref.stats.max_before[s], fast.stats.max_before[s], equal_nan=True), s
-            assert ref.stats.envelope[s] == fast.stats.envelope[s], s
+        raised += _same_state_alarms_and_statistics(ref, fast, STATE, det.STATISTICS)
     assert raised > 50  # the inputs do raise alarms: the comparison covers them
 
 
@@ -269,16 +276,6 @@ def test_the_flow_baro_and_range_detector_kernels_keep_the_numpy_expressions(see
                 d.update_baro(t, 0.02, ekf, used)
                 d.update_range(t, 0.02, ekf, distance, valid, 5.0, ground)
                 d.update_flow(t, 0.02, flow, distance, used, rot)
-        for name in ("flow_residual", "baro_residual", "range_residual"):
-            assert np.array_equal(getattr(ref, name), getattr(fast, name), equal_nan=True), name
-        for d in det.DETECTORS:
-            assert np.array_equal(ref.first_alarm[d], fast.first_alarm[d], equal_nan=True), d
-            assert np.array_equal(ref.first_alarm_after[d], fast.first_alarm_after[d], equal_nan=True), d
-        assert ref.new_alarms == fast.new_alarms
-        raised += len(ref.new_alarms)
-        for s in ("gnss_flow", "baro_gnss", "range_gnss"):
-            assert np.array_equal(ref.stats.value[s], fast.stats.value[s], equal_nan=True), s
-            assert np.array_equal(ref.stats.max[s], fast.stats.max[s], equal_nan=True), s
-            assert np.array_equal(ref.stats.max_before[s], fast.stats.max_before[s], equal_nan=True), s
-            assert ref.stats.envelope[s] == fast.stats.envelope[s], s
+        raised += _same_state_alarms_and_statistics(ref, fast, ("flow_residual", "baro_residual", "range_residual"),
+                                                    ("gnss_flow", "baro_gnss", "range_gnss"))
     assert raised > 50  # the inputs do raise alarms: the comparison covers them

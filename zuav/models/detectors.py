@@ -225,18 +225,25 @@ def _innovation_checks(live, innov, innov_var, accepted, resets_now, resets, nis
 
 
 @numba.njit(cache=True)
-def _residual_statistic(t, live, residual, off, bound, flags, attack_start, latest, top, top_before, env_top, grew):
-    """|residual| into ``off``, the alarm column 0 of ``flags`` where live and beyond bound, and the
-    statistic's update (_update_statistic). Returns bit 0: an alarm; bit 1: an envelope grew."""
+def _beyond(t, live, off, bound, flags, attack_start, latest, top, top_before, env_top, grew):
+    """The alarm column 0 of ``flags`` where live and off beyond bound, and the statistic's update
+    (_update_statistic). Returns bit 0: an alarm; bit 1: an envelope grew."""
     raised = 0
     for v in range(off.shape[0]):
-        off[v] = abs(residual[v])
         flags[v, 0] = live[v] and off[v] > bound
         if flags[v, 0]:
             raised = 1
     if _update_statistic(t, off, live, attack_start, latest, top, top_before, env_top, grew):
         raised |= 2
     return raised
+
+
+@numba.njit(cache=True)
+def _residual_statistic(t, live, residual, off, bound, flags, attack_start, latest, top, top_before, env_top, grew):
+    """off = |residual|, then _beyond."""
+    for v in range(off.shape[0]):
+        off[v] = abs(residual[v])
+    return _beyond(t, live, off, bound, flags, attack_start, latest, top, top_before, env_top, grew)
 
 
 @numba.njit(cache=True)
@@ -293,19 +300,13 @@ def _flow_check(t, used, gnss_t, fresh_s, flow, distance, rot, gnss_vel, k, resi
         anyone = anyone or live[v]
     if not anyone:
         return 0
-    raised = 0
     for v in range(n):
         if live[v]:
             for a in range(2):
                 vb = rot[v, 0, a] * gnss_vel[v, 0] + rot[v, 1, a] * gnss_vel[v, 1] + rot[v, 2, a] * gnss_vel[v, 2]
                 residual[v, a] = residual[v, a] + k * ((flow[v, a] * distance[v] - vb) - residual[v, a])
         off[v] = math.sqrt(residual[v, 0] * residual[v, 0] + residual[v, 1] * residual[v, 1])
-        flags[v, 0] = live[v] and off[v] > bound
-        if flags[v, 0]:
-            raised = 1
-    if _update_statistic(t, off, live, attack_start, latest, top, top_before, env_top, grew):
-        raised |= 2
-    return raised
+    return _beyond(t, live, off, bound, flags, attack_start, latest, top, top_before, env_top, grew)
 
 
 class Statistics:
