@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from zuav.models import detectors as det
-from zuav.models.estimator import C_BARO
+from zuav.models import ekf_kernels
+from zuav.models.estimator import C_BARO, C_GNSS_POS, C_GNSS_VEL, Ekf, EkfParams
 
 
 def test_the_detectors_read_the_barometers_column_of_the_filter():
@@ -279,3 +280,89 @@ def test_the_flow_baro_and_range_detector_kernels_keep_the_numpy_expressions(see
         raised += _same_state_alarms_and_statistics(ref, fast, ("flow_residual", "baro_residual", "range_residual"),
                                                     ("gnss_flow", "baro_gnss", "range_gnss"))
     assert raised > 50  # the inputs do raise alarms: the comparison covers them
+
+
+class ReferenceEkf(Ekf):
+    """Ekf.fuse_gnss as numpy expressions around the generic group fusion (the code before its kernel)."""
+
+    def _h(self, entries):
+        h = np.zeros((self.n, 3, ekf_kernels.NX))
+        for row, col, val in entries:
+            h[:, row, col] = val
+        return h
+
+    def _fuse(self, h, innov, var, gate, has_data, col0):
+        ekf_kernels.fuse_group(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov, h,
+                               np.ascontiguousarray(innov), np.ascontiguousarray(var), np.full(3, float(gate)),
+                               has_data & self.initialised, self.innov, self.innov_var, self.test_ratio, self.accepted,
+                               col0, np.array([0, 0, 1], np.int64))
+
+    def fuse_gnss(self, pos_enu, vel_enu, eph, epv, sacc, has_fix, t):
+        p, q = self.params, self.q
+        k_pos, k_vel = q.gps_pos_correlation_inflation, q.gps_vel_correlation_inflation
+        var_h = np.maximum(eph * k_pos, q.gps_pos_noise) ** 2
+        var_v = np.maximum(epv * k_pos, q.gps_pos_noise) ** 2
+        var_pos = np.stack([var_h, var_h, var_v], axis=1)
+        self._fuse(self._h(((0, 0, 1.0), (1, 1, 1.0), (2, 2, 1.0))), pos_enu - self.pos, var_pos, p.gps_pos_gate,
+                   has_fix, C_GNSS_POS)
+        var_sh = np.maximum(sacc * k_vel, q.gps_vel_noise) ** 2
+        var_vel = np.stack([var_sh, var_sh, var_sh * q.gps_vel_vert_scale ** 2], axis=1)
+        self._fuse(self._h(((0, 3, 1.0), (1, 4, 1.0), (2, 5, 1.0))), vel_enu - self.vel, var_vel, p.gps_vel_gate,
+                   has_fix, C_GNSS_VEL)
+        live = has_fix & self.initialised
+        for c in (C_GNSS_POS + 2, C_GNSS_VEL + 2):
+            np.copyto(self.innov_t[:, c], t, where=live)
+        np.copyto(self.last_hgt_fused_t, t, where=live & self.accepted[:, C_GNSS_POS + 2])
+        pos_ok = live & self.accepted[:, C_GNSS_POS]
+        vel_ok = live & self.accepted[:, C_GNSS_VEL]
+        self.last_gnss_pos_fused_t[pos_ok] = t
+        self.last_gnss_vel_fused_t[vel_ok] = t
+        self.last_aiding_t[pos_ok | vel_ok] = t
+        reset_pos = live & (t - self.last_gnss_pos_fused_t > p.reset_timeout_s)
+        reset_vel = live & (t - self.last_gnss_vel_fused_t > p.reset_timeout_s)
+        if reset_pos.any():
+            self._reset_block(reset_pos, 0, pos_enu, var_pos, self.pos)
+            self.gnss_pos_resets[reset_pos] += 1
+            self.last_gnss_pos_fused_t[reset_pos] = t
+        if reset_vel.any():
+            self._reset_block(reset_vel, 3, vel_enu, var_vel, self.vel)
+            self.gnss_vel_resets[reset_vel] += 1
+            self.last_gnss_vel_fused_t[reset_vel] = t
+
+
+EKF_STATE = ("pos", "vel", "rot", "gyro_bias", "accel_bias", "cov", "innov", "innov_var", "test_ratio", "accepted",
+             "innov_t", "last_hgt_fused_t", "last_gnss_pos_fused_t", "last_gnss_vel_fused_t", "last_aiding_t",
+             "gnss_pos_resets", "gnss_vel_resets")
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_gnss_fusion_kernel_keeps_the_numpy_fusion_rejections_and_resets(seed):
+    rng = np.random.default_rng(300 + seed)
+    resets = rejected = 0
+    for _ in range(20):
+        n = int(rng.integers(1, 5))
+        params = [EkfParams(gps_pos_noise=float(rng.choice([0.0, 0.5])), gps_vel_noise=float(rng.uniform(0, 0.5)),
+                            gps_vel_vert_scale=float(rng.choice([1.0, 1.5])),
+                            gps_pos_correlation_inflation=float(rng.uniform(1, 3))) for _ in range(n)]
+        ref, fast = ReferenceEkf(params, n, 0.1), Ekf(params, n, 0.1)
+        init = rng.random(n) < 0.9
+        for e in (ref, fast):
+            e.initialised[:] = init
+        drift = rng.normal(size=(n, 3)) * rng.choice([0.0, 0.3, 3.0, 3.0])  # a counterfeit that walks away: rejections
+        for k in range(120):
+            t = 0.1 * k
+            for e in (ref, fast):
+                e.predict(np.full((n, 3), 0.01), np.tile([0.0, 0.0, 9.80665], (n, 1)), 0.1)
+            pos = rng.normal(size=(n, 3)) * 0.5 + drift * k
+            vel = rng.normal(size=(n, 3)) * 0.2 + drift
+            eph, epv, sacc = rng.uniform(0.3, 3, n), rng.uniform(0.5, 5, n), rng.uniform(0.1, 1, n)
+            if rng.random() < 0.05:
+                eph[0] = np.nan
+            has_fix = rng.random(n) < 0.9
+            for e in (ref, fast):
+                e.fuse_gnss(pos.copy(), vel.copy(), eph, epv, sacc, has_fix, t)
+            rejected += int((~ref.accepted[:, C_GNSS_POS] & init & has_fix).sum())
+        for name in EKF_STATE:
+            assert np.array_equal(getattr(ref, name), getattr(fast, name), equal_nan=True), name
+        resets += int(ref.gnss_pos_resets.sum() + ref.gnss_vel_resets.sum())
+    assert resets > 5 and rejected > 50  # the inputs do reach the gate and the 7-s reset

@@ -339,3 +339,73 @@ def fuse_height(pos, vel, rot, bg, ba, cov, height, noise, gate, use, out_innov,
             innov_t[v, col0] = t
             if out_accepted[v, col0]:
                 last_hgt_fused_t[v] = t
+
+
+@numba.njit(cache=True)
+def _nan_max(a, b):
+    """np.maximum of two floats: a NaN on either side wins."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a >= b else b
+
+
+@numba.njit(cache=True)
+def fuse_gnss(pos, vel, rot, bg, ba, cov, pos_meas, vel_meas, eph, epv, sacc, has_fix, initialised, k_pos, k_vel,
+              pos_noise, vel_noise, vert_scale, pos_gate, vel_gate, out_innov, out_var, out_ratio, out_accepted,
+              col_pos, col_vel, t, reset_timeout, innov_t, last_hgt_fused_t, last_pos_t, last_vel_t, last_aiding_t,
+              var_pos, var_vel, reset_pos, reset_vel):
+    """GNSS position, then velocity (ENU; zuav.models.estimator.Ekf.fuse_gnss): variances max(e k, noise)²,
+    the horizontal pair of each gated together and the vertical on its own; the velocity innovation is
+    taken after the position's update. Marks when each was heard and fused, and which vehicles are due a
+    reset to GNSS after reset_timeout of rejection (reset_pos, reset_vel; returns bit 0 / bit 1 if any)."""
+    n = pos.shape[0]
+    use = np.empty(n, dtype=np.bool_)
+    h = np.zeros((n, 3, NX))
+    innov = np.zeros((n, 3))
+    groups = np.array([0, 0, 1], dtype=np.int64)
+    for v in range(n):
+        use[v] = has_fix[v] and initialised[v]
+        s = _nan_max(eph[v] * k_pos[v], pos_noise[v])
+        var_pos[v, 0] = var_pos[v, 1] = s * s
+        s = _nan_max(epv[v] * k_pos[v], pos_noise[v])
+        var_pos[v, 2] = s * s
+        for i in range(3):
+            h[v, i, IP + i] = 1.0
+            innov[v, i] = pos_meas[v, i] - pos[v, i]
+    fuse_group(pos, vel, rot, bg, ba, cov, h, innov, var_pos, np.full(3, pos_gate), use, out_innov, out_var,
+               out_ratio, out_accepted, col_pos, groups)
+    h[:] = 0.0
+    for v in range(n):
+        s = _nan_max(sacc[v] * k_vel[v], vel_noise[v])
+        s = s * s
+        var_vel[v, 0] = var_vel[v, 1] = s
+        var_vel[v, 2] = s * (vert_scale[v] * vert_scale[v])
+        for i in range(3):
+            h[v, i, IV + i] = 1.0
+            innov[v, i] = vel_meas[v, i] - vel[v, i]
+    fuse_group(pos, vel, rot, bg, ba, cov, h, innov, var_vel, np.full(3, vel_gate), use, out_innov, out_var,
+               out_ratio, out_accepted, col_vel, groups)
+    due = 0
+    for v in range(n):
+        reset_pos[v] = reset_vel[v] = False
+        if not use[v]:
+            continue
+        innov_t[v, col_pos + 2] = t
+        innov_t[v, col_vel + 2] = t
+        if out_accepted[v, col_pos + 2]:  # the GNSS height was fused
+            last_hgt_fused_t[v] = t
+        if out_accepted[v, col_pos]:
+            last_pos_t[v] = t
+        if out_accepted[v, col_vel]:
+            last_vel_t[v] = t
+        if out_accepted[v, col_pos] or out_accepted[v, col_vel]:
+            last_aiding_t[v] = t
+        reset_pos[v] = t - last_pos_t[v] > reset_timeout
+        reset_vel[v] = t - last_vel_t[v] > reset_timeout
+        if reset_pos[v]:
+            due |= 1
+        if reset_vel[v]:
+            due |= 2
+    return due

@@ -288,7 +288,6 @@ class Ekf:
         self.rates = np.zeros((n, 3))
         self._euler = np.zeros((n, 3))
         self._euler_stale = True
-        self._h_cache: dict[tuple[int, int], np.ndarray] = {}
 
     # -- initialisation ----------------------------------------------------------------------
     def initialise(self, mask: np.ndarray, pos_enu: np.ndarray, accel: np.ndarray, mag: np.ndarray,
@@ -406,52 +405,27 @@ class Ekf:
         self._euler_stale = True
 
     # -- fusions ------------------------------------------------------------------------------
-    def _h(self, m: int, entries: tuple) -> np.ndarray:
-        """(N, m, 15) observation rows with constant entries [(row, state, value), ...]."""
-        key = (m, hash(entries))
-        h = self._h_cache.get(key)
-        if h is None:
-            h = np.zeros((self.n, m, k.NX))
-            for row, col, val in entries:
-                h[:, row, col] = val
-            self._h_cache[key] = h
-        return h
-
-    def _fuse(self, h, innov, var, gates, groups, has_data, col0):
-        k.fuse_group(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov, h,
-                     np.ascontiguousarray(innov), np.ascontiguousarray(var), np.asarray(gates, float),
-                     has_data & self.initialised, self.innov, self.innov_var, self.test_ratio, self.accepted,
-                     col0, np.asarray(groups, np.int64))
-        self._euler_stale = True
-
     def fuse_gnss(self, pos_enu: np.ndarray, vel_enu: np.ndarray, eph: np.ndarray, epv: np.ndarray,
                   sacc: np.ndarray, has_fix: np.ndarray, t: float) -> None:
-        """GNSS position and velocity (ENU), with the 7-s reset to GNSS after continuous rejection."""
+        """GNSS position and velocity (ENU), with the 7-s reset to GNSS after continuous rejection (the
+        fusion and its bookkeeping in one kernel, zuav.models.ekf_kernels.fuse_gnss)."""
         p, q = self.params, self.q
-        k_pos, k_vel = q.gps_pos_correlation_inflation, q.gps_vel_correlation_inflation
-        var_h = np.maximum(eph * k_pos, q.gps_pos_noise) ** 2
-        var_v = np.maximum(epv * k_pos, q.gps_pos_noise) ** 2
-        var_pos = np.stack([var_h, var_h, var_v], axis=1)
-        h = self._h(3, ((0, 0, 1.0), (1, 1, 1.0), (2, 2, 1.0)))
-        self._fuse(h, pos_enu - self.pos, var_pos, (p.gps_pos_gate,) * 3, (0, 0, 1), has_fix, C_GNSS_POS)
-        var_sh = np.maximum(sacc * k_vel, q.gps_vel_noise) ** 2
-        var_vel = np.stack([var_sh, var_sh, var_sh * q.gps_vel_vert_scale ** 2], axis=1)
-        h = self._h(3, ((0, 3, 1.0), (1, 4, 1.0), (2, 5, 1.0)))
-        self._fuse(h, vel_enu - self.vel, var_vel, (p.gps_vel_gate,) * 3, (0, 0, 1), has_fix, C_GNSS_VEL)
-        live = has_fix & self.initialised
-        self._heard(live, t, C_GNSS_POS + 2, C_GNSS_VEL + 2)
-        pos_ok = live & self.accepted[:, C_GNSS_POS]
-        vel_ok = live & self.accepted[:, C_GNSS_VEL]
-        self.last_gnss_pos_fused_t[pos_ok] = t
-        self.last_gnss_vel_fused_t[vel_ok] = t
-        self.last_aiding_t[pos_ok | vel_ok] = t
-        reset_pos = live & (t - self.last_gnss_pos_fused_t > p.reset_timeout_s)
-        reset_vel = live & (t - self.last_gnss_vel_fused_t > p.reset_timeout_s)
-        if reset_pos.any():
+        n = self.n
+        var_pos, var_vel = np.empty((n, 3)), np.empty((n, 3))
+        reset_pos, reset_vel = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+        due = k.fuse_gnss(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov, pos_enu, vel_enu,
+                          eph, epv, sacc, has_fix, self.initialised, q.gps_pos_correlation_inflation,
+                          q.gps_vel_correlation_inflation, q.gps_pos_noise, q.gps_vel_noise, q.gps_vel_vert_scale,
+                          float(p.gps_pos_gate), float(p.gps_vel_gate), self.innov, self.innov_var, self.test_ratio,
+                          self.accepted, C_GNSS_POS, C_GNSS_VEL, t, float(p.reset_timeout_s), self.innov_t,
+                          self.last_hgt_fused_t, self.last_gnss_pos_fused_t, self.last_gnss_vel_fused_t,
+                          self.last_aiding_t, var_pos, var_vel, reset_pos, reset_vel)
+        self._euler_stale = True
+        if due & 1:
             self._reset_block(reset_pos, 0, pos_enu, var_pos, self.pos)
             self.gnss_pos_resets[reset_pos] += 1
             self.last_gnss_pos_fused_t[reset_pos] = t
-        if reset_vel.any():
+        if due & 2:
             self._reset_block(reset_vel, 3, vel_enu, var_vel, self.vel)
             self.gnss_vel_resets[reset_vel] += 1
             self.last_gnss_vel_fused_t[reset_vel] = t
@@ -463,13 +437,6 @@ class Ekf:
         self.cov[idx, :, i0:i0 + 3] = 0.0
         for j in range(3):
             self.cov[idx, i0 + j, i0 + j] = var[idx, j]
-
-    def _heard(self, live: np.ndarray, t: float, *cols: int) -> None:
-        """Height sources in cols had a measurement at t (live) and the ones accepted were fused."""
-        for c in cols:
-            np.copyto(self.innov_t[:, c], t, where=live)
-            if c != C_GNSS_VEL + 2:
-                np.copyto(self.last_hgt_fused_t, t, where=live & self.accepted[:, c])
 
     def fuse_baro(self, baro_alt: np.ndarray, has_data: np.ndarray, t: float = 0.0) -> None:
         p = self.params
