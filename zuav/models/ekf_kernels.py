@@ -58,9 +58,13 @@ def _orthonormalise(r):
 
 @numba.njit(cache=True)
 def predict(pos, vel, rot, bg, ba, cov, gyro, accel, dt, period, gravity, q_gyro, q_accel, q_gyro_bias, q_accel_bias,
-            active):
-    """Strapdown propagation and covariance prediction over dt for vehicles with active[v]."""
+            active, rates):
+    """Strapdown propagation and covariance prediction over dt for vehicles with active[v]; rates, every
+    vehicle's bias-corrected gyro (gyro - bg)."""
     n = pos.shape[0]
+    for v in range(n):
+        for i in range(3):
+            rates[v, i] = gyro[v, i] - bg[v, i]
     dr = np.empty((3, 3))
     rn = np.empty((3, 3))
     m = np.empty((NX, NX))

@@ -400,8 +400,7 @@ class Ekf:
             accel_noise = np.where(self.bad_acc_vertical | self.accel_clipping, p.bad_acc_accel_noise, accel_noise)
         k.predict(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov, gyro, accel, dt,
                   p.filter_period_s, p.gravity, q.gyro_noise, accel_noise, q.gyro_bias_noise, q.accel_bias_noise,
-                  self.initialised)
-        np.subtract(gyro, self.gyro_bias, out=self.rates)
+                  self.initialised, self.rates)
         self._euler_stale = True
 
     # -- fusions ------------------------------------------------------------------------------
