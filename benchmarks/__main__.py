@@ -19,13 +19,22 @@ def emit(name: str, value: float, unit: str, baseline: float | None = None, **ex
 
 def main(argv: list[str]) -> int:
     seed = batch.seed_style_dynamics()
+    full = {}
     for n in (1, 100, 1000):
-        emit(f"batch_full_loop_n{n}", batch.stack_throughput(n, True), "drone-s/s", seed,
+        full[n] = batch.stack_throughput(n, True)
+        emit(f"batch_full_loop_n{n}", full[n], "drone-s/s", seed,
              baseline_name="seed_style_scalar_python_dynamics_only_rk4_250hz",
              contains="dynamics, IMU, GNSS, baro, mag, range, flow, EKF, autopilot, planner, LQR, mixer")
         emit(f"batch_dynamics_controller_n{n}", batch.stack_throughput(n, False), "drone-s/s", seed,
              baseline_name="seed_style_scalar_python_dynamics_only_rk4_250hz",
              contains="dynamics, autopilot, planner, LQR, mixer on true state")
+    peer = batch.crazyflow_rates((1, 1000))
+    if peer is not None:  # ZUAV_CRAZYFLOW_PYTHON: an interpreter with crazyflow installed (benchmarks.crazyflow_peer)
+        for n in (1, 1000):
+            emit(f"batch_full_loop_n{n}_vs_crazyflow", full[n], "drone-s/s", peer[f"loop_n{n}"],
+                 baseline_name=f"crazyflow_{peer['version']}_loop_state_control_100hz", crazyflow_fused=round(
+                     peer[f"fused_n{n}"], 2), note="Crazyflow: dynamics and its state controller only, no sensors or "
+                     "estimator; issue #20 target ratio >= 10 at n = 1, >= 2 at n = 1000")
     for n in (1, 1000):
         clean = batch.attacked_throughput(n, False)
         emit(f"batch_loop_under_attack_n{n}", batch.attacked_throughput(n, True), "drone-s/s", clean,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -151,3 +152,22 @@ def planner_rates(m: int = 200_000) -> dict[str, float]:
     base = mb / (time.perf_counter() - t0)
     return {"generate": gen, "generate_and_feasibility": feas, "baseline_python_loop": base,
             "count": float(len(prims))}
+
+
+def crazyflow_rates(ns) -> dict | None:
+    """Crazyflow's rates (benchmarks.crazyflow_peer) under the interpreter in ZUAV_CRAZYFLOW_PYTHON, in this
+    run and with this process's CPU affinity; None when the variable is not set."""
+    import json
+    import os
+    import subprocess
+
+    python = os.environ.get("ZUAV_CRAZYFLOW_PYTHON")
+    if not python:
+        return None
+    import tempfile
+
+    peer = Path(__file__).resolve().parent / "crazyflow_peer.py"
+    with tempfile.TemporaryDirectory() as d:  # MuJoCo writes its log into the working directory
+        out = subprocess.run([python, str(peer), *map(str, ns)], capture_output=True, text=True, timeout=1800,
+                             check=True, cwd=d)
+    return json.loads(out.stdout.strip().splitlines()[-1])
