@@ -11,9 +11,12 @@ import numpy as np
 
 
 @numba.njit(cache=True)
-def _update(max_track, max_est, path, last, truth, est, plan, tracking, estimating, limited_s, saturated, dt):
+def _update(max_track, max_est, path, last, truth, est, plan, tracking, except_, estimating, limited_s, saturated,
+            dt):
+    """Tracking: where tracking[v] and not except_[v]."""
     for v in range(truth.shape[0]):
-        if tracking[v] and saturated[v]:
+        tracks = tracking[v] and not except_[v]
+        if tracks and saturated[v]:
             limited_s[v] += dt
         dt2 = 0.0
         de2 = 0.0
@@ -23,7 +26,7 @@ def _update(max_track, max_est, path, last, truth, est, plan, tracking, estimati
             de2 += (truth[v, i] - est[v, i]) ** 2
             dp2 += (truth[v, i] - last[v, i]) ** 2
             last[v, i] = truth[v, i]
-        if tracking[v]:
+        if tracks:
             max_track[v] = max(max_track[v], math.sqrt(dt2))
         if estimating[v]:
             max_est[v] = max(max_est[v], math.sqrt(de2))
@@ -40,6 +43,7 @@ class FlightMetrics:
         self.max_estimation_error_m = np.zeros(n)
         self.path_length_m = np.zeros(n)
         self._last = start.copy()
+        self._none = np.zeros(n, dtype=bool)
         # the filter's consistency on this flight: position NEES e^T P^-1 e (3 for a consistent filter),
         # summed at each autopilot tick once the filter is initialised
         self.nees_sum = np.zeros(n)
@@ -51,9 +55,12 @@ class FlightMetrics:
         _consistency(truth_pos, est_pos, cov, live, self.nees_sum, self.nees_count)
 
     def update(self, truth_pos: np.ndarray, est_pos: np.ndarray, plan_pos: np.ndarray, tracking: np.ndarray,
-               estimating: np.ndarray, saturated: np.ndarray, dt: float) -> None:
+               estimating: np.ndarray, saturated: np.ndarray, dt: float, except_: np.ndarray | None = None) -> None:
+        """One step; the tracking error counts where ``tracking`` and not ``except_`` (the autopilot's armed
+        and touchdown: Autopilot.tracking without building it)."""
         _update(self.max_tracking_error_m, self.max_estimation_error_m, self.path_length_m, self._last, truth_pos,
-                est_pos, plan_pos, tracking, estimating, self.tilt_limited_s, saturated, dt)
+                est_pos, plan_pos, tracking, self._none if except_ is None else except_, estimating,
+                self.tilt_limited_s, saturated, dt)
 
 
 @numba.njit(cache=True)

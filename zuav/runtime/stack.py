@@ -445,7 +445,8 @@ class VehicleStack:
             self.estimate(self.sense(effects))
         self.control()
         ap, ekf = self.autopilot, self.ekf
-        self.metrics.update(self.state[:, 0:3], ekf.pos, ap.p_ref, ap.tracking, ekf.initialised, self.saturated, self.dt)
+        self.metrics.update(self.state[:, 0:3], ekf.pos, ap.p_ref, ap.armed, ekf.initialised, self.saturated, self.dt,
+                            ap.touchdown)  # tracking: armed and not touching down
         ref = self.referee
         ref.check(self.t, self.state, ap.mode, ap.armed)
         if ref.new_crashes:
