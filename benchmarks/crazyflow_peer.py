@@ -9,12 +9,14 @@ drone-seconds of simulated time per wall second for n drones, pinned to what the
 - ``fused``: ``sim.step(freq)``, one simulated second per call (its fastest way, no control in between).
 
 Its default model: the cf21B_500 drone, 500-Hz dynamics, the Mellinger state controller at 100 Hz;
-no sensors and no estimator (zuav's full loop has six sensors, an EKF and an autopilot).
+no sensors and no estimator (zuav's full loop has six sensors, an EKF and an autopilot). It runs on
+one core, as zuav's batch rows do.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import sys
 import time
@@ -43,6 +45,9 @@ def rate(n: int, fused: bool, window_s: float = 0.7) -> float:
 
 
 def main(argv: list[str]) -> int:
+    # one core, as zuav's batch rows (its kernels are single-threaded): XLA would otherwise use every core
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
     out = {f"{kind}_n{n}": rate(n, kind == "fused") for n in map(int, argv) for kind in ("loop", "fused")}
     import crazyflow
 
