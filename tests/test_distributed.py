@@ -148,7 +148,9 @@ def test_replay_gives_a_subscriber_the_same_payloads_in_order_at_the_recorded_rh
     got = []
     sub = session.declare_subscriber("zuav/demo/uav/1/**", lambda s: got.append(
         (str(s.key_expr), s.payload.to_bytes(), str(s.encoding), time.monotonic())))
-    speed = 25.0
+    # 10x: the replayer puts all ~150,000 messages of the demo from one Python thread; at 25x (~37,000 per
+    # second) it fell ~0.1 s behind once in CI while the other worker's in-process tests had the second core
+    speed = 10.0
     p = procs.start("replay", "replay", str(rec), "--speed", str(speed), "--connect", ep)
     assert p.wait(60) == 0, p.output
     deadline = time.monotonic() + 5.0  # the last samples may still be on their way: wait for them, not a guess
