@@ -14,6 +14,7 @@ import pytest
 from conftest import start_zuav_run, stop_orchestrator, wait_for_recording
 from procs import ProcessTree, small_scenario, unique_world
 from zuav.bus.session import free_tcp_port, wait_for_tcp
+from zuav.runtime.agentproc import SHUTDOWN_GRACE_S
 
 
 def wait_until(cond, timeout: float, period: float = 0.1) -> bool:
@@ -59,7 +60,8 @@ def test_sigkilled_zuav_up_leaves_no_process_behind(tmp_path):
         assert wait_until(lambda: any("joined world" in x for x in lines), 60), "".join(lines)
         p.send_signal(signal.SIGKILL)
         p.wait(10)
-        assert wait_until(lambda: not p.tree.alive(), 10.0), p.tree.alive()
+        # an agent sees its orchestrator gone within 0.5 s and then has SHUTDOWN_GRACE_S before it is forced out
+        assert wait_until(lambda: not p.tree.alive(), SHUTDOWN_GRACE_S + 5.0), p.tree.alive()
     finally:
         stop_orchestrator(p)
     assert p.survivors == []
