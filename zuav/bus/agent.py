@@ -101,8 +101,7 @@ class BusAgent:
 
     def publish_raw(self, key: str, payload: bytes, encoding: str, t: float) -> None:
         seq = self._seq.get(key, -1) + 1
-        pub = self._pubs.get(key) or self._publisher(key, encoding)
-        pub.put(payload, attachment=codec.pack_stamp(seq, t, self.name))
+        self._publisher(key, encoding).put(payload, attachment=codec.pack_stamp(seq, t, self.name))
         self._seq[key] = seq
 
     # -- subscribing -----------------------------------------------------------------------------

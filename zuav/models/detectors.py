@@ -336,6 +336,12 @@ class Statistics:
                              self._max_before[j], self._top[j], grew):
             self.grown(name, t, value)
 
+    def rows(self, name: str) -> tuple:
+        """The kernel's view of one statistic: its latest value, maximum, maximum before the attack, envelope
+        top (rows of the 2-D arrays) and the shared grew mask (_update_statistic's arguments)."""
+        j = self._row[name]
+        return self._value[j], self._max[j], self._max_before[j], self._top[j], self._grew
+
     def grown(self, name: str, t: float, value: np.ndarray) -> None:
         """The vehicles whose running maximum after their first attack grew (``_grew``, from the kernel):
         a point of their envelope."""
@@ -470,24 +476,20 @@ class Detectors:
         """After a flow sample the filter could use (``used`` (N,)): compare it with the last GNSS velocity
         (flow × distance against the GNSS velocity turned into the body frame; _flow_check)."""
         p = self.params
-        st = self.stats
-        j = st._row["gnss_flow"]
         off = np.empty(self.n)
         out = _flow_check(t, used, self._gnss_t, p.gnss_fresh_s, flow.flow_rad_s, distance, rot, self._gnss_vel,
                           min(dt / p.gnss_flow_tau_s, 1.0), self.flow_residual, off, p.gnss_flow_bound_m_s, self._flags,
-                          self.attack_start, st._value[j], st._max[j], st._max_before[j], st._top[j], st._grew)
+                          self.attack_start, *self.stats.rows("gnss_flow"))
         self._residual_done(out, "gnss_flow", t, off, lambda i: f"flow and GNSS velocities differ by {off[i]:.2f} m/s")
 
     def update_baro(self, t: float, dt: float, ekf, used: np.ndarray) -> None:
         """After the filter fused a barometer sample (``used`` (N,) the vehicles that had one): the running
         mean of its innovation (_residual_check)."""
         p = self.params
-        st = self.stats
-        j = st._row["baro_gnss"]
         off = np.empty(self.n)
         out = _residual_check(t, used, ekf.initialised, ekf.innov[:, _C_BARO], min(dt / p.baro_gnss_tau_s, 1.0),
                               self.baro_residual, off, p.baro_gnss_bound_m, self._flags, self.attack_start,
-                              st._value[j], st._max[j], st._max_before[j], st._top[j], st._grew)
+                              *self.stats.rows("baro_gnss"))
         self._residual_done(out, "baro_gnss", t, off,
                             lambda i: f"barometer {self.baro_residual[i]:+.1f} m off the height GNSS holds")
 
@@ -499,14 +501,11 @@ class Detectors:
         height is the distance along the body -z axis turned to the vertical by the estimated tilt
         (_range_check)."""
         p = self.params
-        st = self.stats
-        j = st._row["range_gnss"]
         off = np.empty(self.n)
         out = _range_check(t, valid, ekf.initialised, distance, ekf.rot, ekf.pos, ground is not None,
                            self._zero if ground is None else ground, float(max_height_m),
                            min(dt / p.range_gnss_tau_s, 1.0), self.range_residual, off, p.range_gnss_bound_m,
-                           self._flags, self.attack_start, st._value[j], st._max[j], st._max_before[j], st._top[j],
-                           st._grew)
+                           self._flags, self.attack_start, *self.stats.rows("range_gnss"))
         self._residual_done(out, "range_gnss", t, off,
                             lambda i: f"estimated height {self.range_residual[i]:+.1f} m off the rangefinder's")
 
