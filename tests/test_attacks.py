@@ -485,8 +485,19 @@ def test_a_user_switches_a_live_attacker_on_and_off_with_zuav_attack(tmp_path):
     lines: list[str] = []
     threading.Thread(target=lambda: [lines.append(x) for x in p.stdout], daemon=True).start()
 
+    def router_endpoint() -> str:
+        # the router prints its line when its session has opened, which can be after the world has started
+        # stepping (it listens before zenoh.open returns): wait for the line, do not assume it is there
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            for x in list(lines):
+                if m := re.search(r"listening on (tcp/\S+)", x):
+                    return m.group(1)
+            time.sleep(0.05)
+        raise AssertionError("the router never said where it listens:\n" + "".join(lines))
+
     def attack(attacker: str, state: str) -> subprocess.CompletedProcess:
-        ep = next(m.group(1) for x in lines if (m := re.search(r"listening on (tcp/\S+)", x)))
+        ep = router_endpoint()
         return subprocess.run([sys.executable, "-m", "zuav.cli", "attack", attacker, state, "--world", world,
                                "--connect", ep, "--timeout", "3"], capture_output=True, text=True, timeout=60)
 
