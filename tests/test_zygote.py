@@ -131,3 +131,48 @@ def test_forked_and_command_started_agents_record_the_same_world(tmp_path):
     assert len(compared) >= 10, sorted(started)
     for c in compared:
         assert forked[c] == started[c], c
+
+
+# An agent the zygote forks waits for the orchestrator (a child subreaper) to adopt it once the middle
+# process exits. One adopted by anything else was forked as the orchestrator died: it must leave at once,
+# not wait out the adoption timeout first (a SIGKILLed `zuav up` left such an agent behind for ~13 s).
+ADOPTION = textwrap.dedent(r"""
+    import os, sys, time
+    from zuav.runtime.zygote import _PR_SET_CHILD_SUBREAPER, _await_adoption, prctl
+
+    subreaper = sys.argv[1] == "subreaper"
+    if subreaper:
+        assert prctl(_PR_SET_CHILD_SUBREAPER, 1)
+    orchestrator = os.getpid()
+    r, w = os.pipe()
+    middle = os.fork()
+    if middle == 0:
+        me = os.getpid()  # as the zygote's middle process passes its pid (the agent's getppid() races its exit)
+        if os.fork() == 0:  # the agent: it says whether it was adopted, then ends (the pipe closes)
+            os.close(r)
+            _await_adoption(me, orchestrator, timeout_s=30.0)
+            os.write(w, b"adopted" if os.getppid() == orchestrator else b"timed out")
+            os._exit(0)
+        os._exit(0)  # the middle process leaves at once
+    os.close(w)
+    os.waitpid(middle, 0)
+    t0 = time.monotonic()
+    said = b""
+    while chunk := os.read(r, 64):
+        said += chunk
+    print(said.decode() or "left", round(time.monotonic() - t0, 2))
+    if subreaper:
+        os.wait()  # our adopted child
+""")
+
+
+def test_a_forked_agent_leaves_at_once_when_the_orchestrator_that_should_adopt_it_is_gone():
+    adopted = subprocess.run([sys.executable, "-c", ADOPTION, "subreaper"], capture_output=True, text=True, timeout=60)
+    assert adopted.returncode == 0, adopted.stderr
+    word, seconds = adopted.stdout.rsplit(None, 1)
+    assert word == "adopted" and float(seconds) < 5.0  # the orchestrator adopted it: it goes on to run
+    orphan = subprocess.run([sys.executable, "-c", ADOPTION, "not"], capture_output=True, text=True, timeout=60)
+    assert orphan.returncode == 0, orphan.stderr
+    word, seconds = orphan.stdout.rsplit(None, 1)
+    # init (or another subreaper) adopted it: it left without running, long before the 30-s timeout
+    assert word == "left" and float(seconds) < 5.0, orphan.stdout

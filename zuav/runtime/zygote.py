@@ -193,10 +193,11 @@ def _fork_agent(sock: socket.socket, req: dict, fds: list[int], orchestrator: in
     if middle == 0:
         try:
             os.close(r)
+            middle_pid = os.getpid()
             agent = os.fork()
             if agent == 0:
                 os.close(w)
-                _become_agent(sock, req, fds[0], orchestrator)  # never returns
+                _become_agent(sock, req, fds[0], orchestrator, middle_pid)  # never returns
             os.write(w, struct.pack("=i", agent))
         finally:
             os._exit(0)
@@ -221,7 +222,21 @@ def _line_stream(fd: int) -> io.TextIOWrapper:
                             line_buffering=True, write_through=True)
 
 
-def _become_agent(sock: socket.socket, req: dict, out_fd: int, orchestrator: int) -> None:
+def _await_adoption(middle: int, orchestrator: int, timeout_s: float = 5.0) -> None:
+    """Wait until the orchestrator (a child subreaper) has adopted this agent, once the middle process
+    exited; leave at once if something else adopted it: the orchestrator died while this agent was being
+    forked, and nobody would stop an agent that started now (its parent watch would notice only after the
+    wait, and its shutdown grace after that)."""
+    deadline = time.monotonic() + timeout_s
+    while (ppid := os.getppid()) != orchestrator:
+        if ppid != middle:  # re-parented to init or another subreaper: the orchestrator is gone
+            os._exit(0)
+        if time.monotonic() >= deadline:
+            return
+        time.sleep(0.001)
+
+
+def _become_agent(sock: socket.socket, req: dict, out_fd: int, orchestrator: int, middle: int) -> None:
     code = 1
     try:
         os.setsid()  # its own session and process group, as start_new_session gives a command
@@ -244,9 +259,7 @@ def _become_agent(sock: socket.socket, req: dict, out_fd: int, orchestrator: int
         # its output as PYTHONUNBUFFERED gives a command: every line reaches the orchestrator when written
         sys.stdout, sys.stderr = _line_stream(1), _line_stream(2)
         sys.stdin = open(0, closefd=False)
-        deadline = time.monotonic() + 5.0
-        while os.getppid() != orchestrator and time.monotonic() < deadline:  # adopted once the middle one exits
-            time.sleep(0.001)
+        _await_adoption(middle, orchestrator)
         from zuav.runtime.agentproc import agent_main
 
         sys.argv = [req["command"][0], *req["argv"]]
