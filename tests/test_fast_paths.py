@@ -366,3 +366,114 @@ def test_the_gnss_fusion_kernel_keeps_the_numpy_fusion_rejections_and_resets(see
             assert np.array_equal(getattr(ref, name), getattr(fast, name), equal_nan=True), name
         resets += int(ref.gnss_pos_resets.sum() + ref.gnss_vel_resets.sum())
     assert resets > 5 and rejected > 50  # the inputs do reach the gate and the 7-s reset
+
+
+# -- the fused steps (zuav.runtime.stack_kernels) --------------------------------------------------------
+def _fused_scenario(seed: int):
+    """Four vehicles, missions across an obstacle field (one flies into a box, one into a moving pillar)."""
+    from zuav.scenario import Obstacle, Scenario, Vehicle
+
+    rng = np.random.default_rng(seed)
+    vehicles = [Vehicle(id=i + 1, start=[4.0 * i, 0.0, 0.0], takeoff_time_s=float(rng.uniform(0.0, 1.0)),
+                        takeoff_alt_m=float(rng.uniform(2.0, 6.0)),
+                        mission=[[4.0 * i + float(rng.uniform(-3, 3)), 25.0, 4.0], [4.0 * i, 40.0, 3.0]])
+                for i in range(4)]
+    return Scenario(name="fused", duration_s=60.0, seed=1000 + seed, vehicles=vehicles, obstacles=[
+        Obstacle(center=[0.0, 12.0], shape="box", size_m=[3.0, 2.0], height_m=20.0),
+        Obstacle(center=[4.0, 30.0], radius_m=1.0, height_m=20.0, path=[[0.0, 4.0, 30.0], [30.0, 4.0, 10.0]])])
+
+
+def _stack_arrays(st) -> dict:
+    out = {}
+    for owner, obj in (("", st), ("ekf.", st.ekf), ("ap.", st.autopilot), ("metrics.", st.metrics),
+                       ("referee.", st.referee), ("imu.", st.imu)):
+        for name, value in vars(obj).items():
+            if isinstance(value, np.ndarray):
+                out[owner + name] = value
+    return out
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_fused_steps_fly_the_models_methods_flight_to_the_bit(seed):
+    """The same scenario through the methods (the kernels switched off) and through the fused kernels, with
+    commands, an IMU fault, a barometer fault, obstacles hit and a terminated vehicle falling: every array of
+    the stack, the events and crashes equal after every lockstep step."""
+    from zuav.models.effects import Effects
+    from zuav.runtime.stack import VehicleStack
+    from zuav.runtime.stack_kernels import shared_arrays
+
+    scn = _fused_scenario(seed)
+    ref, fast = VehicleStack(scn), VehicleStack(scn)
+    ref._fused = False
+    assert fast._fused
+    rng = np.random.default_rng(seed)
+    faulty, fault_from, fault_to = int(rng.integers(0, 4)), float(rng.uniform(5, 15)), float(rng.uniform(16, 25))
+    quiet, faulted = Effects.none(4), Effects.none(4)
+    faulted.set_fault("imu", faulty, "offset", value=0.05)
+    faulted.set_fault("baro", (faulty + 1) % 4, "stuck")
+    steps = 0
+    while ref.t < scn.duration_s:
+        t = ref.t
+        if abs(t - 8.0) < 1e-9:
+            for st in (ref, fast):
+                st.autopilot.command(2, t, "speed", speed=9.0)  # the autopilot's parameters change in flight
+                st.autopilot.command(1, t, "hold")
+        if abs(t - 14.0) < 1e-9:
+            for st in (ref, fast):
+                st.autopilot.command(1, t, "terminate")  # it falls and hits the ground
+                st.autopilot.command(3, t, "land")
+        effects = faulted if fault_from <= t < fault_to else quiet
+        for st in (ref, fast):
+            st.judge_vehicles()
+            st.run(10, effects)
+        steps += 10
+        a, b = _stack_arrays(ref), _stack_arrays(fast)
+        for name in a:
+            assert np.array_equal(a[name], b[name], equal_nan=a[name].dtype.kind in "fc"), (name, t)
+        assert [(e.t, e.vehicle, e.kind, e.detail) for e in ref.autopilot.events] == \
+               [(e.t, e.vehicle, e.kind, e.detail) for e in fast.autopilot.events], t
+        assert ref.referee.crash == fast.referee.crash and ref.referee.collisions == fast.referee.collisions
+    # what the flights exercised: obstacles hit (found by control_step), a height reset and alarms (the
+    # vertical-acceleration check in imu_step), the autopilot's parameters changed
+    kinds = {e.kind for e in fast.autopilot.events}
+    assert any(c and c["with"].startswith("obstacle/") for c in fast.referee.crash), fast.referee.crash
+    assert {"crashed", "height_reset", "alarm", "speed"} <= kinds, kinds
+    assert fast._arrays is not None and ref._arrays is None
+    assert shared_arrays(fast, fast._arrays) == []  # the kernels still hold the stack's own arrays
+
+
+def test_an_edited_kernel_module_drops_every_cached_kernel_index(tmp_path):
+    """zuav._kernel_cache: numba checks a cached kernel against its own file only, so an edit of a callee in
+    another module must drop the callers' cache too. A copy of the package, its cache made, one module
+    touched: every index is gone; untouched, they stay."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import zuav
+    from zuav import _kernel_cache
+
+    src = Path(zuav.__file__).parent
+    runtime_kernels = sorted(p.name for p in (src / "runtime").glob("*.py") if "njit" in p.read_text())
+    assert runtime_kernels == sorted(_kernel_cache.RUNTIME_KERNEL_MODULES)
+    pkg = tmp_path / "zuav"
+    shutil.copytree(src, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    probe = ("import numpy as np; from zuav.runtime.metrics import _consistency; "
+             "_consistency(np.zeros((1, 3)), np.ones((1, 3)), np.eye(3)[None], np.ones(1, bool), np.zeros(1), "
+             "np.zeros(1, np.int64))")
+    env = os.environ | {"PYTHONPATH": str(tmp_path)}
+    env.pop("NUMBA_CACHE_DIR", None)
+
+    def run() -> list[str]:
+        subprocess.run([sys.executable, "-c", probe], check=True, env=env, cwd=tmp_path, timeout=300)
+        return sorted(p.name for p in pkg.rglob("*.nbi"))
+
+    made = run()
+    assert any("_consistency" in n for n in made), made
+    assert run() == made  # nothing changed: the cache stays
+    callee = pkg / "models" / "frames.py"
+    callee.write_text(callee.read_text() + "\n")  # an edit elsewhere than the kernel that ran
+    subprocess.run([sys.executable, "-c", "import zuav"], check=True, env=env, cwd=tmp_path, timeout=120)
+    assert sorted(p.name for p in pkg.rglob("*.nbi")) == []

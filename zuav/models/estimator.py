@@ -478,18 +478,30 @@ class Ekf:
         clipping (N,): the step's IMU sample clipped (None: it did not). A source takes part while it had a
         measurement within the last second. Returns the vehicles whose height was reset in this step."""
         p = self.params
+        flags = _vertical_accel_check(t, *self.vertical_accel_arguments(dt, clipping), p.vert_innov_test_lim,
+                                      p.vert_innov_test_min, p.bad_acc_probation_s, p.bad_acc_reset_delay_s,
+                                      p.hgt_fusion_timeout_s)
+        return self.vertical_accel_checked(t, flags)
+
+    def vertical_accel_arguments(self, dt: float, clipping: np.ndarray | None = None) -> tuple:
+        """The check's state arguments after t (its parameters follow them; zuav.runtime.stack_kernels calls the
+        kernel inside the IMU step's)."""
         if clipping is None:
             self.accel_clipping = self._no_clipping
         else:
             self.accel_clipping = np.asarray(clipping, bool)
-        if dt != self._clip_dt:  # more than half of the last second's samples: bad_acc_clipping
+        return (self.innov, self.innov_var, self.innov_t, self.accel_clipping, self.initialised, self.clip_counter,
+                self.time_bad_vert_accel, self.time_good_vert_accel, self.last_hgt_fused_t, self.bad_acc_vertical,
+                self._reset_mask, self.newly_bad, self.clip_limit(dt))
+
+    def clip_limit(self, dt: float) -> int:
+        """More than half of the last second's samples clipping: bad_acc_clipping (steps of dt)."""
+        if dt != self._clip_dt:
             self._clip_dt, self._clip_limit = dt, max(1, int(round(1.0 / dt)))
-        limit = self._clip_limit
-        flags = _vertical_accel_check(
-            t, self.innov, self.innov_var, self.innov_t, self.accel_clipping, self.initialised, self.clip_counter,
-            self.time_bad_vert_accel, self.time_good_vert_accel, self.last_hgt_fused_t, self.bad_acc_vertical,
-            self._reset_mask, self.newly_bad, limit, p.vert_innov_test_lim, p.vert_innov_test_min,
-            p.bad_acc_probation_s, p.bad_acc_reset_delay_s, p.hgt_fusion_timeout_s)
+        return self._clip_limit
+
+    def vertical_accel_checked(self, t: float, flags: int) -> np.ndarray:
+        """What the kernel's flags mean: the marks, and the height resets it asks for (the vehicles reset)."""
         self.any_newly_bad = bool(flags & 2)
         self._inflate = bool(flags & 4)
         self.any_height_reset = bool(flags & 1)

@@ -61,13 +61,19 @@ class NoiseBank:
 
     def draw(self) -> np.ndarray:
         """Next (N, dim) block of independent standard normals."""
+        buf, k = self.draw_at()
+        return buf[:, k, :]
+
+    def draw_at(self) -> tuple[np.ndarray, int]:
+        """The next block as (buffer (N, chunk, dim), k): it is buffer[:, k, :] (for kernels, which then see
+        one array type whatever N is; a view's layout depends on N)."""
         if self._next == self.chunk:
             for i, g in enumerate(self._gens):
                 self._buf[i] = g.standard_normal((self.chunk, self.dim))
             self._next = 0
-        out = self._buf[:, self._next, :]
+        k = self._next
         self._next += 1
-        return out
+        return self._buf, k
 
 
 def turn_on_draw(seed, vehicle_ids, stream: int, dim: int) -> np.ndarray:

@@ -190,11 +190,17 @@ class Referee:
 
     # -- every physics step -----------------------------------------------------------------------
     def check(self, t: float, state: np.ndarray, mode: np.ndarray, armed: np.ndarray) -> None:
+        if _ground_and_obstacles(state, mode, armed, self.crashed, *self.ground_arguments(t)):
+            self.judge_hits(t, state)
+
+    def ground_arguments(self, t: float) -> tuple:
+        """_ground_and_obstacles' arguments after state, mode, armed and crashed (the scene at t)."""
         obs = self.obstacles
-        if not _ground_and_obstacles(state, mode, armed, self.crashed, obs.kinds, obs.at(t), obs.poly, obs.nverts,
-                                     self.radius, self._cos_tilt, self._hit_kind, self._hit_obstacle, obs.terrain.grid,
-                                     obs.terrain.hdr):
-            return
+        return (obs.kinds, obs.at(t), obs.poly, obs.nverts, self.radius, self._cos_tilt, self._hit_kind,
+                self._hit_obstacle, obs.terrain.grid, obs.terrain.hdr)
+
+    def judge_hits(self, t: float, state: np.ndarray) -> None:
+        """The crashes of the vehicles _ground_and_obstacles found hitting something."""
         for i in np.flatnonzero(self._hit_kind):
             kind = self._hit_kind[i]
             speed = float(np.linalg.norm(state[i, 6:9]))

@@ -30,7 +30,7 @@ from zuav.models.imu_vote import ImuSelector
 from zuav.models.frames import GeodeticOrigin, ned_to_enu, rotation_matrices
 from zuav.models.sensors.baro import Barometer, BaroParams
 from zuav.models.sensors.gnss import PX4_POS_TAU_S, PX4_VEL_TAU_S, GnssParams, GnssReceiver, receiver_params
-from zuav.models.sensors.imu import SECOND_IMU_RESONANCE_HZ, Imu, ImuParams, imu_part
+from zuav.models.sensors.imu import SECOND_IMU_RESONANCE_HZ, Imu, ImuParams, ImuReading, imu_part
 from zuav.models.sensors.mag import MagParams, Magnetometer, earth_field_enu
 from zuav.models.sensors.base import Truth
 from zuav.models.sensors.rangefinder import FlowParams, OpticalFlow, Rangefinder, RangefinderParams
@@ -44,6 +44,7 @@ from zuav.models.sensors.lidar import Lidar, LidarParams
 from zuav.models.swarm import Swarm, flock_velocity
 from zuav.models.timekeeping import VehicleClocks
 from zuav.runtime.metrics import AttackLog, FlightMetrics
+from zuav.runtime.stack_kernels import control_step, imu_step, step_arrays
 from zuav.models.wind import DrydenParams, DrydenTurbulence, WindField
 from zuav.scenario import Scenario, Vehicle, detector_params, turbulence_w20
 
@@ -245,6 +246,14 @@ class VehicleStack:
         self._logged_effects: Effects | None = None
         # the estimate the controller uses when the estimator is bypassed (dynamics + controller only)
         self._truth_view = not full_loop
+        # the common steps as one kernel each (zuav.runtime.stack_kernels): with the estimate in the loop, on
+        # flat ground, one IMU; _imu_only[k % its length]: no sensor but the IMU is due at step k
+        self._fused = full_loop and self.terrain.flat and self.imu_selector is None
+        others = [d for name, d in self.dividers.items() if name != "imu"]
+        period = math.lcm(*others) if others else 1
+        self._imu_only = [all(r % d for d in others) for r in range(period)]
+        self._imu_reading = ImuReading(self.imu.gyro, self.imu.accel, self.imu.all_present, None)
+        self._arrays = None  # their StepArrays, built on the first step that uses them
 
     def _fit_cameras(self, scenario: Scenario, vehicles: list[Vehicle], ids, seeds) -> None:
         """The downward and forward cameras on the vehicles that fit them (zuav.models.sensors.camera); with
@@ -351,11 +360,42 @@ class VehicleStack:
         if imu is not None and self.k > 0:
             self._vertical_accel_health(imu, t)
 
+    def _estimate_imu_only(self) -> None:
+        """estimate(sense(effects)) of a step where only the IMU is due and nothing acts on it (no tone, no
+        fault), with the filter already predicting: one kernel (zuav.runtime.stack_kernels.imu_step)."""
+        ekf, t = self.ekf, self.t
+        self.readings = {"imu": self._imu_reading}
+        accel_noise = ekf.q.accel_noise
+        if ekf._inflate:  # as Ekf.predict
+            accel_noise = np.where(ekf.bad_acc_vertical | ekf.accel_clipping, ekf.params.bad_acc_accel_noise,
+                                   accel_noise)
+        ekf.accel_clipping = ekf._no_clipping  # as Ekf.check_vertical_accel without clipping
+        flags = imu_step(self._arrays, t, *self.imu.noise.draw_at(), accel_noise)
+        ekf._euler_stale = True
+        reset = ekf.vertical_accel_checked(t, flags)
+        if flags & 3:
+            self._vertical_accel_events(reset, t)
+
+    def _control_off_tick(self) -> None:
+        """control(), the metrics' update and the referee's ground check on a step that is not an autopilot
+        tick, flat ground, the estimate in the loop, zuav's controller: one kernel
+        (zuav.runtime.stack_kernels.control_step)."""
+        ekf, ref, t = self.ekf, self.referee, self.t
+        obs = ref.obstacles
+        if obs.moving:
+            obs.at(t)  # the moving obstacles' places, in its geo
+        hits = control_step(self._arrays, t, ekf._euler_stale, self.autopilot.params.xy_err_max)
+        ekf._euler_stale = False
+        if hits:
+            ref.judge_hits(t, self.state)
+
     def _vertical_accel_health(self, imu, t: float) -> None:
         """PX4's vertical-acceleration check after the step's fusions (zuav.models.estimator), its alarm
         when bad_acc_vertical is declared and an event for each height reset it causes."""
+        self._vertical_accel_events(self.ekf.check_vertical_accel(t, self.dt, imu.accel_clipped), t)
+
+    def _vertical_accel_events(self, reset: np.ndarray, t: float) -> None:
         ekf = self.ekf
-        reset = ekf.check_vertical_accel(t, self.dt, imu.accel_clipped)
         if ekf.any_newly_bad:
             self.detectors.alarm(ekf.newly_bad.copy(), "bad_acc_vertical", t, "vertical innovations say the inertial solution is "
                                  "falling (EKF2 bad_acc_vertical)")
@@ -441,14 +481,25 @@ class VehicleStack:
         the readings of this step, the setpoint at t); RK4 advances the truth to t + dt.
         """
         effects = self.effects if effects is None else effects
-        if self.full_loop:
+        k = self.k
+        fused = self._fused and self.external_control is None  # (zuav.runtime.stack_kernels)
+        if fused and self._arrays is None:
+            self._arrays = step_arrays(self)
+        if not self.full_loop:
+            pass
+        elif (fused and self._imu_only[k % len(self._imu_only)] and k > 0 and not effects.acoustic
+              and not self.imu.faults.tracking and effects.fault("imu") is None):
+            self._estimate_imu_only()
+        else:
             self.estimate(self.sense(effects))
-        self.control()
-        ap, ekf = self.autopilot, self.ekf
-        self.metrics.update(self.state[:, 0:3], ekf.pos, ap.p_ref, ap.armed, ekf.initialised, self.saturated, self.dt,
-                            ap.touchdown)  # tracking: armed and not touching down
-        ref = self.referee
-        ref.check(self.t, self.state, ap.mode, ap.armed)
+        ap, ekf, ref = self.autopilot, self.ekf, self.referee
+        if fused and k % self.div_autopilot:
+            self._control_off_tick()
+        else:
+            self.control()
+            self.metrics.update(self.state[:, 0:3], ekf.pos, ap.p_ref, ap.armed, ekf.initialised, self.saturated,
+                                self.dt, ap.touchdown)  # tracking: armed and not touching down
+            ref.check(self.t, self.state, ap.mode, ap.armed)
         if ref.new_crashes:
             self.apply_crashes()
         if self.k % self.div_autopilot == 0:

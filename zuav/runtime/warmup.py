@@ -73,6 +73,14 @@ def _fly() -> None:
     st.autopilot.command(0, st.t, "hold")
     st.autopilot.command(0, st.t, "land")
     st.run(25)
+    # one vehicle alone and two, over open ground: some arrays' layouts differ at N = 1 (a row of a buffer is
+    # contiguous), the kernels compile for each layout, and without obstacles the downward sensors take
+    # the plane's kernel
+    open_ground = Scenario(name="warmup-open", duration_s=30.0, vehicles=scn.vehicles)
+    for n in (1, 2):
+        few = VehicleStack(open_ground, open_ground.vehicles[:n])
+        few.judge_vehicles()
+        few.run(int(1.0 / few.dt))
     import numpy as np
 
     from zuav.models.sensors.camera import frame_shift

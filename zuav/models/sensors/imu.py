@@ -285,6 +285,11 @@ class Imu:
 
     def sample(self, body_rates: np.ndarray, specific_force: np.ndarray, dt: float) -> None:
         """Sample the IMU over a step of dt seconds; results in ``self.gyro`` and ``self.accel``."""
+        _sample(body_rates, specific_force, self.noise.draw(), self.gyro_bias, self.accel_bias, *self.coefficients(dt),
+                self.gyro, self.accel, self.gyro_turn_on, self.accel_turn_on)
+
+    def coefficients(self, dt: float) -> tuple:
+        """_sample's noise, bias and range coefficients for steps of dt seconds."""
         p = self.params
         if self._coeffs_dt != dt:  # the discrete coefficients of this step length, computed once
             rate_sqrt = math.sqrt(1.0 / dt)
@@ -296,5 +301,4 @@ class Imu:
             self._coeffs = (p.gyro_noise_density * rate_sqrt, p.accel_noise_density * rate_sqrt, g_walk, a_walk,
                             g_phi, a_phi, p.gyro_range, p.accel_range)
             self._coeffs_dt = dt
-        _sample(body_rates, specific_force, self.noise.draw(), self.gyro_bias, self.accel_bias, *self._coeffs,
-                self.gyro, self.accel, self.gyro_turn_on, self.accel_turn_on)
+        return self._coeffs

@@ -1,0 +1,204 @@
+"""The common physics steps of VehicleStack as one compiled call each (issue #20: the one-vehicle step).
+
+Four steps in five sample only the IMU (the other sensors run at 50 Hz or less), and nine in ten are not
+autopilot ticks. On such steps VehicleStack.step spent most of its time between kernels: a dozen numba
+calls, each unboxing its arrays, and the Python around them (the readings dictionary, properties, masks).
+These kernels call the same kernels, in the same order, on the same arrays, so a step taken through them
+is the same to the bit as one taken through the models' methods (tests/test_fast_paths.py compares whole
+runs); what is rare or needs Python (a fault, an acoustic tone, a height reset, a crash, a tick) takes the
+methods' path.
+
+Their arrays reach them in one argument, a ``StepArrays`` (a numba StructRef built once per stack by
+``step_arrays``): unboxing some sixty arguments on each call cost more than the arithmetic of one vehicle
+(~5 us of ~7.5 per call, measured). It holds references to the stack's own arrays, which every model
+updates in place and never rebinds; tests/test_fast_paths.py checks that after flights that exercise them.
+Values that can change during a run (the time, the autopilot's parameters, the IMU's noise draw) are
+arguments.
+
+- ``imu_step``: the IMU's sample (zuav.models.sensors.imu._sample), the filter's copy of it, the EKF's
+  prediction (zuav.models.ekf_kernels.predict) and EKF2's vertical-acceleration check
+  (zuav.models.estimator._vertical_accel_check): the estimate of a step where only the IMU is due.
+- ``control_step``: the wind observer, the trajectory's time stretch and setpoint sample, the estimated
+  Euler angles, the LQR tracking controller and the mixer (zuav.models.controller, .autopilot, .dynamics),
+  the crashed vehicles' motors held off, the flight metrics (zuav.runtime.metrics._update) and the
+  referee's ground and obstacle check (zuav.models.referee._ground_and_obstacles): everything between the
+  estimate and the observers on a step that is not an autopilot tick.
+"""
+
+from __future__ import annotations
+
+import numba
+from numba.core import types
+from numba.experimental import structref
+
+from zuav.models.autopilot import sample_setpoints, stretch_time
+from zuav.models.controller import observe_wind, track
+from zuav.models.dynamics import mix
+from zuav.models.ekf_kernels import predict
+from zuav.models.estimator import _euler_all, _vertical_accel_check
+from zuav.models.referee import _ground_and_obstacles
+from zuav.models.sensors.imu import _sample
+from zuav.runtime.metrics import _update
+
+# the wind observer holds its estimate below this height above the ground: the feet on it
+# (VehicleStack.control passes the same 0.1 m)
+WIND_MIN_HEIGHT_M = 0.1
+
+
+@structref.register
+class StepArraysType(types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class StepArrays(structref.StructRefProxy):
+    """The arrays (and fixed numbers) of one VehicleStack the step kernels use; see step_arrays."""
+
+
+# (what, where in the stack)
+FIELDS = (
+    # the truth the IMU samples
+    ("mean_rates", "mean_rates"), ("force", "specific_force"), ("state", "state"),
+    # the IMU
+    ("imu_bg", "imu.gyro_bias"), ("imu_ba", "imu.accel_bias"), ("gyro", "imu.gyro"), ("accel", "imu.accel"),
+    ("g_turn_on", "imu.gyro_turn_on"), ("a_turn_on", "imu.accel_turn_on"),
+    ("held_gyro", "_imu_gyro"), ("held_accel", "_imu_accel"),
+    # the filter
+    ("pos", "ekf.pos"), ("vel", "ekf.vel"), ("rot", "ekf.rot"), ("bg", "ekf.gyro_bias"), ("ba", "ekf.accel_bias"),
+    ("cov", "ekf.cov"), ("q_gyro", "ekf.q.gyro_noise"), ("q_accel", "ekf.q.accel_noise"),
+    ("q_gyro_bias", "ekf.q.gyro_bias_noise"), ("q_accel_bias", "ekf.q.accel_bias_noise"),
+    ("initialised", "ekf.initialised"), ("est_rates", "ekf.rates"), ("euler", "ekf._euler"),
+    ("innov", "ekf.innov"), ("innov_var", "ekf.innov_var"), ("innov_t", "ekf.innov_t"),
+    ("no_clipping", "ekf._no_clipping"), ("clip_counter", "ekf.clip_counter"),
+    ("time_bad", "ekf.time_bad_vert_accel"), ("time_good", "ekf.time_good_vert_accel"),
+    ("last_hgt_fused", "ekf.last_hgt_fused_t"), ("bad_acc", "ekf.bad_acc_vertical"), ("reset_out", "ekf._reset_mask"),
+    ("fresh_out", "ekf.newly_bad"),
+    # the autopilot's trajectory and modes
+    ("t_start", "autopilot.t_start"), ("duration", "autopilot.duration"), ("p0", "autopilot.p0"),
+    ("v0", "autopilot.v0"), ("a0", "autopilot.a0"), ("alpha", "autopilot.alpha"), ("beta", "autopilot.beta"),
+    ("gamma", "autopilot.gamma"), ("post_vel", "autopilot.post_vel"), ("p_ref", "autopilot.p_ref"),
+    ("v_ref", "autopilot.v_ref"), ("a_ref", "autopilot.a_ref"), ("yaw_ref", "autopilot.yaw_ref"),
+    ("armed", "autopilot.armed"), ("mode", "autopilot.mode"), ("touchdown", "autopilot.touchdown"),
+    # the controller and the motors
+    ("gain", "gain"), ("limits", "limits"), ("integral", "integral"), ("saturated", "saturated"),
+    ("wrench", "wrench"), ("params", "_p"), ("thrust_cmd", "thrust_cmd"), ("wind_estimate", "wind_estimate"),
+    # the metrics
+    ("max_track", "metrics.max_tracking_error_m"), ("max_est", "metrics.max_estimation_error_m"),
+    ("path", "metrics.path_length_m"), ("last", "metrics._last"), ("limited_s", "metrics.tilt_limited_s"),
+    # the referee and its scene
+    ("crashed", "referee.crashed"), ("kinds", "referee.obstacles.kinds"), ("geo", "referee.obstacles.geo"),
+    ("poly", "referee.obstacles.poly"), ("nverts", "referee.obstacles.nverts"),
+    ("hit_kind", "referee._hit_kind"), ("hit_obstacle", "referee._hit_obstacle"),
+    ("tgrid", "referee.obstacles.terrain.grid"), ("thdr", "referee.obstacles.terrain.hdr"),
+)
+# numbers fixed for the stack's life (its step length and models' parameters), after the arrays
+CONSTANTS = ("dt", "g_sigma", "a_sigma", "g_walk", "a_walk", "g_phi", "a_phi", "g_range", "a_range", "period",
+             "gravity", "quad_gravity", "clip_limit", "test_lim", "test_min", "probation", "reset_delay",
+             "hgt_timeout", "mass", "drag_linear", "wind_alpha", "radius", "cos_tilt")
+
+structref.define_proxy(StepArrays, StepArraysType, [name for name, _ in FIELDS] + list(CONSTANTS))
+
+
+def _find(stack, where: str):
+    obj = stack
+    for part in where.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def step_arrays(stack) -> StepArrays:
+    """The StepArrays of a VehicleStack (its dt fixed; the IMU's coefficients for it computed here)."""
+    p, e = stack.params, stack.ekf.params
+    dt = stack.dt
+    coeffs = stack.imu.coefficients(dt)
+    limit = stack.ekf.clip_limit(dt)
+    ref = stack.referee
+    constants = (dt, *coeffs, e.filter_period_s, e.gravity, p.gravity, limit, e.vert_innov_test_lim,
+                 e.vert_innov_test_min, e.bad_acc_probation_s, e.bad_acc_reset_delay_s, e.hgt_fusion_timeout_s,
+                 p.mass, p.drag_linear, dt / stack._wind_tau, ref.radius, ref._cos_tilt)
+    return _new_step_arrays(*(_find(stack, where) for _, where in FIELDS), *(float(c) if not isinstance(c, int)
+                                                                             else c for c in constants))
+
+
+def shared_arrays(stack, s: StepArrays) -> list[str]:
+    """The fields of s that no longer hold the stack's arrays (for tests: should be none). Compiled on its
+    first call, not cached: it reads every field's data address."""
+    global _addresses
+    if _addresses is None:
+        arrays = [name for name, _ in FIELDS]
+        ns: dict = {}
+        code = "def addresses(s):\n    return (" + "".join(f"s.{a}.ctypes.data, " for a in arrays) + ")\n"
+        exec(code, ns)  # noqa: S102 - one read per field
+        _addresses = numba.njit(ns["addresses"])
+    held = _addresses(s)
+    return [where for (_, where), address in zip(FIELDS, held)
+            if _find(stack, where).__array_interface__["data"][0] != address]
+
+
+_addresses = None
+
+
+# (the proxy's constructor, compiled and cached: every field in FIELDS and CONSTANTS order)
+@numba.njit(cache=True)
+def _new_step_arrays(
+        mean_rates, force, state, imu_bg, imu_ba, gyro, accel, g_turn_on, a_turn_on, held_gyro, held_accel, pos,
+        vel, rot, bg, ba, cov, q_gyro, q_accel, q_gyro_bias, q_accel_bias, initialised, est_rates, euler, innov,
+        innov_var, innov_t, no_clipping, clip_counter, time_bad, time_good, last_hgt_fused, bad_acc, reset_out,
+        fresh_out, t_start, duration, p0, v0, a0, alpha, beta, gamma, post_vel, p_ref, v_ref, a_ref, yaw_ref,
+        armed, mode, touchdown, gain, limits, integral, saturated, wrench, params, thrust_cmd, wind_estimate,
+        max_track, max_est, path, last, limited_s, crashed, kinds, geo, poly, nverts, hit_kind, hit_obstacle,
+        tgrid, thdr, dt, g_sigma, a_sigma, g_walk, a_walk, g_phi, a_phi, g_range, a_range, period, gravity,
+        quad_gravity, clip_limit, test_lim, test_min, probation, reset_delay, hgt_timeout, mass, drag_linear,
+        wind_alpha, radius, cos_tilt):
+    return StepArrays(
+        mean_rates, force, state, imu_bg, imu_ba, gyro, accel, g_turn_on, a_turn_on, held_gyro, held_accel, pos,
+        vel, rot, bg, ba, cov, q_gyro, q_accel, q_gyro_bias, q_accel_bias, initialised, est_rates, euler, innov,
+        innov_var, innov_t, no_clipping, clip_counter, time_bad, time_good, last_hgt_fused, bad_acc, reset_out,
+        fresh_out, t_start, duration, p0, v0, a0, alpha, beta, gamma, post_vel, p_ref, v_ref, a_ref, yaw_ref,
+        armed, mode, touchdown, gain, limits, integral, saturated, wrench, params, thrust_cmd, wind_estimate,
+        max_track, max_est, path, last, limited_s, crashed, kinds, geo, poly, nverts, hit_kind, hit_obstacle,
+        tgrid, thdr, dt, g_sigma, a_sigma, g_walk, a_walk, g_phi, a_phi, g_range, a_range, period, gravity,
+        quad_gravity, clip_limit, test_lim, test_min, probation, reset_delay, hgt_timeout, mass, drag_linear,
+        wind_alpha, radius, cos_tilt)
+
+
+@numba.njit(cache=True)
+def imu_step(s, t, noise, k, q_accel):
+    """Imu.sample (its noise: noise[:, k, :], NoiseBank.draw_at), the held sample, Ekf.predict (q_accel: its
+    accelerometer noise, inflated or not) and Ekf.check_vertical_accel's kernel; returns its flags."""
+    _sample(s.mean_rates, s.force, noise[:, k, :], s.imu_bg, s.imu_ba, s.g_sigma, s.a_sigma, s.g_walk, s.a_walk, s.g_phi,
+            s.a_phi, s.g_range, s.a_range, s.gyro, s.accel, s.g_turn_on, s.a_turn_on)
+    s.held_gyro[:] = s.gyro
+    s.held_accel[:] = s.accel
+    predict(s.pos, s.vel, s.rot, s.bg, s.ba, s.cov, s.held_gyro, s.held_accel, s.dt, s.period, s.gravity, s.q_gyro,
+            q_accel, s.q_gyro_bias, s.q_accel_bias, s.initialised, s.est_rates)
+    return _vertical_accel_check(t, s.innov, s.innov_var, s.innov_t, s.no_clipping, s.initialised, s.clip_counter,
+                                 s.time_bad, s.time_good, s.last_hgt_fused, s.bad_acc, s.reset_out, s.fresh_out,
+                                 s.clip_limit, s.test_lim, s.test_min, s.probation, s.reset_delay, s.hgt_timeout)
+
+
+@numba.njit(cache=True)
+def control_step(s, t, euler_stale, err_max):
+    """VehicleStack.control on flat ground off the autopilot's ticks (err_max: the autopilot's xy_err_max),
+    FlightMetrics.update and the referee's ground check; returns how many vehicles hit something
+    (Referee.judge_hits says what)."""
+    observe_wind(s.rot, s.held_accel, s.ba, s.pos, s.vel, s.thrust_cmd, s.mass, s.drag_linear, s.armed,
+                 WIND_MIN_HEIGHT_M, s.wind_alpha, s.wind_estimate)
+    stretch_time(s.t_start, s.p_ref, s.v_ref, s.pos, s.armed, s.mode, s.dt, err_max)
+    sample_setpoints(t, s.t_start, s.duration, s.p0, s.v0, s.a0, s.alpha, s.beta, s.gamma, s.post_vel, s.p_ref,
+                     s.v_ref, s.a_ref)
+    if euler_stale:
+        _euler_all(s.rot, s.euler)
+    track(s.gain, s.mass, s.quad_gravity, s.drag_linear, s.limits, s.pos, s.vel, s.euler, s.est_rates, s.p_ref, s.v_ref,
+          s.a_ref, s.yaw_ref, s.armed, s.integral, s.saturated, s.dt, s.wind_estimate, s.wrench)
+    mix(s.wrench, s.params, s.thrust_cmd)
+    crashed, thrust_cmd = s.crashed, s.thrust_cmd
+    for v in range(crashed.shape[0]):  # a crashed vehicle stays down
+        if crashed[v]:
+            for j in range(thrust_cmd.shape[1]):
+                thrust_cmd[v, j] = 0.0
+    state = s.state
+    _update(s.max_track, s.max_est, s.path, s.last, state[:, 0:3], s.pos, s.p_ref, s.armed, s.touchdown,
+            s.initialised, s.limited_s, s.saturated, s.dt)
+    return _ground_and_obstacles(state, s.mode, s.armed, crashed, s.kinds, s.geo, s.poly, s.nverts, s.radius,
+                                 s.cos_tilt, s.hit_kind, s.hit_obstacle, s.tgrid, s.thdr)
