@@ -44,7 +44,7 @@ from zuav.models.sensors.lidar import Lidar, LidarParams
 from zuav.models.swarm import Swarm, flock_velocity
 from zuav.models.timekeeping import VehicleClocks
 from zuav.runtime.metrics import AttackLog, FlightMetrics
-from zuav.runtime.stack_kernels import control_step, imu_step, step_arrays
+from zuav.runtime.stack_kernels import control_step, dynamics_step, imu_step, step_arrays
 from zuav.models.wind import DrydenParams, DrydenTurbulence, WindField
 from zuav.scenario import Scenario, Vehicle, detector_params, turbulence_w20
 
@@ -468,6 +468,10 @@ class VehicleStack:
         if self.wind_field.varies:  # its profile by the height above the ground
             height = self.state[:, 2] if self.terrain.flat else self.state[:, 2] - self.terrain.heights(self.state)
             self.wind = self.wind_field.step(height, self.state[:, 6:9], self.dt)
+        if self._arrays is not None:  # the same RK4 step (zuav.runtime.stack_kernels)
+            dynamics_step(self._arrays, self.wind)
+            self.k += 1
+            return
         step_dynamics(self.state, self.motors, self.thrust_cmd, self.wind, self._p, self.dt, self.landed,
                       self.specific_force, self.rot, self.mean_rates, self.terrain.grid, self.terrain.hdr)
         self.k += 1

@@ -18,6 +18,7 @@ arguments.
 - ``imu_step``: the IMU's sample (zuav.models.sensors.imu._sample), the filter's copy of it, the EKF's
   prediction (zuav.models.ekf_kernels.predict) and EKF2's vertical-acceleration check
   (zuav.models.estimator._vertical_accel_check): the estimate of a step where only the IMU is due.
+- ``dynamics_step``: the RK4 step of VehicleStack.advance.
 - ``control_step``: the wind observer, the trajectory's time stretch and setpoint sample, the estimated
   Euler angles, the LQR tracking controller and the mixer (zuav.models.controller, .autopilot, .dynamics),
   the crashed vehicles' motors held off, the flight metrics (zuav.runtime.metrics._update) and the
@@ -33,7 +34,7 @@ from numba.experimental import structref
 
 from zuav.models.autopilot import sample_setpoints, stretch_time
 from zuav.models.controller import observe_wind, track
-from zuav.models.dynamics import mix
+from zuav.models.dynamics import _step_dynamics, mix
 from zuav.models.ekf_kernels import predict
 from zuav.models.estimator import _euler_all, _vertical_accel_check
 from zuav.models.referee import _ground_and_obstacles
@@ -58,7 +59,8 @@ class StepArrays(structref.StructRefProxy):
 # (what, where in the stack)
 FIELDS = (
     # the truth the IMU samples
-    ("mean_rates", "mean_rates"), ("force", "specific_force"), ("state", "state"),
+    ("mean_rates", "mean_rates"), ("force", "specific_force"), ("state", "state"), ("motors", "motors"),
+    ("landed", "landed"), ("truth_rot", "rot"), ("ground_grid", "terrain.grid"), ("ground_hdr", "terrain.hdr"),
     # the IMU
     ("imu_bg", "imu.gyro_bias"), ("imu_ba", "imu.accel_bias"), ("gyro", "imu.gyro"), ("accel", "imu.accel"),
     ("g_turn_on", "imu.gyro_turn_on"), ("a_turn_on", "imu.accel_turn_on"),
@@ -141,25 +143,25 @@ _addresses = None
 # (the proxy's constructor, compiled and cached: every field in FIELDS and CONSTANTS order)
 @numba.njit(cache=True)
 def _new_step_arrays(
-        mean_rates, force, state, imu_bg, imu_ba, gyro, accel, g_turn_on, a_turn_on, held_gyro, held_accel, pos,
-        vel, rot, bg, ba, cov, q_gyro, q_accel, q_gyro_bias, q_accel_bias, initialised, est_rates, euler, innov,
-        innov_var, innov_t, no_clipping, clip_counter, time_bad, time_good, last_hgt_fused, bad_acc, reset_out,
-        fresh_out, t_start, duration, p0, v0, a0, alpha, beta, gamma, post_vel, p_ref, v_ref, a_ref, yaw_ref,
-        armed, mode, touchdown, gain, limits, integral, saturated, wrench, params, thrust_cmd, wind_estimate,
-        max_track, max_est, path, last, limited_s, crashed, kinds, geo, poly, nverts, hit_kind, hit_obstacle,
-        tgrid, thdr, dt, g_sigma, a_sigma, g_walk, a_walk, g_phi, a_phi, g_range, a_range, period, gravity,
-        quad_gravity, clip_limit, test_lim, test_min, probation, reset_delay, hgt_timeout, mass, drag_linear,
-        wind_alpha, radius, cos_tilt):
+        mean_rates, force, state, motors, landed, truth_rot, ground_grid, ground_hdr, imu_bg, imu_ba, gyro,
+        accel, g_turn_on, a_turn_on, held_gyro, held_accel, pos, vel, rot, bg, ba, cov, q_gyro, q_accel,
+        q_gyro_bias, q_accel_bias, initialised, est_rates, euler, innov, innov_var, innov_t, no_clipping,
+        clip_counter, time_bad, time_good, last_hgt_fused, bad_acc, reset_out, fresh_out, t_start, duration, p0,
+        v0, a0, alpha, beta, gamma, post_vel, p_ref, v_ref, a_ref, yaw_ref, armed, mode, touchdown, gain,
+        limits, integral, saturated, wrench, params, thrust_cmd, wind_estimate, max_track, max_est, path, last,
+        limited_s, crashed, kinds, geo, poly, nverts, hit_kind, hit_obstacle, tgrid, thdr, dt, g_sigma, a_sigma,
+        g_walk, a_walk, g_phi, a_phi, g_range, a_range, period, gravity, quad_gravity, clip_limit, test_lim,
+        test_min, probation, reset_delay, hgt_timeout, mass, drag_linear, wind_alpha, radius, cos_tilt):
     return StepArrays(
-        mean_rates, force, state, imu_bg, imu_ba, gyro, accel, g_turn_on, a_turn_on, held_gyro, held_accel, pos,
-        vel, rot, bg, ba, cov, q_gyro, q_accel, q_gyro_bias, q_accel_bias, initialised, est_rates, euler, innov,
-        innov_var, innov_t, no_clipping, clip_counter, time_bad, time_good, last_hgt_fused, bad_acc, reset_out,
-        fresh_out, t_start, duration, p0, v0, a0, alpha, beta, gamma, post_vel, p_ref, v_ref, a_ref, yaw_ref,
-        armed, mode, touchdown, gain, limits, integral, saturated, wrench, params, thrust_cmd, wind_estimate,
-        max_track, max_est, path, last, limited_s, crashed, kinds, geo, poly, nverts, hit_kind, hit_obstacle,
-        tgrid, thdr, dt, g_sigma, a_sigma, g_walk, a_walk, g_phi, a_phi, g_range, a_range, period, gravity,
-        quad_gravity, clip_limit, test_lim, test_min, probation, reset_delay, hgt_timeout, mass, drag_linear,
-        wind_alpha, radius, cos_tilt)
+        mean_rates, force, state, motors, landed, truth_rot, ground_grid, ground_hdr, imu_bg, imu_ba, gyro,
+        accel, g_turn_on, a_turn_on, held_gyro, held_accel, pos, vel, rot, bg, ba, cov, q_gyro, q_accel,
+        q_gyro_bias, q_accel_bias, initialised, est_rates, euler, innov, innov_var, innov_t, no_clipping,
+        clip_counter, time_bad, time_good, last_hgt_fused, bad_acc, reset_out, fresh_out, t_start, duration, p0,
+        v0, a0, alpha, beta, gamma, post_vel, p_ref, v_ref, a_ref, yaw_ref, armed, mode, touchdown, gain,
+        limits, integral, saturated, wrench, params, thrust_cmd, wind_estimate, max_track, max_est, path, last,
+        limited_s, crashed, kinds, geo, poly, nverts, hit_kind, hit_obstacle, tgrid, thdr, dt, g_sigma, a_sigma,
+        g_walk, a_walk, g_phi, a_phi, g_range, a_range, period, gravity, quad_gravity, clip_limit, test_lim,
+        test_min, probation, reset_delay, hgt_timeout, mass, drag_linear, wind_alpha, radius, cos_tilt)
 
 
 @numba.njit(cache=True)
@@ -202,3 +204,10 @@ def control_step(s, t, euler_stale, err_max):
             s.initialised, s.limited_s, s.saturated, s.dt)
     return _ground_and_obstacles(state, s.mode, s.armed, crashed, s.kinds, s.geo, s.poly, s.nverts, s.radius,
                                  s.cos_tilt, s.hit_kind, s.hit_obstacle, s.tgrid, s.thdr)
+
+
+@numba.njit(cache=True)
+def dynamics_step(s, wind):
+    """VehicleStack.advance's RK4 step (zuav.models.dynamics._step_dynamics) in the wind (N, 3)."""
+    _step_dynamics(s.state, s.motors, s.thrust_cmd, wind, s.params, s.dt, s.landed, s.force, s.truth_rot,
+                   s.mean_rates, s.ground_grid, s.ground_hdr)
