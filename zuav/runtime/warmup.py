@@ -13,9 +13,9 @@ from pathlib import Path
 
 from zuav.scenario import Scenario, Vehicle
 
-# [measured] the first run after an install compiles every kernel: ~40 s on the 2-core machine CI uses
+# [measured] the first run after an install compiles every kernel: ~45 s on the 2-core machine CI uses
 # (.ci/installed-check prints it); later runs load them from numba's cache in well under a second
-FIRST_COMPILE_S = 40
+FIRST_COMPILE_S = 45
 
 
 def cache_is_cold() -> bool:
