@@ -477,3 +477,50 @@ def test_an_edited_kernel_module_drops_every_cached_kernel_index(tmp_path):
     callee.write_text(callee.read_text() + "\n")  # an edit elsewhere than the kernel that ran
     subprocess.run([sys.executable, "-c", "import zuav"], check=True, env=env, cwd=tmp_path, timeout=120)
     assert sorted(p.name for p in pkg.rglob("*.nbi")) == []
+
+
+class _ReferenceAttackLog:
+    """AttackLog.update as it was, one (vehicle, attacker, kind) key at a time (the reference for the masks)."""
+
+    def __init__(self, n: int) -> None:
+        self.intervals: list[list[dict]] = [[] for _ in range(n)]
+        self._open: dict = {}
+
+    def update(self, t, sources) -> None:
+        now = set()
+        for name, kind, reached in sources:
+            for i in np.flatnonzero(reached):
+                key = (int(i), name, kind)
+                now.add(key)
+                if key not in self._open:
+                    rec = {"attacker": name, "kind": kind, "start_s": round(t, 6), "end_s": None}
+                    self._open[key] = rec
+                    self.intervals[int(i)].append(rec)
+        for key in [k for k in self._open if k not in now]:
+            self._open.pop(key)["end_s"] = round(t, 6)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_attack_log_by_masks_keeps_the_intervals_of_the_per_vehicle_loop(seed):
+    """Random emissions switching on and off over random vehicles, the same source twice in a step, sources
+    that vanish: the same intervals per vehicle, in the same order, and the same 'open'."""
+    from zuav.runtime.metrics import AttackLog
+
+    rng = np.random.default_rng(500 + seed)
+    opened = closed = 0
+    for _ in range(30):
+        n = int(rng.integers(1, 8))
+        ref, fast = _ReferenceAttackLog(n), AttackLog(n)
+        for step in range(int(rng.integers(1, 40))):
+            t = 0.04 * step
+            sources = []
+            for _ in range(int(rng.integers(0, 5))):
+                name, kind = f"a{int(rng.integers(0, 3))}", ("gnss", "rf", "acoustic")[int(rng.integers(0, 3))]
+                sources.append((name, kind, rng.random(n) < rng.uniform(0.0, 1.0)))
+            ref.update(t, sources)
+            fast.update(t, sources)
+            assert fast.intervals == ref.intervals, (step, sources)
+            assert fast.open == bool(ref._open)
+        opened += sum(len(x) for x in ref.intervals)
+        closed += sum(r["end_s"] is not None for x in ref.intervals for r in x)
+    assert opened > 200 and closed > 100, (opened, closed)

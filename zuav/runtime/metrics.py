@@ -85,26 +85,45 @@ class AttackLog:
     """Which emissions reached which vehicle when: per vehicle, intervals {attacker, kind, start_s, end_s}."""
 
     def __init__(self, n: int) -> None:
+        self.n = n
         self.intervals: list[list[dict]] = [[] for _ in range(n)]
-        self._open: dict[tuple[int, str, str], dict] = {}
+        # (attacker, kind) -> (the vehicles it reaches now (N,) bool, their open intervals by vehicle)
+        self._open: dict[tuple[str, str], tuple[np.ndarray, dict[int, dict]]] = {}
 
     @property
     def open(self) -> bool:
         return bool(self._open)
 
     def update(self, t: float, sources: list[tuple[str, str, np.ndarray]]) -> None:
-        """The emissions reaching vehicles from t on (until the next update)."""
-        now = set()
+        """The emissions reaching vehicles from t on (until the next update): an interval opens where a
+        source reaches a vehicle it did not reach, and closes where it no longer does (by masks: a
+        thousand vehicles under attack cost a few array operations per source and step, not a loop)."""
+        now: dict[tuple[str, str], np.ndarray] = {}
         for name, kind, reached in sources:
-            for i in np.flatnonzero(reached):
-                key = (int(i), name, kind)
-                now.add(key)
-                if key not in self._open:
+            key = (name, kind)
+            r = np.asarray(reached, dtype=bool)
+            now[key] = r if key not in now else now[key] | r
+            entry = self._open.get(key)
+            if entry is None:
+                entry = self._open[key] = (np.zeros(self.n, dtype=bool), {})
+            mask, recs = entry
+            fresh = r & ~mask
+            if fresh.any():
+                for i in np.flatnonzero(fresh):
                     rec = {"attacker": name, "kind": kind, "start_s": round(t, 6), "end_s": None}
-                    self._open[key] = rec
+                    recs[int(i)] = rec
                     self.intervals[int(i)].append(rec)
-        for key in [k for k in self._open if k not in now]:
-            self._open.pop(key)["end_s"] = round(t, 6)
+                mask |= fresh
+        for key in list(self._open):
+            mask, recs = self._open[key]
+            reached = now.get(key)
+            ended = mask if reached is None else mask & ~reached
+            if ended.any():
+                for i in np.flatnonzero(ended):
+                    recs.pop(int(i))["end_s"] = round(t, 6)
+                mask &= ~ended
+            if not recs:
+                del self._open[key]
 
     def first_start(self, i: int) -> float | None:
         return min((r["start_s"] for r in self.intervals[i]), default=None)
