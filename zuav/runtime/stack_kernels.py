@@ -140,28 +140,11 @@ def shared_arrays(stack, s: StepArrays) -> list[str]:
 _addresses = None
 
 
-# (the proxy's constructor, compiled and cached: every field in FIELDS and CONSTANTS order)
+# the proxy's constructor, compiled and cached (the proxy's own is compiled anew in every process): the
+# values of FIELDS and CONSTANTS, in that order
 @numba.njit(cache=True)
-def _new_step_arrays(
-        mean_rates, force, state, motors, landed, truth_rot, ground_grid, ground_hdr, imu_bg, imu_ba, gyro,
-        accel, g_turn_on, a_turn_on, held_gyro, held_accel, pos, vel, rot, bg, ba, cov, q_gyro, q_accel,
-        q_gyro_bias, q_accel_bias, initialised, est_rates, euler, innov, innov_var, innov_t, no_clipping,
-        clip_counter, time_bad, time_good, last_hgt_fused, bad_acc, reset_out, fresh_out, t_start, duration, p0,
-        v0, a0, alpha, beta, gamma, post_vel, p_ref, v_ref, a_ref, yaw_ref, armed, mode, touchdown, gain,
-        limits, integral, saturated, wrench, params, thrust_cmd, wind_estimate, max_track, max_est, path, last,
-        limited_s, crashed, kinds, geo, poly, nverts, hit_kind, hit_obstacle, tgrid, thdr, dt, g_sigma, a_sigma,
-        g_walk, a_walk, g_phi, a_phi, g_range, a_range, period, gravity, quad_gravity, clip_limit, test_lim,
-        test_min, probation, reset_delay, hgt_timeout, mass, drag_linear, wind_alpha, radius, cos_tilt):
-    return StepArrays(
-        mean_rates, force, state, motors, landed, truth_rot, ground_grid, ground_hdr, imu_bg, imu_ba, gyro,
-        accel, g_turn_on, a_turn_on, held_gyro, held_accel, pos, vel, rot, bg, ba, cov, q_gyro, q_accel,
-        q_gyro_bias, q_accel_bias, initialised, est_rates, euler, innov, innov_var, innov_t, no_clipping,
-        clip_counter, time_bad, time_good, last_hgt_fused, bad_acc, reset_out, fresh_out, t_start, duration, p0,
-        v0, a0, alpha, beta, gamma, post_vel, p_ref, v_ref, a_ref, yaw_ref, armed, mode, touchdown, gain,
-        limits, integral, saturated, wrench, params, thrust_cmd, wind_estimate, max_track, max_est, path, last,
-        limited_s, crashed, kinds, geo, poly, nverts, hit_kind, hit_obstacle, tgrid, thdr, dt, g_sigma, a_sigma,
-        g_walk, a_walk, g_phi, a_phi, g_range, a_range, period, gravity, quad_gravity, clip_limit, test_lim,
-        test_min, probation, reset_delay, hgt_timeout, mass, drag_linear, wind_alpha, radius, cos_tilt)
+def _new_step_arrays(*values):
+    return StepArrays(*values)
 
 
 @numba.njit(cache=True)
