@@ -395,13 +395,18 @@ class Ekf:
     def predict(self, gyro: np.ndarray, accel: np.ndarray, dt: float) -> None:
         p = self.params
         q = self.q
-        accel_noise = q.accel_noise
-        if self._inflate:  # EKF2 covariance.cpp: BADACC_BIAS_PNOISE while bad_acc_vertical or the axis clipped
-            accel_noise = np.where(self.bad_acc_vertical | self.accel_clipping, p.bad_acc_accel_noise, accel_noise)
         k.predict(self.pos, self.vel, self.rot, self.gyro_bias, self.accel_bias, self.cov, gyro, accel, dt,
-                  p.filter_period_s, p.gravity, q.gyro_noise, accel_noise, q.gyro_bias_noise, q.accel_bias_noise,
+                  p.filter_period_s, p.gravity, q.gyro_noise, self.accel_noise(), q.gyro_bias_noise, q.accel_bias_noise,
                   self.initialised, self.rates)
         self._euler_stale = True
+
+    def accel_noise(self) -> np.ndarray:
+        """The prediction's accelerometer noise per vehicle: EKF2_ACC_NOISE, or BADACC_BIAS_PNOISE while
+        bad_acc_vertical or the axis clipped (EKF2 covariance.cpp)."""
+        if self._inflate:
+            return np.where(self.bad_acc_vertical | self.accel_clipping, self.params.bad_acc_accel_noise,
+                            self.q.accel_noise)
+        return self.q.accel_noise
 
     # -- fusions ------------------------------------------------------------------------------
     def fuse_gnss(self, pos_enu: np.ndarray, vel_enu: np.ndarray, eph: np.ndarray, epv: np.ndarray,

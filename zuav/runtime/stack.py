@@ -365,10 +365,7 @@ class VehicleStack:
         fault), with the filter already predicting: one kernel (zuav.runtime.stack_kernels.imu_step)."""
         ekf, t = self.ekf, self.t
         self.readings = {"imu": self._imu_reading}
-        accel_noise = ekf.q.accel_noise
-        if ekf._inflate:  # as Ekf.predict
-            accel_noise = np.where(ekf.bad_acc_vertical | ekf.accel_clipping, ekf.params.bad_acc_accel_noise,
-                                   accel_noise)
+        accel_noise = ekf.accel_noise()  # before the check below marks this step's clipping
         ekf.accel_clipping = ekf._no_clipping  # as Ekf.check_vertical_accel without clipping
         flags = imu_step(self._arrays, t, *self.imu.noise.draw_at(), accel_noise)
         ekf._euler_stale = True
