@@ -223,3 +223,36 @@ def test_schema_valid_but_absurd_commands_are_rejected_with_events_and_the_missi
     assert len(rejected) == len(hostile)
     assert any("missing" in r for r in rejected) and any("geofence" in r for r in rejected)
     assert any("below the minimum" in r for r in rejected) and any("no waypoints" in r for r in rejected)
+
+
+def test_an_agent_waits_for_the_watermarks_of_what_it_listens_to_including_a_key_it_subscribed_to_later(procs):
+    """BusAgent.wait_for keeps which watermarked keys it listens to between requests that name the same keys
+    (at 50 UAV processes a request names ~600): the watermarks' values are still read each time, a key it
+    subscribes to later is waited for, and one it publishes itself never is."""
+    from zuav.bus.agent import BusAgent
+    from zuav.bus.session import open_session
+
+    _, ep = procs.router()
+    world = unique_world("wm")
+    listener, talker = open_session([ep]), open_session([ep])
+    agent = BusAgent(listener, world, "probe", 1)
+    other = BusAgent(talker, world, "probe", 2)
+    try:
+        a, b, mine = f"zuav/{world}/probe/2/a", f"zuav/{world}/probe/2/b", f"zuav/{world}/probe/1/out"
+        got = []
+        agent.subscribe(a, got.append, validate=False)
+        agent.publish_raw(mine, b"x", "application/octet-stream", 0.0)
+        for seq in range(3):
+            other.publish_raw(a, b"x", "application/octet-stream", 0.0)
+        assert agent.wait_for({a: 2, b: 7, mine: 9}, 10.0) == []  # b not listened to, mine its own
+        assert agent.wait_for({a: 5, b: 7, mine: 9}, 0.3) == [a]  # same keys, a higher watermark: waited for
+        agent.subscribe(b, got.append, validate=False)
+        assert agent.wait_for({a: 2, b: 0, mine: 9}, 0.3) == [b]  # listened to now
+        other.publish_raw(b, b"x", "application/octet-stream", 0.0)
+        assert agent.wait_for({a: 2, b: 0, mine: 9}, 10.0) == []
+        assert agent.wait_for({a: 2}, 10.0) == [] and agent.wait_for({b: 1}, 0.3) == [b]  # other key sets
+    finally:
+        agent.close()
+        other.close()
+        listener.close()
+        talker.close()

@@ -49,6 +49,7 @@ DUPLICATE_CHECK_S = 2.0  # [D] how long a starting agent asks the bus whether it
 CLOCK_SILENT_S = 2.0  # [D] a clock unheard this long may be followed by another that continues its steps
 MAX_TICK_GAP_S = 1.0  # [D] real time: missed ticks up to this much sim time are caught up in one go
 MAX_SIM_TIME_S = 1e9  # [D] no run is longer (about 32 years); a step beyond is refused
+_STEP_REPLY_ENCODING = zenoh.Encoding(codec.encoding_of(StepReply))
 
 
 class BusAgent:
@@ -70,6 +71,9 @@ class BusAgent:
         self._cond = threading.Condition()
         self._listen: list[zenoh.KeyExpr] = []
         self._match: dict[str, bool] = {}
+        # wait_for: the watermarked keys this agent waits on, kept while the requests name the same keys
+        # (the signature: how many keys are watermarked, how many this agent publishes and listens to)
+        self._need_of: tuple[tuple[int, int, int], set[str], list[str]] | None = None
         self._step_lock = threading.Lock()
         self._last_k = -1
         self._clock: str | None = None  # the clock this agent follows (its session id), from its first step
@@ -147,6 +151,7 @@ class BusAgent:
                 self.rejections.reject(key, f"handler failed: {type(e).__name__}: {e}")
 
         self._listen.append(zenoh.KeyExpr(expr))
+        self._match.clear()  # a key judged not listened to may be now
         self._decls.append(self.session.declare_subscriber(expr, on_sample))
 
     def _listens(self, key: str) -> bool:
@@ -158,7 +163,14 @@ class BusAgent:
 
     def wait_for(self, watermarks: dict[str, int], timeout_s: float) -> list[str]:
         """Block until every listened-to key has reached its watermark; return the keys still short."""
-        need = {k: s for k, s in watermarks.items() if k not in self._seq and self._listens(k)}
+        sig = (len(watermarks), len(self._seq), len(self._listen))
+        cached = self._need_of
+        if cached is None or cached[0] != sig or watermarks.keys() != cached[1]:
+            # a request names every key every stepped agent published (at 50 UAV processes ~600): which
+            # of them this agent listens to is worked out again only when that set changes
+            cached = self._need_of = (sig, set(watermarks),
+                                      [k for k in watermarks if k not in self._seq and self._listens(k)])
+        need = {k: watermarks[k] for k in cached[2]}
         deadline = time.monotonic() + timeout_s
         with self._cond:
             while True:
@@ -173,8 +185,8 @@ class BusAgent:
         """Declare the step queryable, the real-time tick subscription and the liveliness token
         (call after subscribing). An agent of the same name already in the world is refused."""
         self._refuse_duplicate()
-        self._decls.append(self.session.declare_queryable(keys.step(self.world, self.kind, self.ident),
-                                                          self._on_query))
+        self._step_key = keys.step(self.world, self.kind, self.ident)
+        self._decls.append(self.session.declare_queryable(self._step_key, self._on_query))
         self._decls.append(self.session.declare_subscriber(keys.clock_tick(self.world), self._on_tick))
         self._decls.append(self.session.declare_queryable(keys.state(self.world, self.kind, self.ident),
                                                           self._on_state_query))
@@ -233,8 +245,7 @@ class BusAgent:
             self.state, self.state_detail = "stepping", ""
 
     def _reply(self, query: zenoh.Query, reply: StepReply) -> None:
-        query.reply(keys.step(self.world, self.kind, self.ident), codec.encode(reply),
-                    encoding=zenoh.Encoding(codec.encoding_of(StepReply)))
+        query.reply(self._step_key, codec.encode(reply), encoding=_STEP_REPLY_ENCODING)
 
     def _on_query(self, query: zenoh.Query) -> None:
         with query:
