@@ -6,6 +6,7 @@ detector's alarm time must not move). The references below are the replaced code
 
 from __future__ import annotations
 
+import collections
 import types
 
 import numpy as np
@@ -370,13 +371,15 @@ def test_the_gnss_fusion_kernel_keeps_the_numpy_fusion_rejections_and_resets(see
 
 # -- the fused steps (zuav.runtime.stack_kernels) --------------------------------------------------------
 def _fused_scenario(seed: int):
-    """Four vehicles, missions across an obstacle field (one flies into a box, one into a moving pillar)."""
+    """Four vehicles, missions across an obstacle field (one flies into a box, one into a moving pillar, the
+    fourth above the rangefinder's aiding height, where the range detector compares)."""
     from zuav.scenario import Obstacle, Scenario, Vehicle
 
     rng = np.random.default_rng(seed)
     vehicles = [Vehicle(id=i + 1, start=[4.0 * i, 0.0, 0.0], takeoff_time_s=float(rng.uniform(0.0, 1.0)),
                         takeoff_alt_m=float(rng.uniform(2.0, 6.0)),
-                        mission=[[4.0 * i + float(rng.uniform(-3, 3)), 25.0, 4.0], [4.0 * i, 40.0, 3.0]])
+                        mission=[[4.0 * i + float(rng.uniform(-3, 3)), 25.0, 4.0 if i < 3 else 8.0],
+                                 [4.0 * i, 40.0, 3.0 if i < 3 else 8.0]])
                 for i in range(4)]
     return Scenario(name="fused", duration_s=60.0, seed=1000 + seed, vehicles=vehicles, obstacles=[
         Obstacle(center=[0.0, 12.0], shape="box", size_m=[3.0, 2.0], height_m=20.0),
@@ -386,21 +389,28 @@ def _fused_scenario(seed: int):
 def _stack_arrays(st) -> dict:
     out = {}
     for owner, obj in (("", st), ("ekf.", st.ekf), ("ap.", st.autopilot), ("metrics.", st.metrics),
-                       ("referee.", st.referee), ("imu.", st.imu)):
+                       ("referee.", st.referee), ("imu.", st.imu), ("detectors.", st.detectors),
+                       ("stats.", st.detectors.stats)):
         for name, value in vars(obj).items():
-            if isinstance(value, np.ndarray):
+            if isinstance(value, np.ndarray) and owner + name != "_det_off":  # sensor_step's scratch
                 out[owner + name] = value
+    for name, per_vehicle in st.detectors.first_alarm.items():
+        out[f"first_alarm.{name}"] = per_vehicle
+    out["envelopes"] = np.array(repr(st.detectors.stats.envelope))
     return out
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_the_fused_steps_fly_the_models_methods_flight_to_the_bit(seed):
+def test_the_fused_steps_fly_the_models_methods_flight_to_the_bit(seed, monkeypatch):
     """The same scenario through the methods (the kernels switched off) and through the fused kernels, with
-    commands, an IMU fault, a barometer fault, obstacles hit and a terminated vehicle falling: every array of
-    the stack, the events and crashes equal after every lockstep step."""
+    commands, an IMU fault, barometer and rangefinder faults, obstacles hit and a terminated vehicle falling:
+    every array of the stack, its filter and detectors, the detectors' envelopes, the events and crashes
+    equal after every lockstep step."""
+    import zuav.runtime.stack as stack_module
     from zuav.models.effects import Effects
     from zuav.runtime.stack import VehicleStack
-    from zuav.runtime.stack_kernels import shared_arrays
+    from zuav.runtime.stack_kernels import (STAGE_BARO_CHECK, STAGE_DONE, STAGE_FLOW_CHECK, STAGE_RANGE_CHECK,
+                                            shared_arrays)
 
     scn = _fused_scenario(seed)
     ref, fast = VehicleStack(scn), VehicleStack(scn)
@@ -408,9 +418,23 @@ def test_the_fused_steps_fly_the_models_methods_flight_to_the_bit(seed):
     assert fast._fused
     rng = np.random.default_rng(seed)
     faulty, fault_from, fault_to = int(rng.integers(0, 4)), float(rng.uniform(5, 15)), float(rng.uniform(16, 25))
-    quiet, faulted = Effects.none(4), Effects.none(4)
-    faulted.set_fault("imu", faulty, "offset", value=0.05)
+    quiet, faulted, imu_faulted = Effects.none(4), Effects.none(4), Effects.none(4)
     faulted.set_fault("baro", (faulty + 1) % 4, "stuck")
+    faulted.set_fault("range", 3, "offset", value=4.0)
+    # last: a sensor that has had a fault passes its samples through its fault state from then on, so the
+    # steps that sample the IMU take the methods' path for the rest of the flight
+    imu_faulted.set_fault("imu", faulty, "offset", value=0.05)
+    stops = collections.Counter()  # (stage, bits) sensor_step returned: the stages it handed to Python
+    real = stack_module.sensor_step
+
+    def counted(*args):
+        out = real(*args)
+        stops[out >> 4] += 1
+        return out
+
+    monkeypatch.setattr(stack_module, "sensor_step", counted)
+    for st in (ref, fast):  # as if attacked from then: the detectors' envelopes grow (sensor_step stops for them)
+        st.detectors.attack_start[:] = fault_from
     steps = 0
     while ref.t < scn.duration_s:
         t = ref.t
@@ -422,7 +446,7 @@ def test_the_fused_steps_fly_the_models_methods_flight_to_the_bit(seed):
             for st in (ref, fast):
                 st.autopilot.command(1, t, "terminate")  # it falls and hits the ground
                 st.autopilot.command(3, t, "land")
-        effects = faulted if fault_from <= t < fault_to else quiet
+        effects = faulted if fault_from <= t < fault_to else imu_faulted if 40.0 <= t < 45.0 else quiet
         for st in (ref, fast):
             st.judge_vehicles()
             st.run(10, effects)
@@ -434,8 +458,13 @@ def test_the_fused_steps_fly_the_models_methods_flight_to_the_bit(seed):
                [(e.t, e.vehicle, e.kind, e.detail) for e in fast.autopilot.events], t
         assert ref.referee.crash == fast.referee.crash and ref.referee.collisions == fast.referee.collisions
     # what the flights exercised: obstacles hit (found by control_step), a height reset and alarms (the
-    # vertical-acceleration check in imu_step), the autopilot's parameters changed
+    # vertical-acceleration check in imu_step and sensor_step, the residual detectors sensor_step hands to
+    # Python), the autopilot's parameters changed
     kinds = {e.kind for e in fast.autopilot.events}
+    alarms = {e.detail.split(":")[0] for e in fast.autopilot.events if e.kind == "alarm"}
+    assert {"baro_gnss", "range_gnss"} <= alarms, alarms
+    assert {STAGE_BARO_CHECK, STAGE_RANGE_CHECK, STAGE_FLOW_CHECK, STAGE_DONE} <= set(stops), stops
+    assert any(fast.detectors.stats.envelope["baro_gnss"]), "no envelope grew"
     assert any(c and c["with"].startswith("obstacle/") for c in fast.referee.crash), fast.referee.crash
     assert {"crashed", "height_reset", "alarm", "speed"} <= kinds, kinds
     assert fast._arrays is not None and ref._arrays is None

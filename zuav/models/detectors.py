@@ -480,7 +480,7 @@ class Detectors:
         out = _flow_check(t, used, self._gnss_t, p.gnss_fresh_s, flow.flow_rad_s, distance, rot, self._gnss_vel,
                           min(dt / p.gnss_flow_tau_s, 1.0), self.flow_residual, off, p.gnss_flow_bound_m_s, self._flags,
                           self.attack_start, *self.stats.rows("gnss_flow"))
-        self._residual_done(out, "gnss_flow", t, off, lambda i: f"flow and GNSS velocities differ by {off[i]:.2f} m/s")
+        self.residual_done(out, "gnss_flow", t, off)
 
     def update_baro(self, t: float, dt: float, ekf, used: np.ndarray) -> None:
         """After the filter fused a barometer sample (``used`` (N,) the vehicles that had one): the running
@@ -490,8 +490,7 @@ class Detectors:
         out = _residual_check(t, used, ekf.initialised, ekf.innov[:, _C_BARO], min(dt / p.baro_gnss_tau_s, 1.0),
                               self.baro_residual, off, p.baro_gnss_bound_m, self._flags, self.attack_start,
                               *self.stats.rows("baro_gnss"))
-        self._residual_done(out, "baro_gnss", t, off,
-                            lambda i: f"barometer {self.baro_residual[i]:+.1f} m off the height GNSS holds")
+        self.residual_done(out, "baro_gnss", t, off)
 
     def update_range(self, t: float, dt: float, ekf, distance: np.ndarray, valid: np.ndarray, max_height_m: float,
                      ground: np.ndarray | None = None) -> None:
@@ -506,15 +505,22 @@ class Detectors:
                            self._zero if ground is None else ground, float(max_height_m),
                            min(dt / p.range_gnss_tau_s, 1.0), self.range_residual, off, p.range_gnss_bound_m,
                            self._flags, self.attack_start, *self.stats.rows("range_gnss"))
-        self._residual_done(out, "range_gnss", t, off,
-                            lambda i: f"estimated height {self.range_residual[i]:+.1f} m off the rangefinder's")
+        self.residual_done(out, "range_gnss", t, off)
 
-    def _residual_done(self, out: int, name: str, t: float, off: np.ndarray, detail) -> None:
-        """After a residual kernel: bit 1 of ``out``, some vehicle's envelope grew (Statistics.grown); bit 0,
-        some vehicle crossed the bound (column 0 of self._flags)."""
+    def residual_done(self, out: int, name: str, t: float, off: np.ndarray) -> None:
+        """After the residual kernel of baro_gnss, range_gnss or gnss_flow (here or in
+        zuav.runtime.stack_kernels.sensor_step): bit 1 of ``out``, some vehicle's envelope grew
+        (Statistics.grown); bit 0, some vehicle crossed the bound (column 0 of self._flags)."""
         if out & 2:
             self.stats.grown(name, t, off)
         if out & 1:
+            if name == "baro_gnss":
+                detail = lambda i: f"barometer {self.baro_residual[i]:+.1f} m off the height GNSS holds"  # noqa: E731
+            elif name == "range_gnss":
+                detail = lambda i: (  # noqa: E731
+                    f"estimated height {self.range_residual[i]:+.1f} m off the rangefinder's")
+            else:
+                detail = lambda i: f"flow and GNSS velocities differ by {off[i]:.2f} m/s"  # noqa: E731
             self._alarm(self._flags[:, 0].copy(), name, t, detail)
 
     def thresholds(self) -> dict[str, float]:

@@ -44,7 +44,13 @@ from zuav.models.sensors.lidar import Lidar, LidarParams
 from zuav.models.swarm import Swarm, flock_velocity
 from zuav.models.timekeeping import VehicleClocks
 from zuav.runtime.metrics import AttackLog, FlightMetrics
-from zuav.runtime.stack_kernels import control_step, dynamics_step, imu_step, step_arrays
+from zuav.runtime.stack_kernels import (STAGE_BARO_CHECK, STAGE_DONE, STAGE_FLOW_CHECK, STAGE_RANGE_CHECK, control_step,
+                                        dynamics_step, imu_step, sensor_step, step_arrays)
+
+# the detector a stage of sensor_step stops at (Detectors.residual_done's name)
+_STAGE_DETECTOR = {STAGE_BARO_CHECK: "baro_gnss", STAGE_RANGE_CHECK: "range_gnss", STAGE_FLOW_CHECK: "gnss_flow"}
+# the sensors due at the steps sensor_step takes (the 50-Hz ones with the IMU; no GNSS, lidar, camera, second IMU)
+_FUSED_SENSORS = ("imu", "baro", "mag", "range", "flow")
 from zuav.models.wind import DrydenParams, DrydenTurbulence, WindField
 from zuav.scenario import Scenario, Vehicle, detector_params, turbulence_w20
 
@@ -252,6 +258,10 @@ class VehicleStack:
         others = [d for name, d in self.dividers.items() if name != "imu"]
         period = math.lcm(*others) if others else 1
         self._imu_only = [all(r % d for d in others) for r in range(period)]
+        # _sensors_only[k % period]: exactly the IMU and the 50-Hz sensors are due at step k (sensor_step)
+        self._sensors_only = [sorted(name for name, d in self.dividers.items() if r % d == 0) == sorted(_FUSED_SENSORS)
+                              for r in range(period)]
+        self._det_off = np.empty(n)  # sensor_step's detectors' distances from their bounds
         self._imu_reading = ImuReading(self.imu.gyro, self.imu.accel, self.imu.all_present, None)
         self._arrays = None  # their StepArrays, built on the first step that uses them
 
@@ -373,6 +383,36 @@ class VehicleStack:
         if flags & 3:
             self._vertical_accel_events(reset, t)
 
+    def _estimate_sensors(self, effects: Effects) -> None:
+        """estimate(sense(effects)) of a step where the IMU, barometer, magnetometer, rangefinder and flow
+        sensor are due and nothing acts on the IMU: the four measure as in sense(), the rest is one kernel
+        (zuav.runtime.stack_kernels.sensor_step), back in Python only for a detector that found something."""
+        ekf, det, t = self.ekf, self.detectors, self.t
+        truth = self.truth()
+        sensors = self.sensors
+        self.readings = readings = {"imu": self._imu_reading}
+        for name in _FUSED_SENSORS[1:]:
+            readings[name] = sensors[name].measure(truth, effects)
+        baro, mag, rng, flow = readings["baro"], readings["mag"], readings["range"], readings["flow"]
+        accel_noise = ekf.accel_noise()  # before the check below marks this step's clipping
+        ekf.accel_clipping = ekf._no_clipping  # as Ekf.check_vertical_accel without clipping
+        noise, k = self.imu.noise.draw_at()
+        start = 0
+        while True:
+            r = sensor_step(self._arrays, t, noise, k, accel_noise, start, baro.pressure_alt_m, baro.present,
+                            mag.field_flu, mag.present, rng.distance_m, rng.valid, flow.flow_rad_s, flow.quality,
+                            flow.present)
+            stage, bits = r >> 4, r & 15
+            if stage == STAGE_DONE:
+                break
+            det.residual_done(bits, _STAGE_DETECTOR[stage], t, self._det_off)
+            self._detector_events()
+            start = stage  # go on after it
+        ekf._euler_stale = True
+        reset = ekf.vertical_accel_checked(t, bits)
+        if bits & 3:
+            self._vertical_accel_events(reset, t)
+
     def _control_off_tick(self) -> None:
         """control(), the metrics' update and the referee's ground check on a step that is not an autopilot
         tick, flat ground, the estimate in the loop, zuav's controller: one kernel
@@ -491,6 +531,9 @@ class VehicleStack:
         elif (fused and self._imu_only[k % len(self._imu_only)] and k > 0 and not effects.acoustic
               and not self.imu.faults.tracking and effects.fault("imu") is None):
             self._estimate_imu_only()
+        elif (fused and self._sensors_only[k % len(self._sensors_only)] and k > 0 and not effects.acoustic
+              and not self.imu.faults.tracking and effects.fault("imu") is None):
+            self._estimate_sensors(effects)
         else:
             self.estimate(self.sense(effects))
         ap, ekf, ref = self.autopilot, self.ekf, self.referee

@@ -18,6 +18,10 @@ arguments.
 - ``imu_step``: the IMU's sample (zuav.models.sensors.imu._sample), the filter's copy of it, the EKF's
   prediction (zuav.models.ekf_kernels.predict) and EKF2's vertical-acceleration check
   (zuav.models.estimator._vertical_accel_check): the estimate of a step where only the IMU is due.
+- ``sensor_step``: the estimate of a step where the IMU and the 50-Hz sensors are due (no GNSS): the IMU's
+  sample and the prediction as imu_step, the barometer, magnetometer, range and flow fusions with the three
+  residual detectors between them, and the vertical-acceleration check; it stops for Python where a
+  detector found something (VehicleStack._estimate_sensors goes on after it).
 - ``dynamics_step``: the RK4 step of VehicleStack.advance.
 - ``control_step``: the wind observer, the trajectory's time stretch and setpoint sample, the estimated
   Euler angles, the LQR tracking controller and the mixer (zuav.models.controller, .autopilot, .dynamics),
@@ -32,11 +36,15 @@ import numba
 from numba.core import types
 from numba.experimental import structref
 
+import numpy as np
+
 from zuav.models.autopilot import sample_setpoints, stretch_time
 from zuav.models.controller import observe_wind, track
+from zuav.models.detectors import _flow_check, _range_check, _residual_check
 from zuav.models.dynamics import _step_dynamics, mix
-from zuav.models.ekf_kernels import predict
-from zuav.models.estimator import _euler_all, _vertical_accel_check
+from zuav.models.ekf_kernels import fuse_flow, fuse_height, fuse_mag, predict
+from zuav.models.estimator import (C_BARO, C_FLOW, C_MAG, C_RANGE, _euler_all, _flow_usable, _mark_aided,
+                                   _vertical_accel_check)
 from zuav.models.referee import _ground_and_obstacles
 from zuav.models.sensors.imu import _sample
 from zuav.runtime.metrics import _update
@@ -92,11 +100,26 @@ FIELDS = (
     ("poly", "referee.obstacles.poly"), ("nverts", "referee.obstacles.nverts"),
     ("hit_kind", "referee._hit_kind"), ("hit_obstacle", "referee._hit_obstacle"),
     ("tgrid", "referee.obstacles.terrain.grid"), ("thdr", "referee.obstacles.terrain.hdr"),
+    # the 50-Hz sensors' fusions (sensor_step): the filter's
+    ("baro_offset", "ekf.baro_offset"), ("q_baro", "ekf.q.baro_noise"), ("q_mag", "ekf.q.mag_noise"),
+    ("q_range", "ekf.q.range_noise"), ("q_flow", "ekf.q.flow_noise"), ("field_enu", "field_enu"),
+    ("test_ratio", "ekf.test_ratio"), ("accepted", "ekf.accepted"), ("last_aiding", "ekf.last_aiding_t"),
+    # and the detectors' (their residuals, alarm flags, statistics)
+    ("baro_residual", "detectors.baro_residual"), ("range_residual", "detectors.range_residual"),
+    ("flow_residual", "detectors.flow_residual"), ("det_flags", "detectors._flags"),
+    ("attack_start", "detectors.attack_start"), ("det_gnss_t", "detectors._gnss_t"),
+    ("det_gnss_vel", "detectors._gnss_vel"), ("det_zero", "detectors._zero"), ("st_value", "detectors.stats._value"),
+    ("st_max", "detectors.stats._max"), ("st_max_before", "detectors.stats._max_before"),
+    ("st_top", "detectors.stats._top"), ("st_grew", "detectors.stats._grew"), ("det_off", "_det_off"),
 )
 # numbers fixed for the stack's life (its step length and models' parameters), after the arrays
 CONSTANTS = ("dt", "g_sigma", "a_sigma", "g_walk", "a_walk", "g_phi", "a_phi", "g_range", "a_range", "period",
              "gravity", "quad_gravity", "clip_limit", "test_lim", "test_min", "probation", "reset_delay",
-             "hgt_timeout", "mass", "drag_linear", "wind_alpha", "radius", "cos_tilt")
+             "hgt_timeout", "mass", "drag_linear", "wind_alpha", "radius", "cos_tilt",
+             # sensor_step: the filter's gates and EKF2_RNG_A_HMAX, the detectors' gains (Detectors.update_*'s
+             # min(dt / tau, 1)), bounds and GNSS freshness, the rows of their statistics
+             "baro_gate", "mag_gate", "range_gate", "flow_gate", "range_max_h", "k_baro", "baro_bound", "k_range",
+             "range_bound", "k_flow", "flow_bound", "gnss_fresh", "j_baro", "j_range", "j_flow")
 
 structref.define_proxy(StepArrays, StepArraysType, [name for name, _ in FIELDS] + list(CONSTANTS))
 
@@ -115,9 +138,16 @@ def step_arrays(stack) -> StepArrays:
     coeffs = stack.imu.coefficients(dt)
     limit = stack.ekf.clip_limit(dt)
     ref = stack.referee
+    det, div = stack.detectors, stack.dividers
+    dp, row = det.params, det.stats._row
     constants = (dt, *coeffs, e.filter_period_s, e.gravity, p.gravity, limit, e.vert_innov_test_lim,
                  e.vert_innov_test_min, e.bad_acc_probation_s, e.bad_acc_reset_delay_s, e.hgt_fusion_timeout_s,
-                 p.mass, p.drag_linear, dt / stack._wind_tau, ref.radius, ref._cos_tilt)
+                 p.mass, p.drag_linear, dt / stack._wind_tau, ref.radius, ref._cos_tilt,
+                 e.baro_gate, e.mag_gate, e.range_gate, e.flow_gate, float(e.range_max_height),
+                 min(div["baro"] * dt / dp.baro_gnss_tau_s, 1.0), dp.baro_gnss_bound_m,
+                 min(div["range"] * dt / dp.range_gnss_tau_s, 1.0), dp.range_gnss_bound_m,
+                 min(div["flow"] * dt / dp.gnss_flow_tau_s, 1.0), dp.gnss_flow_bound_m_s, dp.gnss_fresh_s,
+                 row["baro_gnss"], row["range_gnss"], row["gnss_flow"])
     return _new_step_arrays(*(_find(stack, where) for _, where in FIELDS), *(float(c) if not isinstance(c, int)
                                                                              else c for c in constants))
 
@@ -160,6 +190,79 @@ def imu_step(s, t, noise, k, q_accel):
     return _vertical_accel_check(t, s.innov, s.innov_var, s.innov_t, s.no_clipping, s.initialised, s.clip_counter,
                                  s.time_bad, s.time_good, s.last_hgt_fused, s.bad_acc, s.reset_out, s.fresh_out,
                                  s.clip_limit, s.test_lim, s.test_min, s.probation, s.reset_delay, s.hgt_timeout)
+
+
+# sensor_step's stages: where it stops for Python when a detector found something (the high bits of what
+# it returns, the low four: that detector's kernel's bits, or at STAGE_DONE the vertical check's flags)
+STAGE_BARO_CHECK, STAGE_RANGE_CHECK, STAGE_FLOW_CHECK, STAGE_DONE = 1, 2, 3, 4
+
+
+@numba.njit(cache=True)
+def sensor_step(s, t, noise, k, q_accel, start, baro_alt, baro_present, mag_field, mag_present, distance, rng_valid,
+                flow_rad, quality, flow_present):
+    """VehicleStack.estimate on a step where the IMU, barometer, magnetometer, rangefinder and flow sensor
+    are due (and nothing else), the readings measured: the IMU's sample and the prediction as imu_step, then
+    Ekf.fuse_baro, Detectors.update_baro, Ekf.fuse_mag, Ekf.fuse_range, Detectors.update_range,
+    Ekf.fuse_flow, Ekf.flow_usable, Ekf.flow_aided, Detectors.update_flow and Ekf.check_vertical_accel's
+    kernel, in estimate's order. A detector kernel that returns bits (an envelope grew, a bound crossed) stops
+    it there and it returns stage * 16 + bits, so that Python handles them (Detectors.residual_done, before
+    the flags are overwritten) and calls it again with ``start`` that stage to go on after it (``start`` 0:
+    from the beginning); at the end it returns STAGE_DONE * 16 + the vertical check's flags."""
+    n = s.pos.shape[0]
+    init = s.initialised
+    if start < STAGE_BARO_CHECK:
+        _sample(s.mean_rates, s.force, noise[:, k, :], s.imu_bg, s.imu_ba, s.g_sigma, s.a_sigma, s.g_walk, s.a_walk,
+                s.g_phi, s.a_phi, s.g_range, s.a_range, s.gyro, s.accel, s.g_turn_on, s.a_turn_on)
+        s.held_gyro[:] = s.gyro
+        s.held_accel[:] = s.accel
+        predict(s.pos, s.vel, s.rot, s.bg, s.ba, s.cov, s.held_gyro, s.held_accel, s.dt, s.period, s.gravity,
+                s.q_gyro, q_accel, s.q_gyro_bias, s.q_accel_bias, init, s.est_rates)
+        height, use = np.empty(n), np.empty(n, dtype=np.bool_)
+        for v in range(n):
+            height[v] = baro_alt[v] - s.baro_offset[v]
+            use[v] = baro_present[v] and init[v]
+        fuse_height(s.pos, s.vel, s.rot, s.bg, s.ba, s.cov, height, s.q_baro, s.baro_gate, use, s.innov,
+                    s.innov_var, s.test_ratio, s.accepted, C_BARO, t, s.innov_t, s.last_hgt_fused)
+        j = s.j_baro
+        out = _residual_check(t, baro_present, init, s.innov[:, C_BARO], s.k_baro, s.baro_residual, s.det_off,
+                              s.baro_bound, s.det_flags, s.attack_start, s.st_value[j], s.st_max[j],
+                              s.st_max_before[j], s.st_top[j], s.st_grew)
+        if out:
+            return STAGE_BARO_CHECK * 16 + out
+    if start < STAGE_RANGE_CHECK:
+        use = np.empty(n, dtype=np.bool_)
+        for v in range(n):
+            use[v] = mag_present[v] and init[v]
+        fuse_mag(s.pos, s.vel, s.rot, s.bg, s.ba, s.cov, mag_field, s.field_enu, s.q_mag, s.mag_gate, use, s.innov,
+                 s.innov_var, s.test_ratio, s.accepted, C_MAG)
+        height = np.empty(n)
+        for v in range(n):
+            height[v] = distance[v] * s.rot[v, 2, 2]
+            use[v] = rng_valid[v] and height[v] < s.range_max_h and init[v]
+        fuse_height(s.pos, s.vel, s.rot, s.bg, s.ba, s.cov, height, s.q_range, s.range_gate, use, s.innov,
+                    s.innov_var, s.test_ratio, s.accepted, C_RANGE, t, s.innov_t, s.last_hgt_fused)
+        j = s.j_range
+        out = _range_check(t, rng_valid, init, distance, s.rot, s.pos, False, s.det_zero, s.range_max_h, s.k_range,
+                           s.range_residual, s.det_off, s.range_bound, s.det_flags, s.attack_start, s.st_value[j],
+                           s.st_max[j], s.st_max_before[j], s.st_top[j], s.st_grew)
+        if out:
+            return STAGE_RANGE_CHECK * 16 + out
+    if start < STAGE_FLOW_CHECK:
+        use = _flow_usable(quality, distance, rng_valid, s.range_max_h, init, np.empty(n, dtype=np.bool_))
+        fuse_flow(s.pos, s.vel, s.rot, s.bg, s.ba, s.cov, flow_rad, distance, s.q_flow, s.flow_gate, use, s.innov,
+                  s.innov_var, s.test_ratio, s.accepted, C_FLOW)
+        used = _flow_usable(quality, distance, rng_valid, s.range_max_h, flow_present, np.empty(n, dtype=np.bool_))
+        _mark_aided(t, used, init, s.accepted, C_FLOW, s.last_aiding)
+        j = s.j_flow
+        out = _flow_check(t, used, s.det_gnss_t, s.gnss_fresh, flow_rad, distance, s.rot, s.det_gnss_vel, s.k_flow,
+                          s.flow_residual, s.det_off, s.flow_bound, s.det_flags, s.attack_start, s.st_value[j],
+                          s.st_max[j], s.st_max_before[j], s.st_top[j], s.st_grew)
+        if out:
+            return STAGE_FLOW_CHECK * 16 + out
+    return STAGE_DONE * 16 + _vertical_accel_check(
+        t, s.innov, s.innov_var, s.innov_t, s.no_clipping, init, s.clip_counter, s.time_bad, s.time_good,
+        s.last_hgt_fused, s.bad_acc, s.reset_out, s.fresh_out, s.clip_limit, s.test_lim, s.test_min, s.probation,
+        s.reset_delay, s.hgt_timeout)
 
 
 @numba.njit(cache=True)
