@@ -6,7 +6,7 @@ step kernels of zuav.runtime.stack_kernels call a dozen; the dynamics call the t
 of, say, the controller, a cached caller would go on running the old controller: silently wrong results
 in a development checkout. Here, on import, the kernel modules' stamps (modification time and size) are
 compared with the ones recorded when the cache was last checked; when any changed, every kernel's cache
-index in the package is removed, and numba compiles them again on their first call (once, ~40 s on two
+index in the package is removed, and numba compiles them again on their first call (once, ~70 s on two
 cores). An installed package whose files do not change never gets here twice; where the folders are not
 writable nothing is done (numba then caches elsewhere, keyed the same way).
 """

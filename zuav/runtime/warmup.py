@@ -13,9 +13,10 @@ from pathlib import Path
 
 from zuav.scenario import Scenario, Vehicle
 
-# [measured] the first run after an install compiles every kernel: ~45 s on the 2-core machine CI uses
-# (.ci/installed-check prints it); later runs load them from numba's cache in well under a second
-FIRST_COMPILE_S = 45
+# [measured] the first run after an install compiles every kernel: ~70 s on the 2-core machine CI uses
+# (benchmarks first_run_compile_s: 69 s on 2026-12-25 with the fused sensor step, 48 s for the commit before
+# in the same hour; .ci/installed-check prints it); later runs load them from numba's cache in about a second
+FIRST_COMPILE_S = 70
 
 
 def cache_is_cold() -> bool:
