@@ -46,13 +46,13 @@ from zuav.models.timekeeping import VehicleClocks
 from zuav.runtime.metrics import AttackLog, FlightMetrics
 from zuav.runtime.stack_kernels import (STAGE_BARO_CHECK, STAGE_DONE, STAGE_FLOW_CHECK, STAGE_RANGE_CHECK, control_step,
                                         dynamics_step, imu_step, sensor_step, step_arrays)
+from zuav.models.wind import DrydenParams, DrydenTurbulence, WindField
+from zuav.scenario import Scenario, Vehicle, detector_params, turbulence_w20
 
 # the detector a stage of sensor_step stops at (Detectors.residual_done's name)
 _STAGE_DETECTOR = {STAGE_BARO_CHECK: "baro_gnss", STAGE_RANGE_CHECK: "range_gnss", STAGE_FLOW_CHECK: "gnss_flow"}
 # the sensors due at the steps sensor_step takes (the 50-Hz ones with the IMU; no GNSS, lidar, camera, second IMU)
 _FUSED_SENSORS = ("imu", "baro", "mag", "range", "flow")
-from zuav.models.wind import DrydenParams, DrydenTurbulence, WindField
-from zuav.scenario import Scenario, Vehicle, detector_params, turbulence_w20
 
 
 FLOCK_LEG_S = 1.0  # [D] a flocking vehicle reaches the velocity it asks for over this (smooth at MPC_ACC_HOR)
@@ -528,12 +528,13 @@ class VehicleStack:
             self._arrays = step_arrays(self)
         if not self.full_loop:
             pass
-        elif (fused and self._imu_only[k % len(self._imu_only)] and k > 0 and not effects.acoustic
-              and not self.imu.faults.tracking and effects.fault("imu") is None):
-            self._estimate_imu_only()
-        elif (fused and self._sensors_only[k % len(self._sensors_only)] and k > 0 and not effects.acoustic
-              and not self.imu.faults.tracking and effects.fault("imu") is None):
-            self._estimate_sensors(effects)
+        elif (fused and k > 0 and not effects.acoustic and not self.imu.faults.tracking
+              and effects.fault("imu") is None and (self._imu_only[k % len(self._imu_only)]
+                                                    or self._sensors_only[k % len(self._sensors_only)])):
+            if self._imu_only[k % len(self._imu_only)]:  # only the IMU is due (else it and the 50-Hz sensors)
+                self._estimate_imu_only()
+            else:
+                self._estimate_sensors(effects)
         else:
             self.estimate(self.sense(effects))
         ap, ekf, ref = self.autopilot, self.ekf, self.referee
