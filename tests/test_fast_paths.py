@@ -390,7 +390,7 @@ def _stack_arrays(st) -> dict:
     out = {}
     for owner, obj in (("", st), ("ekf.", st.ekf), ("ap.", st.autopilot), ("metrics.", st.metrics),
                        ("referee.", st.referee), ("imu.", st.imu), ("detectors.", st.detectors),
-                       ("stats.", st.detectors.stats)):
+                       ("stats.", st.detectors.stats), ("gnss.", st.gnss)):
         for name, value in vars(obj).items():
             if isinstance(value, np.ndarray) and owner + name != "_det_off":  # sensor_step's scratch
                 out[owner + name] = value
@@ -403,14 +403,15 @@ def _stack_arrays(st) -> dict:
 @pytest.mark.parametrize("seed", range(3))
 def test_the_fused_steps_fly_the_models_methods_flight_to_the_bit(seed, monkeypatch):
     """The same scenario through the methods (the kernels switched off) and through the fused kernels, with
-    commands, an IMU fault, barometer and rangefinder faults, obstacles hit and a terminated vehicle falling:
-    every array of the stack, its filter and detectors, the detectors' envelopes, the events and crashes
-    equal after every lockstep step."""
+    commands, an IMU fault, barometer and rangefinder faults, a GNSS spoofer that drags one vehicle and a
+    jammer that takes another's fix, obstacles hit and a terminated vehicle falling: every array of the
+    stack, its filter, GNSS receiver and detectors, the detectors' envelopes, the events and crashes equal
+    after every lockstep step."""
     import zuav.runtime.stack as stack_module
     from zuav.models.effects import Effects
     from zuav.runtime.stack import VehicleStack
-    from zuav.runtime.stack_kernels import (STAGE_BARO_CHECK, STAGE_DONE, STAGE_FLOW_CHECK, STAGE_RANGE_CHECK,
-                                            shared_arrays)
+    from zuav.runtime.stack_kernels import (STAGE_BARO_CHECK, STAGE_DONE, STAGE_FLOW_CHECK, STAGE_PREDICTED,
+                                            STAGE_RANGE_CHECK, shared_arrays)
 
     scn = _fused_scenario(seed)
     ref, fast = VehicleStack(scn), VehicleStack(scn)
@@ -424,6 +425,12 @@ def test_the_fused_steps_fly_the_models_methods_flight_to_the_bit(seed, monkeypa
     # last: a sensor that has had a fault passes its samples through its fault state from then on, so the
     # steps that sample the IMU take the methods' path for the rest of the flight
     imu_faulted.set_fault("imu", faulty, "offset", value=0.05)
+    # between them, RF: a counterfeit that drags vehicle (faulty + 2) % 4 off by 3 m/s, a jammer that takes
+    # vehicle (faulty + 3) % 4's fix for a while
+    rf = Effects.none(4)
+    dragged, jammed = (faulty + 2) % 4, (faulty + 3) % 4
+    rf.gnss_spoof_power_dbm[dragged] = -110.0
+    rf.gnss_jam_power_dbm[jammed] = -80.0
     stops = collections.Counter()  # (stage, bits) sensor_step returned: the stages it handed to Python
     real = stack_module.sensor_step
 
@@ -447,6 +454,10 @@ def test_the_fused_steps_fly_the_models_methods_flight_to_the_bit(seed, monkeypa
                 st.autopilot.command(1, t, "terminate")  # it falls and hits the ground
                 st.autopilot.command(3, t, "land")
         effects = faulted if fault_from <= t < fault_to else imu_faulted if 40.0 <= t < 45.0 else quiet
+        if 28.0 <= t < 36.0:
+            rf.gnss_spoof_pos_offset_enu[dragged] = [3.0 * (t - 28.0), 0.0, 0.0]
+            rf.gnss_jam_power_dbm[jammed] = -80.0 if t < 31.0 else -np.inf
+            effects = rf
         for st in (ref, fast):
             st.judge_vehicles()
             st.run(10, effects)
@@ -463,7 +474,8 @@ def test_the_fused_steps_fly_the_models_methods_flight_to_the_bit(seed, monkeypa
     kinds = {e.kind for e in fast.autopilot.events}
     alarms = {e.detail.split(":")[0] for e in fast.autopilot.events if e.kind == "alarm"}
     assert {"baro_gnss", "range_gnss"} <= alarms, alarms
-    assert {STAGE_BARO_CHECK, STAGE_RANGE_CHECK, STAGE_FLOW_CHECK, STAGE_DONE} <= set(stops), stops
+    assert {STAGE_PREDICTED, STAGE_BARO_CHECK, STAGE_RANGE_CHECK, STAGE_FLOW_CHECK, STAGE_DONE} <= set(stops), stops
+    assert {"cn0", "ekf_gate"} & alarms, alarms  # the GNSS detectors, in the steps sensor_step hands the fix to Python
     assert any(fast.detectors.stats.envelope["baro_gnss"]), "no envelope grew"
     assert any(c and c["with"].startswith("obstacle/") for c in fast.referee.crash), fast.referee.crash
     assert {"crashed", "height_reset", "alarm", "speed"} <= kinds, kinds

@@ -10,7 +10,7 @@ from zuav.models.frames import GeodeticOrigin, euler_to_rotation, rotation_matri
 from zuav.models.noise import NoiseBank, turn_on_draw
 from zuav.models.sensors.base import Truth
 from zuav.models.sensors.baro import Barometer, BaroParams, isa_altitude, isa_pressure
-from zuav.models.sensors.gnss import GnssParams, GnssReceiver, code_noise_m
+from zuav.models.sensors.gnss import GnssFix, GnssParams, GnssReceiver, code_noise_m, receiver_params
 from zuav.models.sensors.imu import Imu, ImuParams
 from zuav.models.sensors.mag import MagParams, Magnetometer, earth_field_enu
 from zuav.models.sensors.rangefinder import FlowParams, OpticalFlow, Rangefinder, RangefinderParams
@@ -197,3 +197,55 @@ def test_barometer_offset_is_drawn_per_vehicle_at_power_on_from_the_datasheet_ac
     offset = r1.pressure_pa - isa_pressure(np.array(489.4))
     assert offset.std() == pytest.approx(p.offset_sigma_pa, rel=0.05)
     assert np.array_equal(r1.pressure_pa, r2.pressure_pa)  # fixed over the flight (no drift by default)
+
+
+@pytest.mark.parametrize("params", [GnssParams(), receiver_params("ublox-m8", GnssParams(capture="per-satellite")),
+                                    GnssParams(pos_error_tau_s=0.456, vel_error_tau_s=0.203)],
+                         ids=["default", "ublox-per-satellite", "correlated"])
+def test_the_gnss_steady_epoch_gives_the_fixes_of_the_general_path(params):
+    """GnssReceiver.measure's short path (nothing acts on the receiver and it tracks every satellite it
+    can) against its general path, on the same noise, through clean epochs, jamming that drops satellites
+    and the fix, reacquisition, spoofing and a fault: every field of every fix the same to the bit, and the
+    short path taken on the clean epochs once the receiver tracks its full set again."""
+    n = 3
+    fast = GnssReceiver(params, NoiseBank(4, range(1, n + 1), 2, 6), ORIGIN, n,
+                        FaultState(n, FAULT_DIMS["gnss"], [np.random.default_rng(i) for i in range(n)], tracking=False))
+    ref = GnssReceiver(params, NoiseBank(4, range(1, n + 1), 2, 6), ORIGIN, n,
+                       FaultState(n, FAULT_DIMS["gnss"], [np.random.default_rng(i) for i in range(n)], tracking=False))
+    steady_calls = []
+    real = fast._steady_epoch
+    fast._steady_epoch = lambda k: steady_calls.append(k) or real(k)
+    pos = np.array([[0.0, 0.0, 10.0], [50.0, -20.0, 30.0], [-5.0, 7.0, 2.0]])
+    vel = np.array([[1.0, 0.0, 0.0], [0.0, 2.0, -0.5], [0.3, 0.3, 0.0]])
+
+    def effects(epoch):
+        eff = Effects.none(n)
+        if 10 <= epoch < 14:  # moderate, then fix-killing jamming on vehicle 1
+            eff.gnss_jam_power_dbm[1] = -95.0 if epoch < 12 else -80.0
+        if 20 <= epoch < 30:  # a spoofer over vehicles 0 and 2
+            eff.gnss_spoof_power_dbm[[0, 2]] = -100.0
+            eff.gnss_spoof_pos_offset_enu[0] = [5.0, 0.0, 0.0]
+            eff.gnss_spoof_time_offset_s[2] = 2.0
+        if 35 <= epoch < 38:
+            eff.set_fault("gnss", 2, "offset", value=[1.0, 2.0, 3.0, 0.0, 0.0, 0.0])
+        return eff
+
+    clean = []
+    for epoch in range(60):
+        tr = truth(n, pos=pos + epoch * 0.1 * vel, vel=vel, t=epoch * 0.1)
+        eff = effects(epoch)
+        ref._tracked_full = False  # the reference always takes the general path
+        before = len(steady_calls)
+        a, b = fast.measure(tr, eff), ref.measure(tr, eff)
+        if len(steady_calls) > before:
+            clean.append(epoch)
+        for name in GnssFix.__dataclass_fields__:
+            x, y = getattr(a, name), getattr(b, name)
+            assert x.dtype == y.dtype and np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), (epoch, name)
+        assert np.array_equal(fast.tracked, ref.tracked) and np.array_equal(fast.lost_t, ref.lost_t), epoch
+    assert clean[:10] == list(range(10))  # before anything acts
+    # after the jamming and the spoofing, every clean epoch once the receiver has its satellites back (the
+    # first epoch after the jamming reacquires what the textbook receiver lost; the u-blox one loses none);
+    # none from a fault on: a sensor that had one keeps passing its samples through FaultState.apply
+    assert set(range(15, 20)) | set(range(30, 35)) <= set(clean)
+    assert not set(clean) & (set(range(10, 14)) | set(range(20, 30)) | set(range(35, 60)))

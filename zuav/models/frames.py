@@ -159,13 +159,16 @@ class GeodeticOrigin:
         return out
 
 
+_SWAP_XY = np.array([1, 0, 2])  # (x, y, z) -> (y, x, z); the sign of z is flipped after
+
+
 def enu_to_ned(v: np.ndarray) -> np.ndarray:
-    """Swap an (..., 3) ENU vector to NED (for GNSS/MAVLink boundaries only)."""
-    v = np.asarray(v)
-    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
+    """Swap an (..., 3) ENU vector to NED (for GNSS/MAVLink boundaries only): a new array."""
+    out = np.asarray(v).take(_SWAP_XY, axis=-1)  # one copy, not np.stack's three (a GNSS fix converts twice)
+    np.negative(out[..., 2], out=out[..., 2])
+    return out
 
 
 def ned_to_enu(v: np.ndarray) -> np.ndarray:
-    """Swap an (..., 3) NED vector to ENU."""
-    v = np.asarray(v)
-    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
+    """Swap an (..., 3) NED vector to ENU: a new array."""
+    return enu_to_ned(v)

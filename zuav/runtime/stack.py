@@ -44,14 +44,15 @@ from zuav.models.sensors.lidar import Lidar, LidarParams
 from zuav.models.swarm import Swarm, flock_velocity
 from zuav.models.timekeeping import VehicleClocks
 from zuav.runtime.metrics import AttackLog, FlightMetrics
-from zuav.runtime.stack_kernels import (STAGE_BARO_CHECK, STAGE_DONE, STAGE_FLOW_CHECK, STAGE_RANGE_CHECK, control_step,
-                                        dynamics_step, imu_step, sensor_step, step_arrays)
+from zuav.runtime.stack_kernels import (STAGE_BARO_CHECK, STAGE_DONE, STAGE_FLOW_CHECK, STAGE_PREDICTED, STAGE_RANGE_CHECK,
+                                        control_step, dynamics_step, imu_step, sensor_step, step_arrays)
 from zuav.models.wind import DrydenParams, DrydenTurbulence, WindField
 from zuav.scenario import Scenario, Vehicle, detector_params, turbulence_w20
 
 # the detector a stage of sensor_step stops at (Detectors.residual_done's name)
 _STAGE_DETECTOR = {STAGE_BARO_CHECK: "baro_gnss", STAGE_RANGE_CHECK: "range_gnss", STAGE_FLOW_CHECK: "gnss_flow"}
-# the sensors due at the steps sensor_step takes (the 50-Hz ones with the IMU; no GNSS, lidar, camera, second IMU)
+# the sensors due at the steps sensor_step takes (the 50-Hz ones with the IMU, and GNSS or not; no lidar, camera,
+# second IMU)
 _FUSED_SENSORS = ("imu", "baro", "mag", "range", "flow")
 
 
@@ -258,9 +259,11 @@ class VehicleStack:
         others = [d for name, d in self.dividers.items() if name != "imu"]
         period = math.lcm(*others) if others else 1
         self._imu_only = [all(r % d for d in others) for r in range(period)]
-        # _sensors_only[k % period]: exactly the IMU and the 50-Hz sensors are due at step k (sensor_step)
-        self._sensors_only = [sorted(name for name, d in self.dividers.items() if r % d == 0) == sorted(_FUSED_SENSORS)
-                              for r in range(period)]
+        # _sensor_steps[k % period] (sensor_step): 1 if exactly the IMU and the 50-Hz sensors are due at step k,
+        # 2 if they and the GNSS receiver are, else 0
+        due = [sorted(name for name, d in self.dividers.items() if r % d == 0) for r in range(period)]
+        self._sensor_steps = [1 if names == sorted(_FUSED_SENSORS) else 2 if names == sorted((*_FUSED_SENSORS, "gnss"))
+                              else 0 for names in due]
         self._det_off = np.empty(n)  # sensor_step's detectors' distances from their bounds
         self._imu_reading = ImuReading(self.imu.gyro, self.imu.accel, self.imu.all_present, None)
         self._arrays = None  # their StepArrays, built on the first step that uses them
@@ -332,21 +335,7 @@ class VehicleStack:
             self.prev_scan, self.last_scan = self.last_scan, (scan.ranges_m, ekf.pos.copy(), ekf.rot.copy())
             self._tracked.clear()
         if g is not None:
-            has_fix = (g.fix_type >= 3) & g.present
-            pos = self.origin.geodetic_to_enu(g.lat_deg, g.lon_deg, g.alt_m)
-            vel = ned_to_enu(g.vel_ned)
-            if not ekf.initialised.all() and mag is not None and baro is not None:
-                ekf.initialise(has_fix & mag.present & baro.present, pos, self._imu_accel, mag.field_flu,
-                               baro.pressure_alt_m, g.eph_m, g.epv_m, t, on_ground=self.starts_on_ground,
-                               ground_z=self.ground_start)
-            ekf.fuse_gnss(pos, vel, g.eph_m, g.epv_m, g.sacc_m_s, has_fix, t)
-            stepped = self.clocks.on_fix(t, g.time_s, has_fix)
-            if stepped.any():  # PX4's GPS driver sets the RTC (zuav.models.timekeeping)
-                self.autopilot.events.extend(
-                    Event(t, int(i), "clock_set", f"RTC set from GNSS time: {self.clocks.rtc_offset_s[i]:+.1f} s off "
-                                                  "the true time") for i in np.flatnonzero(stepped))
-            self.detectors.update_gnss(t, ekf, g, has_fix)
-            self._detector_events()
+            self._fuse_gnss(g, mag, baro, t)
         if baro is not None:
             ekf.fuse_baro(baro.pressure_alt_m, baro.present, t)
             self.detectors.update_baro(t, self.dividers["baro"] * self.dt, ekf, baro.present)
@@ -370,6 +359,26 @@ class VehicleStack:
         if imu is not None and self.k > 0:
             self._vertical_accel_health(imu, t)
 
+    def _fuse_gnss(self, g, mag, baro, t: float) -> None:
+        """The fix: the filter's initialisation (with the magnetometer and barometer of the step) or its GNSS
+        fusion, the RTC set from GNSS time, the GNSS detectors."""
+        ekf = self.ekf
+        has_fix = (g.fix_type >= 3) & g.present
+        pos = self.origin.geodetic_to_enu(g.lat_deg, g.lon_deg, g.alt_m)
+        vel = ned_to_enu(g.vel_ned)
+        if not ekf.initialised.all() and mag is not None and baro is not None:
+            ekf.initialise(has_fix & mag.present & baro.present, pos, self._imu_accel, mag.field_flu,
+                           baro.pressure_alt_m, g.eph_m, g.epv_m, t, on_ground=self.starts_on_ground,
+                           ground_z=self.ground_start)
+        ekf.fuse_gnss(pos, vel, g.eph_m, g.epv_m, g.sacc_m_s, has_fix, t)
+        stepped = self.clocks.on_fix(t, g.time_s, has_fix)
+        if stepped.any():  # PX4's GPS driver sets the RTC (zuav.models.timekeeping)
+            self.autopilot.events.extend(
+                Event(t, int(i), "clock_set", f"RTC set from GNSS time: {self.clocks.rtc_offset_s[i]:+.1f} s off "
+                                              "the true time") for i in np.flatnonzero(stepped))
+        self.detectors.update_gnss(t, ekf, g, has_fix)
+        self._detector_events()
+
     def _estimate_imu_only(self) -> None:
         """estimate(sense(effects)) of a step where only the IMU is due and nothing acts on it (no tone, no
         fault), with the filter already predicting: one kernel (zuav.runtime.stack_kernels.imu_step)."""
@@ -383,14 +392,17 @@ class VehicleStack:
         if flags & 3:
             self._vertical_accel_events(reset, t)
 
-    def _estimate_sensors(self, effects: Effects) -> None:
+    def _estimate_sensors(self, effects: Effects, gnss: bool) -> None:
         """estimate(sense(effects)) of a step where the IMU, barometer, magnetometer, rangefinder and flow
-        sensor are due and nothing acts on the IMU: the four measure as in sense(), the rest is one kernel
-        (zuav.runtime.stack_kernels.sensor_step), back in Python only for a detector that found something."""
+        sensor are due (with ``gnss``, the GNSS receiver too) and nothing acts on the IMU: the sensors measure
+        as in sense(), the rest is one kernel (zuav.runtime.stack_kernels.sensor_step), back in Python for the
+        fix's fusion (after the prediction, as in estimate) and for a detector that found something."""
         ekf, det, t = self.ekf, self.detectors, self.t
         truth = self.truth()
         sensors = self.sensors
         self.readings = readings = {"imu": self._imu_reading}
+        if gnss:  # in sense()'s order
+            readings["gnss"] = sensors["gnss"].measure(truth, effects)
         for name in _FUSED_SENSORS[1:]:
             readings[name] = sensors[name].measure(truth, effects)
         baro, mag, rng, flow = readings["baro"], readings["mag"], readings["range"], readings["flow"]
@@ -399,14 +411,18 @@ class VehicleStack:
         noise, k = self.imu.noise.draw_at()
         start = 0
         while True:
-            r = sensor_step(self._arrays, t, noise, k, accel_noise, start, baro.pressure_alt_m, baro.present,
+            r = sensor_step(self._arrays, t, noise, k, accel_noise, start, gnss, baro.pressure_alt_m, baro.present,
                             mag.field_flu, mag.present, rng.distance_m, rng.valid, flow.flow_rad_s, flow.quality,
                             flow.present)
             stage, bits = r >> 4, r & 15
             if stage == STAGE_DONE:
                 break
-            det.residual_done(bits, _STAGE_DETECTOR[stage], t, self._det_off)
-            self._detector_events()
+            if stage == STAGE_PREDICTED:  # the fix, on the predicted state
+                ekf._euler_stale = True
+                self._fuse_gnss(readings["gnss"], mag, baro, t)
+            else:
+                det.residual_done(bits, _STAGE_DETECTOR[stage], t, self._det_off)
+                self._detector_events()
             start = stage  # go on after it
         ekf._euler_stale = True
         reset = ekf.vertical_accel_checked(t, bits)
@@ -530,11 +546,11 @@ class VehicleStack:
             pass
         elif (fused and k > 0 and not effects.acoustic and not self.imu.faults.tracking
               and effects.fault("imu") is None and (self._imu_only[k % len(self._imu_only)]
-                                                    or self._sensors_only[k % len(self._sensors_only)])):
+                                                    or self._sensor_steps[k % len(self._sensor_steps)])):
             if self._imu_only[k % len(self._imu_only)]:  # only the IMU is due (else it and the 50-Hz sensors)
                 self._estimate_imu_only()
             else:
-                self._estimate_sensors(effects)
+                self._estimate_sensors(effects, self._sensor_steps[k % len(self._sensor_steps)] == 2)
         else:
             self.estimate(self.sense(effects))
         ap, ekf, ref = self.autopilot, self.ekf, self.referee

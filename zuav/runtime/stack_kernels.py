@@ -18,10 +18,11 @@ arguments.
 - ``imu_step``: the IMU's sample (zuav.models.sensors.imu._sample), the filter's copy of it, the EKF's
   prediction (zuav.models.ekf_kernels.predict) and EKF2's vertical-acceleration check
   (zuav.models.estimator._vertical_accel_check): the estimate of a step where only the IMU is due.
-- ``sensor_step``: the estimate of a step where the IMU and the 50-Hz sensors are due (no GNSS): the IMU's
-  sample and the prediction as imu_step, the barometer, magnetometer, range and flow fusions with the three
-  residual detectors between them, and the vertical-acceleration check; it stops for Python where a
-  detector found something (VehicleStack._estimate_sensors goes on after it).
+- ``sensor_step``: the estimate of a step where the IMU and the 50-Hz sensors are due, with or without a
+  GNSS fix: the IMU's sample and the prediction as imu_step, the barometer, magnetometer, range and flow
+  fusions with the three residual detectors between them, and the vertical-acceleration check; it stops
+  for Python after the prediction when a fix is due (its fusion, clock and detectors stay Python's) and
+  where a detector found something (VehicleStack._estimate_sensors goes on after it).
 - ``dynamics_step``: the RK4 step of VehicleStack.advance.
 - ``control_step``: the wind observer, the trajectory's time stretch and setpoint sample, the estimated
   Euler angles, the LQR tracking controller and the mixer (zuav.models.controller, .autopilot, .dynamics),
@@ -192,31 +193,37 @@ def imu_step(s, t, noise, k, q_accel):
                                  s.clip_limit, s.test_lim, s.test_min, s.probation, s.reset_delay, s.hgt_timeout)
 
 
-# sensor_step's stages: where it stops for Python when a detector found something (the high bits of what
-# it returns, the low four: that detector's kernel's bits, or at STAGE_DONE the vertical check's flags)
-STAGE_BARO_CHECK, STAGE_RANGE_CHECK, STAGE_FLOW_CHECK, STAGE_DONE = 1, 2, 3, 4
+# sensor_step's stages: where it stops for Python, after the prediction on a step with a GNSS fix (for the
+# GNSS fusion), or when a detector found something (the high bits of what it returns, the low four: that
+# detector's kernel's bits, or at STAGE_DONE the vertical check's flags)
+STAGE_PREDICTED, STAGE_BARO_CHECK, STAGE_RANGE_CHECK, STAGE_FLOW_CHECK, STAGE_DONE = 1, 2, 3, 4, 5
 
 
 @numba.njit(cache=True)
-def sensor_step(s, t, noise, k, q_accel, start, baro_alt, baro_present, mag_field, mag_present, distance, rng_valid,
-                flow_rad, quality, flow_present):
+def sensor_step(s, t, noise, k, q_accel, start, gnss_due, baro_alt, baro_present, mag_field, mag_present, distance,
+                rng_valid, flow_rad, quality, flow_present):
     """VehicleStack.estimate on a step where the IMU, barometer, magnetometer, rangefinder and flow sensor
-    are due (and nothing else), the readings measured: the IMU's sample and the prediction as imu_step, then
-    Ekf.fuse_baro, Detectors.update_baro, Ekf.fuse_mag, Ekf.fuse_range, Detectors.update_range,
-    Ekf.fuse_flow, Ekf.flow_usable, Ekf.flow_aided, Detectors.update_flow and Ekf.check_vertical_accel's
-    kernel, in estimate's order. A detector kernel that returns bits (an envelope grew, a bound crossed) stops
-    it there and it returns stage * 16 + bits, so that Python handles them (Detectors.residual_done, before
-    the flags are overwritten) and calls it again with ``start`` that stage to go on after it (``start`` 0:
-    from the beginning); at the end it returns STAGE_DONE * 16 + the vertical check's flags."""
+    are due (and, with gnss_due, the GNSS receiver; nothing else), the readings measured: the IMU's sample and
+    the prediction as imu_step, then Ekf.fuse_baro, Detectors.update_baro, Ekf.fuse_mag, Ekf.fuse_range,
+    Detectors.update_range, Ekf.fuse_flow, Ekf.flow_usable, Ekf.flow_aided, Detectors.update_flow and
+    Ekf.check_vertical_accel's kernel, in estimate's order. With gnss_due it returns STAGE_PREDICTED * 16
+    after the prediction, for Python to fuse the fix (VehicleStack._fuse_gnss). A detector kernel that
+    returns bits (an envelope grew, a bound crossed) stops it there and it returns stage * 16 + bits, so that
+    Python handles them (Detectors.residual_done, before the flags are overwritten). Python then calls it
+    again with ``start`` that stage to go on after it (``start`` 0: from the beginning); at the end it returns
+    STAGE_DONE * 16 + the vertical check's flags."""
     n = s.pos.shape[0]
     init = s.initialised
-    if start < STAGE_BARO_CHECK:
+    if start < STAGE_PREDICTED:
         _sample(s.mean_rates, s.force, noise[:, k, :], s.imu_bg, s.imu_ba, s.g_sigma, s.a_sigma, s.g_walk, s.a_walk,
                 s.g_phi, s.a_phi, s.g_range, s.a_range, s.gyro, s.accel, s.g_turn_on, s.a_turn_on)
         s.held_gyro[:] = s.gyro
         s.held_accel[:] = s.accel
         predict(s.pos, s.vel, s.rot, s.bg, s.ba, s.cov, s.held_gyro, s.held_accel, s.dt, s.period, s.gravity,
                 s.q_gyro, q_accel, s.q_gyro_bias, s.q_accel_bias, init, s.est_rates)
+        if gnss_due:
+            return STAGE_PREDICTED * 16
+    if start < STAGE_BARO_CHECK:
         height, use = np.empty(n), np.empty(n, dtype=np.bool_)
         for v in range(n):
             height[v] = baro_alt[v] - s.baro_offset[v]

@@ -240,6 +240,10 @@ class GnssReceiver:
         self._err: np.ndarray | None = None  # the correlated error state (unit variance)
         self._dops_of: tuple | None = None  # (solution, hdop, vdop) of the last epoch
         self._phi: tuple | None = None  # _correlated's coefficients
+        # every satellite above the tracking threshold tracked (what an epoch with nothing acting on the
+        # receiver keeps), and that epoch's solution while it is so (_steady_epoch)
+        self._tracked_full = bool(np.array_equal(self.tracked, self._full_set()))
+        self._steady: tuple | None = None
 
     def _dops(self, solution: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """dops() of the satellites in the solution, kept while the set stays the same (nearly every epoch:
@@ -270,11 +274,66 @@ class GnssReceiver:
             self._err = phi * self._err + white * w
         return self._err
 
+    def _full_set(self) -> np.ndarray:
+        """(N, S) the satellites an undisturbed receiver tracks: those at or above the tracking threshold."""
+        full = self.cn0_nominal >= self.params.track_threshold_dbhz
+        return np.broadcast_to(full, self.tracked.shape)
+
+    def _steady_epoch(self, n: int) -> tuple:
+        """What an epoch's solution is when nothing acts on the receiver and it tracks its full set (as it
+        did in the epoch before): the nominal C/N0 on every satellite, the full set in the solution, and
+        the accuracies, DOPs and fix type that follow. measure() computes them once and reuses them while
+        that lasts; they are the same numbers its general path computes (tests/test_sensors.py checks fixes of
+        both against each other), as read-only arrays the fixes share."""
+        p = self.params
+        if self._steady is not None and self._steady[0] is p:
+            return self._steady[1]
+        cn0 = np.empty((n, self.cn0_nominal.size))
+        cn0[:] = self.cn0_nominal
+        solution = np.ascontiguousarray(self._full_set())
+        used = solution.sum(axis=1)
+        hdop, vdop = self._dops(solution)
+        mean_cn0 = np.where(used > 0, (cn0 * solution).sum(axis=1) / np.maximum(used, 1), 0.0)
+        code_factor = code_noise_m(mean_cn0) / self.code_noise_nominal
+        sigma_h = p.sigma_h_m * hdop / self.hdop_nominal * code_factor
+        sigma_v = p.sigma_v_m * vdop / self.vdop_nominal * code_factor
+        sigma_vel = p.sigma_vel_m_s * code_factor
+        fix_type = np.where(used >= 4, 3, np.where(used == 3, 2, 0))
+        has_fix = fix_type == 3
+        big = 9999.0
+        out = (cn0, used, hdop, vdop, fix_type, np.where(has_fix, sigma_h, 0.0), np.where(has_fix, sigma_v, 0.0),
+               np.where(has_fix, sigma_vel, 0.0)[:, None], np.where(has_fix, sigma_h, big),
+               np.where(has_fix, sigma_v, big), np.where(has_fix, sigma_vel, big), np.zeros(n, dtype=bool),
+               np.zeros(n, dtype=np.int64), np.ones(n, dtype=np.int64))
+        for a in out:
+            a.flags.writeable = False
+        self._steady = (p, out)
+        return out
+
     def measure(self, truth: Truth, effects: Effects) -> GnssFix:
         """One epoch from the true position and velocity and the RF at the antenna."""
         p = self.params
         pos_enu, vel_enu = truth.pos_enu, truth.vel_enu
         n = pos_enu.shape[0]
+        if (self._tracked_full and not effects.gnss_spoofed and not effects.gnss_jammed
+                and effects.fault("gnss") is None and not self.faults.tracking):
+            # nothing acts on it and it tracks its full set: that set again, lost nothing (the general path
+            # below gives the same, at a third of the cost for one vehicle)
+            (cn0, used, hdop, vdop, fix_type, safe_h, safe_v, safe_vel, eph, epv, sacc, spoofed, jam_ind,
+             jam_state) = self._steady_epoch(n)
+            if self.following.any():
+                self.following[:] = False
+            w = self._correlated(self.noise.draw())
+            noisy = pos_enu.copy()
+            noisy[:, 0] += w[:, 0] * safe_h
+            noisy[:, 1] += w[:, 1] * safe_h
+            noisy[:, 2] += w[:, 2] * safe_v
+            vel = vel_enu + w[:, 3:6] * safe_vel
+            lat, lon, alt = self.origin.enu_to_geodetic(noisy)
+            return GnssFix(lat_deg=lat, lon_deg=lon, alt_m=alt, vel_ned=enu_to_ned(vel), fix_type=fix_type,
+                           satellites_used=used, eph_m=eph, epv_m=epv, sacc_m_s=sacc, hdop=hdop, vdop=vdop,
+                           cn0_dbhz=cn0, present=np.ones(n, dtype=bool), spoofed=spoofed, jamming_indicator=jam_ind,
+                           jamming_state=jam_state, time_s=truth.t + np.zeros(n))
         cn0 = np.empty((n, self.cn0_nominal.size))
         cn0[:] = self.cn0_nominal
         spoofed = np.zeros(n, dtype=bool)
@@ -321,6 +380,7 @@ class GnssReceiver:
         if lost.any():
             self.lost_t[lost] = truth.t
         self.tracked = tracked
+        self._tracked_full = bool(np.array_equal(tracked, self._full_set()))
         solution = tracked if excluded is None else tracked & ~excluded
         used = solution.sum(axis=1)
         hdop, vdop = self._dops(solution)
