@@ -119,6 +119,35 @@ def pytest_configure(config):
     multiprocessing.process.BaseProcess.start = hooked(multiprocessing.process.BaseProcess.start)
 
 
+# The order the files go to the pytest-xdist workers (with --no-loadscope-reorder, pyproject.toml). A test
+# that runs alone (exclusive) leaves the other worker only tests that start no process, so the first four
+# files are two such pairs: each worker takes two files at the start (xdist's first two work units), one
+# worker the two longest exclusive modules, the other the in-process files that follow (it asks for more as
+# it goes). Then the rest of the exclusive modules, and the longest files before the short ones, so that
+# the last file of a worker is short and the other is not left idle long. Longest by their times on
+# 2026-12-25 (--durations=0, two workers): a hint for the order only, the machine lock keeps the rules.
+_EXCLUSIVE_FIRST = ("test_mavlink_live.py", "test_trust.py")
+_IN_PROCESS = ("test_monitors.py", "test_accel_acoustic.py", "test_estimator.py",
+               "test_acoustic_range.py", "test_imu_parts.py", "test_autopilot.py", "test_scenario_fuzz.py",
+               "test_stacked.py", "test_sensors.py", "test_controller.py", "test_dynamics.py")
+_EXCLUSIVE_NEXT = ("test_realtime.py", "test_fuzz.py")
+_LONGEST = ("test_attacks.py", "test_remoteid.py", "test_trust_exits.py", "test_swarm.py", "test_distributed.py",
+            "test_gym.py", "test_netns.py", "test_wind.py", "test_rid_herding.py", "test_avoidance.py",
+            "test_fast_paths.py")  # (test_fast_paths starts one process: not among the in-process ones)
+_FILE_ORDER = {name: i for i, name in enumerate(
+    (_EXCLUSIVE_FIRST[0], _IN_PROCESS[0], _EXCLUSIVE_FIRST[1], *_IN_PROCESS[1:], *_EXCLUSIVE_NEXT, *_LONGEST))}
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Files in _FILE_ORDER's order, then the others by their number of tests (xdist's own order), each
+    file's tests together and in their order."""
+    counts: dict = {}
+    for item in items:
+        counts[item.path.name] = counts.get(item.path.name, 0) + 1
+    rank = {name: (_FILE_ORDER.get(name, len(_FILE_ORDER)), -n, name) for name, n in counts.items()}
+    items.sort(key=lambda item: rank[item.path.name])  # stable: a file's tests keep their order
+
+
 def pytest_unconfigure(config):
     """A worker that has run its last test lets the machine go (it may live on, idle, until the others end)."""
     _MACHINE.release()
