@@ -120,22 +120,26 @@ def pytest_configure(config):
 
 
 # The order the files go to the pytest-xdist workers (with --no-loadscope-reorder, pyproject.toml). A test
-# that runs alone (exclusive) leaves the other worker only tests that start no process, so the first four
-# files are two such pairs: each worker takes two files at the start (xdist's first two work units), one
-# worker the two longest exclusive modules, the other the in-process files that follow (it asks for more as
-# it goes). Then the rest of the exclusive modules, and the longest files before the short ones, so that
-# the last file of a worker is short and the other is not left idle long. Longest by their times on
-# 2026-12-25 (--durations=0, two workers): a hint for the order only, the machine lock keeps the rules.
+# that runs alone (exclusive) leaves the other worker only tests that start no process. So the longest
+# exclusive module goes first, to one worker; the other takes the in-process files after it one by one
+# (xdist gives a worker its next file when two of its tests are left), about as long together as that module
+# (~105 s against ~113 s on 2026-12-25), then the next exclusive module, which the first worker runs beside
+# the rest of the in-process files or which waits for it. Then the last exclusive modules, and the longest
+# files before the short ones, so that the last file of a worker is short and the other is not left idle
+# long. Times from --durations=0 on two workers: a hint for the order only, the machine lock keeps the rules
+# (xdist's own order, by number of tests, had a worker waiting 140-195 s for the machine and the other idle
+# 60-95 s at the end).
 _EXCLUSIVE_FIRST = ("test_mavlink_live.py", "test_trust.py")
-_IN_PROCESS = ("test_monitors.py", "test_accel_acoustic.py", "test_estimator.py",
-               "test_acoustic_range.py", "test_imu_parts.py", "test_autopilot.py", "test_scenario_fuzz.py",
-               "test_stacked.py", "test_sensors.py", "test_controller.py", "test_dynamics.py")
+_IN_PROCESS = ("test_monitors.py", "test_accel_acoustic.py", "test_estimator.py", "test_acoustic_range.py",
+               "test_imu_parts.py",  # the ~105 s beside the first exclusive module
+               "test_autopilot.py", "test_scenario_fuzz.py", "test_stacked.py", "test_sensors.py", "test_controller.py",
+               "test_dynamics.py")
 _EXCLUSIVE_NEXT = ("test_realtime.py", "test_fuzz.py")
 _LONGEST = ("test_attacks.py", "test_remoteid.py", "test_trust_exits.py", "test_swarm.py", "test_distributed.py",
             "test_gym.py", "test_netns.py", "test_wind.py", "test_rid_herding.py", "test_avoidance.py",
             "test_fast_paths.py")  # (test_fast_paths starts one process: not among the in-process ones)
 _FILE_ORDER = {name: i for i, name in enumerate(
-    (_EXCLUSIVE_FIRST[0], _IN_PROCESS[0], _EXCLUSIVE_FIRST[1], *_IN_PROCESS[1:], *_EXCLUSIVE_NEXT, *_LONGEST))}
+    (_EXCLUSIVE_FIRST[0], *_IN_PROCESS[:5], _EXCLUSIVE_FIRST[1], *_IN_PROCESS[5:], *_EXCLUSIVE_NEXT, *_LONGEST))}
 
 
 def pytest_collection_modifyitems(session, config, items):
