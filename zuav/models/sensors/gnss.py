@@ -279,6 +279,21 @@ class GnssReceiver:
         full = self.cn0_nominal >= self.params.track_threshold_dbhz
         return np.broadcast_to(full, self.tracked.shape)
 
+    def _quality(self, solution: np.ndarray, cn0: np.ndarray) -> tuple:
+        """What the satellites in the solution (N, S) at C/N0 cn0 give: how many are used, the DOPs, the
+        1-sigma horizontal, vertical and velocity errors (the datasheet's, scaled by the DOPs and the code
+        noise at their mean C/N0), the fix type and whether it is 3-D."""
+        p = self.params
+        used = solution.sum(axis=1)
+        hdop, vdop = self._dops(solution)
+        mean_cn0 = np.where(used > 0, (cn0 * solution).sum(axis=1) / np.maximum(used, 1), 0.0)
+        code_factor = code_noise_m(mean_cn0) / self.code_noise_nominal
+        sigma_h = p.sigma_h_m * hdop / self.hdop_nominal * code_factor
+        sigma_v = p.sigma_v_m * vdop / self.vdop_nominal * code_factor
+        sigma_vel = p.sigma_vel_m_s * code_factor
+        fix_type = np.where(used >= 4, 3, np.where(used == 3, 2, 0))
+        return used, hdop, vdop, sigma_h, sigma_v, sigma_vel, fix_type, fix_type == 3
+
     def _steady_epoch(self, n: int) -> tuple:
         """What an epoch's solution is when nothing acts on the receiver and it tracks its full set (as it
         did in the epoch before): the nominal C/N0 on every satellite, the full set in the solution, and
@@ -291,15 +306,7 @@ class GnssReceiver:
         cn0 = np.empty((n, self.cn0_nominal.size))
         cn0[:] = self.cn0_nominal
         solution = np.ascontiguousarray(self._full_set())
-        used = solution.sum(axis=1)
-        hdop, vdop = self._dops(solution)
-        mean_cn0 = np.where(used > 0, (cn0 * solution).sum(axis=1) / np.maximum(used, 1), 0.0)
-        code_factor = code_noise_m(mean_cn0) / self.code_noise_nominal
-        sigma_h = p.sigma_h_m * hdop / self.hdop_nominal * code_factor
-        sigma_v = p.sigma_v_m * vdop / self.vdop_nominal * code_factor
-        sigma_vel = p.sigma_vel_m_s * code_factor
-        fix_type = np.where(used >= 4, 3, np.where(used == 3, 2, 0))
-        has_fix = fix_type == 3
+        used, hdop, vdop, sigma_h, sigma_v, sigma_vel, fix_type, has_fix = self._quality(solution, cn0)
         big = 9999.0
         out = (cn0, used, hdop, vdop, fix_type, np.where(has_fix, sigma_h, 0.0), np.where(has_fix, sigma_v, 0.0),
                np.where(has_fix, sigma_vel, 0.0)[:, None], np.where(has_fix, sigma_h, big),
@@ -382,15 +389,7 @@ class GnssReceiver:
         self.tracked = tracked
         self._tracked_full = bool(np.array_equal(tracked, self._full_set()))
         solution = tracked if excluded is None else tracked & ~excluded
-        used = solution.sum(axis=1)
-        hdop, vdop = self._dops(solution)
-        mean_cn0 = np.where(used > 0, (cn0 * solution).sum(axis=1) / np.maximum(used, 1), 0.0)
-        code_factor = code_noise_m(mean_cn0) / self.code_noise_nominal
-        sigma_h = p.sigma_h_m * hdop / self.hdop_nominal * code_factor
-        sigma_v = p.sigma_v_m * vdop / self.vdop_nominal * code_factor
-        sigma_vel = p.sigma_vel_m_s * code_factor
-        fix_type = np.where(used >= 4, 3, np.where(used == 3, 2, 0))
-        has_fix = fix_type == 3
+        used, hdop, vdop, sigma_h, sigma_v, sigma_vel, fix_type, has_fix = self._quality(solution, cn0)
         w = self._correlated(self.noise.draw())
         noisy = pos_enu.copy()
         safe_h = np.where(has_fix, sigma_h, 0.0)
