@@ -25,6 +25,7 @@ import numpy as np
 
 from zuav.attacks.activation import Activation
 from zuav.attacks.gnss import SpoofProfile
+from zuav.models.noise import counter_normals
 from zuav.models.propagation import (GNSS_ANTENNA_GAIN_DBI, WAVEFORM_Q, Emission, chirp_q,
                                      free_space_path_loss_db)
 from zuav.models.sensors.gnss import capture_power_dbm
@@ -52,8 +53,9 @@ class Attacker:
         self.activation = Activation(spec.activation)
         self.profile = SpoofProfile(spec.strategy, spec.offset_enu, spec.speed_m_s, spec.accel_m_s2,
                                     spec.target_enu, spec.consistent_velocity)
-        # the tracker's noise: a draw per (attacker, target, step) from its own counter-based stream, so it is
-        # the same in every runtime whatever the order and number of targets seen in a step
+        # the tracker's noise: a draw per (attacker, target, step) from a counter-based stream
+        # (zuav.models.noise.counter_normals), so it is the same in every runtime whatever the order and number
+        # of targets seen in a step
         self._seed = [seed, zlib.crc32(spec.id.encode())]
         self.active = False
         self._time_t0 = 0.0  # time-only spoofing: the onset
@@ -97,8 +99,7 @@ class Attacker:
         vel = np.array([observed[v][1] for v in ids], float)
         if sigma > 0:
             k = int(round(t / self.step_dt))
-            pos = pos + sigma * np.array([np.random.default_rng([*self._seed, int(v), k]).standard_normal(3)
-                                          for v in ids])
+            pos = pos + sigma * counter_normals(self._seed, ids, k, 3)
         if latency > 0 or sigma > 0:
             self.tracking_error = {v: (pos[j] - now[v][0], vel[j] - now[v][1]) for j, v in enumerate(ids) if v in now}
         return ids, pos, vel

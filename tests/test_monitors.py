@@ -80,9 +80,12 @@ DRAG = {"id": "drag", "kind": "gnss-spoof", "pos": [-40.0, 0.0, 2.0], "eirp_dbm"
 def test_the_default_tracker_gives_a_consistent_drag_off_away_and_the_perfect_one_does_not(seed):
     """Tanil et al. (IEEE TAES 2018): an INS monitor catches a spoofer unless its tracking of the victim
     is near perfect and without delay. The default tracker ("measured": 1 m, 0.1 s) is caught by the
-    windowed NIS within 2 s of the onset; tracker = "perfect" at 0.1 m/s^2 is not, in the same flight."""
+    windowed NIS within 2.5 s of the onset; tracker = "perfect" at 0.1 m/s^2 is not, in the same flight.
+    (Seeds 1-40 on 2026-12-25: the NIS alarm 0.5-2.1 s after the onset, median 0.85 s, with the trackers'
+    counter-based noise; 0.6-1.7 s with the per-target generators it replaced, the two not different by a
+    Mann-Whitney test, p = 0.76.)"""
     measured = run_batch(scenario(seed, DRAG), None, quiet=True, record=False)["vehicles"][0]
     alarms = {a["detector"]: a["t_s"] for a in measured["alarms"]}
-    assert "nis_window" in alarms and 25.0 <= alarms["nis_window"] < 27.0, measured["alarms"]
+    assert "nis_window" in alarms and 25.0 <= alarms["nis_window"] < 27.5, measured["alarms"]
     perfect = run_batch(scenario(seed, dict(DRAG, tracker="perfect")), None, quiet=True, record=False)["vehicles"][0]
     assert "nis_window" not in {a["detector"] for a in perfect["alarms"]}, perfect["alarms"]

@@ -249,3 +249,36 @@ def test_the_gnss_steady_epoch_gives_the_fixes_of_the_general_path(params):
     # none from a fault on: a sensor that had one keeps passing its samples through FaultState.apply
     assert set(range(15, 20)) | set(range(30, 35)) <= set(clean)
     assert not set(clean) & (set(range(10, 14)) | set(range(20, 30)) | set(range(35, 60)))
+
+
+def test_counter_normals_are_standard_normal_and_each_draw_depends_on_its_coordinates_alone():
+    """zuav.models.noise.counter_normals (the attackers' tracker noise): a target's draw at a step is the same
+    whichever other targets are drawn with it and in whatever order; over many keys the draws are standard
+    normal (Kolmogorov-Smirnov, mean and variance within their sampling error) and uncorrelated between
+    components, neighbouring rows and successive counters; the compiled mixer is the Python one."""
+    from scipy import stats
+
+    from zuav.models.noise import _mix, _mix_int, counter_normals
+
+    for h, w in [(0, 0), (123, 2**63 - 1), (2**64 - 1, 5), (0x9E3779B97F4A7C15, 2**32)]:
+        assert _mix_int(h, w) == int(_mix(np.uint64(h), np.uint64(w)))
+    key = [7, 123456789]
+    a = counter_normals(key, [3, 9, 5, 200], 41, 3)
+    b = counter_normals(key, [5, 3], 41, 3)
+    assert np.array_equal(a[2], b[0]) and np.array_equal(a[0], b[1])
+    assert not np.array_equal(counter_normals(key, [3], 42, 3), a[:1])  # another step, another draw
+    assert not np.array_equal(counter_normals([8, 123456789], [3], 41, 3), a[:1])  # another key
+    assert counter_normals(key, [3, 4], 41, 5).shape == (2, 5) and counter_normals(key, [], 41, 3).shape == (0, 3)
+    n_rows, n_steps = 2000, 20
+    for seed in range(6):
+        draws = np.stack([counter_normals([seed, 2**63 - 1 - seed], np.arange(1, n_rows + 1), k, 3)
+                          for k in range(n_steps)])  # (steps, rows, 3)
+        flat = draws.ravel()
+        n = flat.size
+        assert stats.kstest(flat, "norm").pvalue > 1e-4, seed
+        assert abs(flat.mean()) < 4.5 / math.sqrt(n) and abs(flat.var() - 1.0) < 4.5 * math.sqrt(2.0 / n), seed
+        lim = 4.5 / math.sqrt(n_rows * n_steps)
+        for x, y in ((draws[..., 0], draws[..., 1]), (draws[..., 1], draws[..., 2]),  # components
+                     (draws[:, :-1, 0], draws[:, 1:, 0]),  # neighbouring rows
+                     (draws[:-1, :, 0], draws[1:, :, 0])):  # successive counters
+            assert abs(np.corrcoef(x.ravel(), y.ravel())[0, 1]) < lim, seed

@@ -9,6 +9,9 @@ generator call per vehicle per chunk, not per step.
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
 # One stream id per noise source; never reorder (it would change every recorded run).
@@ -80,3 +83,61 @@ def turn_on_draw(seed, vehicle_ids, stream: int, dim: int) -> np.ndarray:
     """One (N, dim) standard-normal draw per vehicle from a stream used only once (turn-on biases)."""
     return np.stack([vehicle_generator(s, vid, stream).standard_normal(dim)
                      for s, vid in zip(seeds_of(seed, vehicle_ids), vehicle_ids)])
+
+
+# -- counter-based normal draws ------------------------------------------------------------------------
+# For a draw that must be the same whatever else is drawn around it (an attacker's tracker noise per target
+# and step, seen in any order and among any number of targets): no generator state, a hash of the draw's
+# coordinates. SplitMix64's increment and finaliser (Steele, Lea & Flood, "Fast splittable pseudorandom
+# number generators", OOPSLA 2014; the finaliser is Stafford's Mix13) hash the key and counter, then each
+# (row, component); 53-bit uniforms in (0, 1) go through the Box-Muller transform (Box & Muller, Ann. Math.
+# Statist. 1958). One compiled loop, element by element: a thousand targets cost ~30 us, where building a
+# numpy Generator per target cost ~25 us each.
+_GOLDEN, _M1, _M2 = 0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
+_MASK = (1 << 64) - 1
+
+
+def _mix_int(h: int, word: int) -> int:
+    """SplitMix64 on Python ints: the hash h after one more word."""
+    z = (h + _GOLDEN * ((word & _MASK) + 1)) & _MASK
+    z = ((z ^ (z >> 30)) * _M1) & _MASK
+    z = ((z ^ (z >> 27)) * _M2) & _MASK
+    return z ^ (z >> 31)
+
+
+@numba.njit(cache=True)
+def _mix(h, word):
+    """_mix_int on uint64 (wrapping arithmetic)."""
+    z = h + numba.uint64(_GOLDEN) * (word + numba.uint64(1))
+    z = (z ^ (z >> numba.uint64(30))) * numba.uint64(_M1)
+    z = (z ^ (z >> numba.uint64(27))) * numba.uint64(_M2)
+    return z ^ (z >> numba.uint64(31))
+
+
+@numba.njit(cache=True)
+def _counter_normals(h, rows, out):
+    pairs = (out.shape[1] + 1) // 2
+    for i in range(rows.shape[0]):
+        per_row = _mix(h, numba.uint64(rows[i]))
+        for j in range(pairs):
+            a = _mix(per_row, numba.uint64(2 * j))
+            b = _mix(per_row, numba.uint64(2 * j + 1))
+            u1 = (float(a >> numba.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)  # 53 bits, in (0, 1)
+            u2 = (float(b >> numba.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+            r = math.sqrt(-2.0 * math.log(u1))
+            out[i, 2 * j] = r * math.cos(2.0 * math.pi * u2)
+            if 2 * j + 1 < out.shape[1]:
+                out[i, 2 * j + 1] = r * math.sin(2.0 * math.pi * u2)
+
+
+def counter_normals(key, rows, counter: int, dim: int) -> np.ndarray:
+    """(len(rows), dim) standard normals, each a function of (key, counter, row, component) alone: key a
+    sequence of ints (seed, stream ids), counter an int (e.g. the step), rows non-negative ints (e.g.
+    vehicle ids)."""
+    h = 0
+    for word in (*key, counter):
+        h = _mix_int(h, int(word))
+    rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+    out = np.empty((rows.size, dim))
+    _counter_normals(np.uint64(h), rows, out)
+    return out

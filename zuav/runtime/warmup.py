@@ -87,3 +87,6 @@ def _fly() -> None:
     from zuav.models.sensors.camera import frame_shift
 
     frame_shift(np.zeros((8, 8)), np.zeros((8, 8)))  # the image flow's registration
+    from zuav.models.noise import counter_normals
+
+    counter_normals((0, 0), [1], 0, 3)  # the attackers' tracker noise
